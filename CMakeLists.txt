@@ -1,0 +1,74 @@
+cmake_minimum_required(VERSION 3.18)
+project(pirl VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+option(PIRL_BUILD_TESTS "Build the GoogleTest suite" ON)
+
+find_package(Torch REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(cxxopts REQUIRED)
+find_package(Threads REQUIRED)
+
+# Flags shared by every pirl target. Precompiled headers are reused across
+# targets, which requires identical flags, so everything goes through here.
+add_library(pirl_flags INTERFACE)
+target_include_directories(pirl_flags INTERFACE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR})
+target_compile_definitions(pirl_flags INTERFACE PIRL_VERSION="${PROJECT_VERSION}")
+target_compile_options(pirl_flags INTERFACE -Wall -Wextra -Wno-unused-parameter)
+target_link_libraries(pirl_flags INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json Threads::Threads)
+
+# Two precompiled headers: a heavy one with LibTorch for the few libraries that
+# run autograd or TorchScript, and a light one (Eigen, JSON, std) for the rest.
+add_library(pirl_pch_torch STATIC cmake/pch_torch.cpp)
+target_link_libraries(pirl_pch_torch PUBLIC pirl_flags ${TORCH_LIBRARIES})
+target_precompile_headers(pirl_pch_torch PRIVATE cmake/pch_torch.hpp)
+
+add_library(pirl_pch_light STATIC cmake/pch_light.cpp)
+target_link_libraries(pirl_pch_light PUBLIC pirl_flags)
+target_precompile_headers(pirl_pch_light PRIVATE cmake/pch_light.hpp)
+
+# pirl_library(NAME <lib> DIR <dir> [TORCH] DEPS ...): one small library per
+# src/ concern; sources are the .cpp files in its folder.
+function(pirl_library)
+  cmake_parse_arguments(P "TORCH" "NAME;DIR" "DEPS" ${ARGN})
+  file(GLOB srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${P_DIR}/*.cpp)
+  if(NOT srcs)  # a concern whose sources have not landed yet
+    set(srcs ${CMAKE_SOURCE_DIR}/cmake/pch_light.cpp)
+  endif()
+  add_library(${P_NAME} STATIC ${srcs})
+  target_link_libraries(${P_NAME} PUBLIC pirl_flags ${P_DEPS})
+  if(P_TORCH)
+    target_link_libraries(${P_NAME} PUBLIC ${TORCH_LIBRARIES})
+    target_precompile_headers(${P_NAME} REUSE_FROM pirl_pch_torch)
+  else()
+    target_precompile_headers(${P_NAME} REUSE_FROM pirl_pch_light)
+  endif()
+endfunction()
+
+pirl_library(NAME pirl_core      DIR src/core)
+pirl_library(NAME pirl_systems   DIR src/systems   TORCH DEPS pirl_core)
+pirl_library(NAME pirl_reduction DIR src/reduction TORCH DEPS pirl_systems)
+pirl_library(NAME pirl_sampling  DIR src/sampling  DEPS pirl_reduction)
+pirl_library(NAME pirl_reference DIR src/reference DEPS pirl_reduction)
+pirl_library(NAME pirl_models    DIR models        TORCH DEPS pirl_core)
+pirl_library(NAME pirl_pde       DIR src/pde       TORCH DEPS pirl_reduction pirl_models)
+pirl_library(NAME pirl_training  DIR src/training  TORCH DEPS pirl_pde pirl_sampling pirl_reference)
+pirl_library(NAME pirl_io        DIR src/io        TORCH DEPS pirl_training)
+
+file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/app/*.cpp)
+add_executable(pirl ${app_srcs})
+target_link_libraries(pirl PRIVATE pirl_io cxxopts::cxxopts)
+target_precompile_headers(pirl REUSE_FROM pirl_pch_torch)
+
+if(PIRL_BUILD_TESTS)
+  enable_testing()
+  add_subdirectory(tests)
+endif()

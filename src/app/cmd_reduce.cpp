@@ -1,0 +1,52 @@
+// pirl reduce CONFIG: α/β of each feature and the Assumption-1 check.
+#include <cstdio>
+#include <iostream>
+
+#include "app/commands.hpp"
+#include "core/timer.hpp"
+#include "io/reduced_model_json.hpp"
+#include "reduction/reduce.hpp"
+#include "systems/cost.hpp"
+#include "systems/features.hpp"
+#include "systems/sde.hpp"
+
+namespace pirl::app {
+
+int run_reduce(const CommandArgs& a) {
+  Stopwatch clock;
+  io::ExperimentConfig cfg = a.load();
+  io::RunDir dir = a.run_dir(cfg);
+  RunContext ctx = a.context();
+
+  const bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
+  auto sde = systems::Sde::from_options(cfg.system, /*include_nominal=*/safety);
+  auto features = systems::make_features(cfg.features, cfg.n());
+  systems::FeatureCost cost(cfg.cost);
+  auto summary = reduction::reduce(sde, *features, cost, cfg.problem.kind, cfg.grid.xi, cfg.reduction, ctx);
+
+  nlohmann::json model = io::to_json(summary.model);
+  nlohmann::json metrics = io::to_json(summary);
+  metrics["wall_s"] = clock.seconds();
+  metrics["n"] = cfg.n();
+  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
+  dir.write_json("reduced_model.json", model);
+  dir.write_json("metrics.json", metrics);
+
+  std::cout << "system   " << sde.describe() << "\nfeatures " << features->describe()
+            << "\nmethod   " << summary.method << ", " << summary.states_sampled
+            << " states on level sets\n";
+  for (int i = 0; i < summary.model.k(); ++i) {
+    const auto& f = summary.model.features[size_t(i)];
+    const auto& r = summary.features[size_t(i)];
+    std::printf("xi_%d: alpha = %-28s spread %.2e | drift alpha*beta = %-28s spread %.2e\n", i + 1,
+                f.alpha.describe().c_str(), r.spread_a, f.drift.describe().c_str(), r.spread_drift);
+  }
+  std::printf("cross-diffusion %.2e\nexact: %s (tolerance %.1e)\n", summary.model.cross_diffusion,
+              summary.model.exact ? "true" : "false", summary.tolerance);
+  for (const auto& n : summary.notes) std::cout << "  note: " << n << "\n";
+  std::cout << "wrote " << dir.path().string() << "/{reduced_model.json,metrics.json} in "
+            << clock.seconds() << " s\n";
+  return 0;
+}
+
+}  // namespace pirl::app

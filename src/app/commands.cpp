@@ -1,0 +1,28 @@
+#include "app/commands.hpp"
+
+namespace pirl::app {
+
+RunContext CommandArgs::context() const {
+  RunContext ctx;
+  ctx.threads = threads;
+  ctx.seed = seed;
+  ctx.progress = !quiet;
+  return ctx;
+}
+
+io::ExperimentConfig CommandArgs::load() const { return io::load_config(config_path, sets); }
+
+io::RunDir CommandArgs::run_dir(const io::ExperimentConfig& cfg) const {
+  if (out_given) return io::RunDir(out);
+  return io::RunDir(std::filesystem::path("runs") / cfg.name / command);
+}
+
+const std::vector<Command>& all_commands() {
+  static const std::vector<Command> commands = {
+      {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},
+       run_reduce},
+  };
+  return commands;
+}
+
+}  // namespace pirl::app

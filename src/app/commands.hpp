@@ -1,0 +1,49 @@
+// The `pirl` subcommands. main.cpp parses the common flags; each command
+// copies what it needs into library Options structs and calls the library.
+#pragma once
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <cxxopts.hpp>
+
+#include "core/context.hpp"
+#include "io/config.hpp"
+#include "io/run_dir.hpp"
+
+namespace pirl::app {
+
+struct CommandArgs {
+  std::string command;
+  std::string config_path;
+  std::filesystem::path out;         // run directory (default runs/<name>/<command>)
+  bool out_given = false;
+  uint64_t seed = 1;
+  int threads = 1;
+  std::vector<std::string> sets;     // --set key.path=value
+  bool quiet = false;
+  bool force = false;
+  const cxxopts::ParseResult* parsed = nullptr;  // command-specific flags
+
+  RunContext context() const;
+  io::ExperimentConfig load() const;  // config + overrides, validated
+  // The run directory for `cfg` (creates it).
+  io::RunDir run_dir(const io::ExperimentConfig& cfg) const;
+};
+
+struct Command {
+  std::string name;
+  std::string summary;
+  bool needs_config = true;
+  std::function<void(cxxopts::Options&)> add_options;  // may be empty
+  std::function<int(const CommandArgs&)> run;
+};
+
+const std::vector<Command>& all_commands();
+
+// Individual commands (one file each).
+int run_reduce(const CommandArgs& a);
+
+}  // namespace pirl::app

@@ -1,0 +1,78 @@
+// An experiment config: JSON -> validated Options structs.
+//
+// Unknown keys, wrong shapes, non-finite numbers, bad step sizes and
+// dimension mismatches are rejected with an InputError that names the JSON
+// path, the value and the rule broken.
+#pragma once
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "io/json_reader.hpp"
+#include "reduction/reduce.hpp"
+#include "reference/options.hpp"
+#include "sampling/options.hpp"
+#include "systems/options.hpp"
+#include "training/options.hpp"
+
+namespace pirl::io {
+
+struct ProblemOptions {
+  reduction::ProblemKind kind = reduction::ProblemKind::value;
+  // Value problems: final time T (data at t ∈ [0, T], horizon T - t).
+  // Safety problems: the longest outlook horizon (F(ξ, t) for t ∈ [0, T]).
+  double T = 1.0;
+};
+
+// The data grid: a tensor grid over features, and times.
+struct GridOptions {
+  std::vector<std::vector<double>> xi;  // one axis per feature
+  std::vector<double> t;                // increasing, uniform
+  double dt = 0.1;                      // spacing of t
+};
+
+struct EvaluateOptions {
+  std::vector<double> test_t;  // time slices reported as test errors (on the t grid)
+};
+
+struct ExperimentConfig {
+  std::string name;
+  std::string source;  // file it came from
+  ProblemOptions problem;
+  systems::SystemOptions system;
+  systems::FeatureSpec features;
+  systems::CostSpec cost;
+  GridOptions grid;
+  reduction::ReductionOptions reduction;
+  sampling::SimulateOptions simulate;
+  reference::ReferenceOptions reference;
+  training::TrainOptions train;
+  EvaluateOptions evaluate;
+  nlohmann::json resolved;  // every default filled in
+
+  int n() const { return system.dim; }
+  int k() const { return int(grid.xi.size()); }
+};
+
+// Reads the file, applies --set overrides, validates.
+ExperimentConfig load_config(const std::string& path, const std::vector<std::string>& overrides = {});
+ExperimentConfig parse_config(const nlohmann::json& root, const std::string& source);
+
+// Section parsers (one file each); they fill their part of `cfg` and may use
+// the sections parsed before them (problem, system, features, cost, grid).
+void parse_system(ObjectReader& r, ExperimentConfig& cfg);
+void parse_features(ObjectReader& r, ExperimentConfig& cfg);
+void parse_cost(ObjectReader& r, ExperimentConfig& cfg);
+void parse_reduction(ObjectReader& r, ExperimentConfig& cfg);
+void parse_simulate(ObjectReader& r, ExperimentConfig& cfg);
+void parse_reference(ObjectReader& r, ExperimentConfig& cfg);
+void parse_train(ObjectReader& r, ExperimentConfig& cfg);
+
+// Number of features a spec defines.
+int feature_count(const systems::FeatureSpec& f);
+
+// Axis from {"min", "max", "step"} or {"values": [...]}.
+std::vector<double> parse_axis(ObjectReader r);
+
+}  // namespace pirl::io

@@ -1,0 +1,220 @@
+// Parsers for the system, features, cost and reduction sections.
+#include <cmath>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "io/config.hpp"
+
+namespace pirl::io {
+
+using systems::CostSpec;
+using systems::DiffusionSpec;
+using systems::DriftSpec;
+using systems::FeatureSpec;
+using systems::MatrixSpec;
+
+int feature_count(const FeatureSpec& f) {
+  switch (f.kind) {
+    case FeatureSpec::Kind::linear: return int(f.W.rows());
+    case FeatureSpec::Kind::sum:
+    case FeatureSpec::Kind::squared_norm: return int(f.ranges.size());
+    case FeatureSpec::Kind::torchscript: return f.k;
+  }
+  return 0;
+}
+
+static std::string shape(long r, long c) { return std::to_string(r) + "x" + std::to_string(c); }
+
+static MatrixSpec parse_matrix_spec(ObjectReader r, int n) {
+  MatrixSpec m;
+  int forms = int(r.has("dense")) + int(r.has("sparse")) + int(r.has("banded"));
+  if (forms != 1)
+    throw_input(r.path(), "give exactly one of \"dense\", \"sparse\" or \"banded\"");
+  if (r.has("dense")) {
+    m.form = MatrixSpec::Form::dense;
+    m.dense = as_matrix(r.raw("dense"), r.path_of("dense"), std::nullopt, std::nullopt);
+    if (m.dense.rows() != n || m.dense.cols() != n)
+      throw_input(r.path_of("dense"), "expected " + shape(n, n) + ", got " + shape(m.dense.rows(), m.dense.cols()));
+    r.record("dense", r.raw("dense"));
+  } else if (r.has("sparse")) {
+    m.form = MatrixSpec::Form::sparse;
+    m.rows = m.cols = n;
+    const json& e = r.raw("sparse");
+    std::string p = r.path_of("sparse");
+    if (!e.is_array()) throw_input(p, "expected an array of [row, col, value] triplets, got " + show(e));
+    for (size_t i = 0; i < e.size(); ++i) {
+      std::string ip = p + "[" + std::to_string(i) + "]";
+      if (!e[i].is_array() || e[i].size() != 3 || !e[i][0].is_number_integer() || !e[i][1].is_number_integer())
+        throw_input(ip, "expected [row, col, value] with integer indices, got " + show(e[i]));
+      long long a = e[i][0].get<long long>(), b = e[i][1].get<long long>();
+      if (a < 0 || a >= n || b < 0 || b >= n)
+        throw_input(ip, "index (" + std::to_string(a) + ", " + std::to_string(b) + ") is outside " + shape(n, n));
+      m.triplets.emplace_back(int(a), int(b), as_number(e[i][2], ip + "[2]"));
+    }
+    r.record("sparse", e);
+  } else {
+    m.form = MatrixSpec::Form::banded_blocks;
+    auto b = r.object("banded");
+    m.blocks = int(b.integer_in("blocks", 1, 1, 1 << 30));
+    m.block_size = int(b.integer_in("block_size", n / std::max(1, m.blocks), 1, 1 << 30));
+    if (m.blocks * m.block_size != n)
+      throw_input(b.path_of("block_size"), "blocks x block_size = " + std::to_string(m.blocks) + " x " +
+                                               std::to_string(m.block_size) + " must equal system.dim = " +
+                                               std::to_string(n));
+    m.diagonal = b.number("diagonal", 0.0);
+    m.circulant = b.boolean("circulant", true);
+    const json& bands = b.raw("bands");
+    std::string bp = b.path_of("bands");
+    if (!bands.is_array()) throw_input(bp, "expected an array of {\"offset\", \"value\"}, got " + show(bands));
+    json rb = json::array();
+    for (size_t i = 0; i < bands.size(); ++i) {
+      json res;
+      ObjectReader br(bands[i], bp + "[" + std::to_string(i) + "]", &res);
+      systems::Band band;
+      band.offset = int(br.integer("offset"));
+      if (band.offset == 0 || std::abs(band.offset) >= m.block_size)
+        throw_input(br.path_of("offset"), "expected a nonzero offset with |offset| < block_size " +
+                                              std::to_string(m.block_size) + ", got " + std::to_string(band.offset));
+      band.value = br.number("value");
+      br.finish();
+      m.bands.push_back(band);
+      rb.push_back(res);
+    }
+    b.record("bands", rb);
+    b.finish();
+  }
+  r.finish();
+  return m;
+}
+
+void parse_system(ObjectReader& r, ExperimentConfig& cfg) {
+  auto& s = cfg.system;
+  s.dim = int(r.integer_in("dim", 0, 1, 10'000'000));
+  const int n = s.dim;
+  {
+    auto d = r.object("drift");
+    std::string type = d.choice("type", "linear", {"linear", "cubic"});
+    if (type == "linear") {
+      s.drift.kind = DriftSpec::Kind::linear;
+      s.drift.A = parse_matrix_spec(d.object("A"), n);
+    } else {
+      s.drift.kind = DriftSpec::Kind::cubic;
+      s.drift.theta = d.number("theta", 1.0);
+    }
+    d.finish();
+  }
+  if (r.has("sigma")) {
+    auto g = r.object("sigma");
+    int forms = int(g.has("scalar")) + int(g.has("diagonal")) + int(g.has("dense"));
+    if (forms != 1) throw_input(g.path(), "give exactly one of \"scalar\", \"diagonal\" or \"dense\"");
+    if (g.has("scalar")) {
+      s.sigma.kind = DiffusionSpec::Kind::scalar;
+      s.sigma.scalar = g.number("scalar");
+      if (s.sigma.scalar == 0) throw_input(g.path_of("scalar"), "sigma must be nonzero");
+    } else if (g.has("diagonal")) {
+      s.sigma.kind = DiffusionSpec::Kind::diagonal;
+      s.sigma.diagonal = g.vector("diagonal", n);
+    } else {
+      s.sigma.kind = DiffusionSpec::Kind::dense;
+      s.sigma.dense = g.matrix("dense");
+      if (s.sigma.dense.rows() != n)
+        throw_input(g.path_of("dense"), "expected " + std::to_string(n) + " rows (system.dim), got " +
+                                            shape(s.sigma.dense.rows(), s.sigma.dense.cols()));
+    }
+    g.finish();
+  } else {
+    r.record("sigma", json{{"scalar", 1.0}});
+  }
+  if (auto nom = r.optional_object("nominal")) {
+    const int m = s.sigma.kind == DiffusionSpec::Kind::dense ? int(s.sigma.dense.cols()) : n;
+    s.nominal.K = nom->matrix("K", m, n);
+    if (s.drift.kind != DriftSpec::Kind::linear)
+      throw_input(nom->path_of("K"), "linear nominal feedback needs a linear drift");
+    nom->finish();
+  }
+}
+
+void parse_features(ObjectReader& r, ExperimentConfig& cfg) {
+  auto& f = cfg.features;
+  const int n = cfg.system.dim;
+  std::string type = r.choice("type", {"linear", "sum", "squared_norm", "torchscript"});
+  if (type == "linear") {
+    f.kind = FeatureSpec::Kind::linear;
+    f.W = r.matrix("W");
+    if (f.W.cols() != n)
+      throw_input(r.path_of("W"), "expected " + std::to_string(n) + " columns (system.dim), got " +
+                                      shape(f.W.rows(), f.W.cols()));
+    Eigen::FullPivLU<Eigen::MatrixXd> lu(f.W * f.W.transpose());
+    if (!lu.isInvertible()) throw_input(r.path_of("W"), "rows must be linearly independent");
+  } else if (type == "sum" || type == "squared_norm") {
+    f.kind = type == "sum" ? FeatureSpec::Kind::sum : FeatureSpec::Kind::squared_norm;
+    const json& rg = r.raw("ranges");
+    std::string p = r.path_of("ranges");
+    if (!rg.is_array() || rg.empty())
+      throw_input(p, "expected an array of inclusive index ranges [first, last], got " + show(rg));
+    std::vector<bool> used(size_t(n), false);
+    for (size_t i = 0; i < rg.size(); ++i) {
+      std::string ip = p + "[" + std::to_string(i) + "]";
+      if (!rg[i].is_array() || rg[i].size() != 2 || !rg[i][0].is_number_integer() || !rg[i][1].is_number_integer())
+        throw_input(ip, "expected [first, last] (0-based, inclusive), got " + show(rg[i]));
+      long long a = rg[i][0].get<long long>(), b = rg[i][1].get<long long>();
+      if (a < 0 || b >= n || a > b)
+        throw_input(ip, "range " + show(rg[i]) + " is not within [0, " + std::to_string(n - 1) + "] or is empty");
+      for (long long j = a; j <= b; ++j) {
+        if (used[size_t(j)]) throw_input(ip, "ranges overlap at index " + std::to_string(j));
+        used[size_t(j)] = true;
+      }
+      f.ranges.emplace_back(int(a), int(b));
+    }
+    r.record("ranges", rg);
+  } else {
+    f.kind = FeatureSpec::Kind::torchscript;
+    f.path = r.string("path");
+    f.k = int(r.integer_in("k", 1, 1, 64));
+  }
+}
+
+void parse_cost(ObjectReader& r, ExperimentConfig& cfg) {
+  auto& c = cfg.cost;
+  const int k = feature_count(cfg.features);
+  bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
+  std::string type = r.choice("type", safety ? "min_affine" : "quadratic", {"quadratic", "min_affine"});
+  if (type == "quadratic") {
+    if (safety)
+      throw_input(r.path_of("type"), "a safety problem needs a barrier: use \"min_affine\"");
+    c.kind = CostSpec::Kind::quadratic;
+    c.weights = r.vector("weights", k);
+    if (r.has("terminal_weights")) {
+      c.terminal_weights = r.vector("terminal_weights", k);
+    } else {
+      c.terminal_weights = c.weights;
+      r.record("terminal_weights", std::vector<double>(c.weights.data(), c.weights.data() + k));
+    }
+    for (int i = 0; i < k; ++i)
+      if (c.weights[i] < 0 || c.terminal_weights[i] < 0)
+        throw_input(r.path_of("weights"), "weights must be >= 0 (a cost bounded below)");
+  } else {
+    c.kind = CostSpec::Kind::min_affine;
+    c.C = r.matrix("C", std::nullopt, k);
+    c.d = r.vector("d", int(c.C.rows()));
+  }
+}
+
+void parse_reduction(ObjectReader& r, ExperimentConfig& cfg) {
+  auto& o = cfg.reduction;
+  std::string m = r.choice("method", "auto", {"auto", "closed_form", "autograd"});
+  o.method = m == "auto" ? reduction::ReductionOptions::Method::automatic
+             : m == "closed_form" ? reduction::ReductionOptions::Method::closed_form
+                                  : reduction::ReductionOptions::Method::autograd;
+  if (m == "closed_form" && cfg.features.kind != FeatureSpec::Kind::linear &&
+      cfg.features.kind != FeatureSpec::Kind::sum)
+    throw_input(r.path_of("method"), "\"closed_form\" needs linear features");
+  o.samples_per_level = int(r.integer_in("samples_per_level", o.samples_per_level, 2, 1 << 20));
+  o.sample_scale = r.positive("sample_scale", o.sample_scale);
+  o.tolerance = r.positive("tolerance", o.tolerance);
+  o.fit_tolerance = r.positive("fit_tolerance", o.fit_tolerance);
+  o.fit = r.choice("fit", o.fit, {"auto", "constant", "affine", "table"});
+  o.projection_iters = int(r.integer_in("projection_iters", o.projection_iters, 1, 10000));
+}
+
+}  // namespace pirl::io

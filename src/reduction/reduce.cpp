@@ -1,0 +1,312 @@
+#include "reduction/reduce.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <sstream>
+
+#include <torch/torch.h>
+
+#include "core/error.hpp"
+#include "core/rng.hpp"
+#include "core/timer.hpp"
+
+namespace pirl::reduction {
+
+namespace {
+
+double relative_residual(const std::vector<double>& y, const std::vector<double>& f) {
+  double scale = 0.0, r = 0.0;
+  for (size_t i = 0; i < y.size(); ++i) {
+    scale = std::max(scale, std::abs(y[i]));
+    r = std::max(r, std::abs(y[i] - f[i]));
+  }
+  return scale > 0 ? r / scale : r;
+}
+
+at::Tensor to_tensor(const Eigen::MatrixXd& m) {
+  // Eigen is column-major; build a row-major (rows×cols) tensor.
+  auto t = torch::empty({m.rows(), m.cols()}, torch::kFloat64);
+  auto a = t.accessor<double, 2>();
+  for (Eigen::Index i = 0; i < m.rows(); ++i)
+    for (Eigen::Index j = 0; j < m.cols(); ++j) a[i][j] = m(i, j);
+  return t;
+}
+
+// Per-state a_i and a_i b_i for one batch of states on a level set.
+struct StateCoefficients {
+  std::vector<double> a, drift;
+};
+
+}  // namespace
+
+Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y,
+                   const std::string& kind, double tolerance) {
+  const size_t n = xi.size();
+  TORCH_CHECK(n == y.size() && n > 0, "fit_function: bad sizes");
+  double mean = 0.0;
+  for (double v : y) mean += v;
+  mean /= double(n);
+  Fit1D c = Fit1D::constant_fit(mean);
+  c.residual = 0.0;
+  for (double v : y) c.residual = std::max(c.residual, std::abs(v - mean));
+  if (kind == "constant") return c;
+  std::vector<double> fc(n, mean);
+  if (kind == "auto" && relative_residual(y, fc) <= tolerance) return c;
+
+  // Least-squares line.
+  double mx = 0.0;
+  for (double v : xi) mx += v;
+  mx /= double(n);
+  double sxx = 0.0, sxy = 0.0;
+  for (size_t i = 0; i < n; ++i) {
+    sxx += (xi[i] - mx) * (xi[i] - mx);
+    sxy += (xi[i] - mx) * (y[i] - mean);
+  }
+  double slope = sxx > 0 ? sxy / sxx : 0.0;
+  Fit1D a = Fit1D::affine_fit(slope, mean - slope * mx);
+  std::vector<double> fa(n);
+  for (size_t i = 0; i < n; ++i) {
+    fa[i] = a(xi[i]);
+    a.residual = std::max(a.residual, std::abs(y[i] - fa[i]));
+  }
+  if (kind == "affine") return a;
+  if (kind == "auto" && (relative_residual(y, fa) <= tolerance || n < 3)) return a;
+
+  Fit1D t;
+  t.kind = Fit1D::Kind::table;
+  std::vector<size_t> order(n);
+  for (size_t i = 0; i < n; ++i) order[i] = i;
+  std::sort(order.begin(), order.end(), [&](size_t p, size_t q) { return xi[p] < xi[q]; });
+  for (size_t i : order) {
+    t.grid.push_back(xi[i]);
+    t.values.push_back(y[i]);
+  }
+  return t;
+}
+
+ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& features,
+                        const systems::FeatureCost& cost, ProblemKind problem,
+                        const std::vector<std::vector<double>>& levels,
+                        const ReductionOptions& options, const RunContext& ctx) {
+  Stopwatch clock;
+  const int n = sde.dim();
+  const int k = features.output_dim();
+  TORCH_CHECK(int(levels.size()) == k, "reduce: need one level grid per feature");
+  TORCH_CHECK(features.input_dim() == n, "reduce: feature map input dimension mismatch");
+
+  const auto* W = features.linear_weights();
+  bool closed = W != nullptr && options.method != ReductionOptions::Method::autograd;
+  if (options.method == ReductionOptions::Method::closed_form && W == nullptr)
+    throw InputError("reduction.method: \"closed_form\" needs linear features");
+
+  ReductionSummary summary;
+  summary.method = closed ? "closed_form" : "autograd";
+  summary.tolerance = options.tolerance;
+  summary.seed = ctx.seed;
+  summary.model.problem = problem;
+  summary.model.cost = cost;
+  summary.features.resize(size_t(k));
+
+  const Eigen::MatrixXd sigma = sde.sigma().matrix();  // n×m (diagonal kinds: n×n)
+  const int m = int(sigma.cols());
+  at::Tensor sigma_t = to_tensor(sigma);
+
+  // Centre of each feature's grid, used for the features not being probed.
+  Eigen::VectorXd centre(k);
+  for (int i = 0; i < k; ++i) {
+    const auto& g = levels[size_t(i)];
+    centre[i] = g.empty() ? 0.0 : 0.5 * (g.front() + g.back());
+  }
+
+  // Dense rows of W and derived closed-form quantities.
+  std::vector<Eigen::VectorXd> w(static_cast<size_t>(k)), At_w(static_cast<size_t>(k));
+  if (W != nullptr) {
+    for (int i = 0; i < k; ++i) {
+      w[size_t(i)] = Eigen::VectorXd(W->row(i).transpose());
+      if (sde.is_linear()) At_w[size_t(i)] = sde.A().apply_transpose(w[size_t(i)]);
+    }
+  }
+
+  double cross_max = 0.0;
+
+  for (int i = 0; i < k; ++i) {
+    FeatureReport& rep = summary.features[size_t(i)];
+    std::vector<double> xs, a_means, d_means;
+    double a_scale = 0.0, d_scale = 0.0, a_spread = 0.0, d_spread = 0.0;
+    rep.min_a = std::numeric_limits<double>::infinity();
+
+    for (size_t l = 0; l < levels[size_t(i)].size(); ++l) {
+      const double level = levels[size_t(i)][l];
+      Eigen::VectorXd xi = centre;
+      xi[i] = level;
+      const Eigen::VectorXd x0 = features.lift(xi);
+      const int S = options.samples_per_level;
+      RandomStream rng(ctx.seed, (uint64_t(i) << 32) | uint64_t(l));
+      Eigen::MatrixXd X(S, n);  // one state per row
+      for (int s = 0; s < S; ++s)
+        for (int j = 0; j < n; ++j) X(s, j) = x0[j] + options.sample_scale * rng.normal();
+
+      StateCoefficients sc;
+      sc.a.resize(size_t(S));
+      sc.drift.resize(size_t(S));
+      LevelStats st;
+      st.xi = level;
+
+      if (closed) {
+        const Eigen::VectorXd& wi = w[size_t(i)];
+        const double wn2 = wi.squaredNorm();
+        const Eigen::VectorXd wsig = sde.sigma().apply_transpose(wi);
+        const double a = wsig.squaredNorm();
+        for (int j = 0; j < k; ++j) {
+          if (j == i) continue;
+          const Eigen::VectorXd wj = sde.sigma().apply_transpose(w[size_t(j)]);
+          double den = std::sqrt(a * wj.squaredNorm());
+          if (den > 0) cross_max = std::max(cross_max, std::abs(wsig.dot(wj)) / den);
+        }
+        for (int s = 0; s < S; ++s) {
+          Eigen::VectorXd x = X.row(s).transpose();
+          x += wi * ((level - wi.dot(x)) / wn2);  // exact projection onto the hyperplane
+          st.projection_err = std::max(st.projection_err, std::abs(wi.dot(x) - level));
+          sc.a[size_t(s)] = a;
+          sc.drift[size_t(s)] = sde.is_linear() ? At_w[size_t(i)].dot(x) : wi.dot(sde.drift(x));
+        }
+      } else {
+        torch::NoGradGuard outer_guard;  // re-enabled locally below
+        at::Tensor Xt = to_tensor(X);
+        // Newton projection onto {p_i(x) = level} along ∇p_i.
+        for (int it = 0; it < options.projection_iters; ++it) {
+          torch::AutoGradMode on(true);
+          at::Tensor Xr = Xt.detach().requires_grad_(true);
+          at::Tensor P = features.forward(Xr).select(1, i);
+          at::Tensor G = torch::autograd::grad({P.sum()}, {Xr})[0];
+          at::Tensor r = (P - level).detach();
+          double err = r.abs().max().item<double>();
+          if (err <= 1e-12 * (1.0 + std::abs(level))) break;
+          Xt = (Xr - (r / G.pow(2).sum(1).clamp_min(1e-300)).unsqueeze(1) * G).detach();
+        }
+        torch::AutoGradMode on(true);
+        at::Tensor Xr = Xt.detach().requires_grad_(true);
+        at::Tensor P = features.forward(Xr);
+        at::Tensor Pi = P.select(1, i);
+        st.projection_err = (Pi - level).abs().max().item<double>();
+        at::Tensor G = torch::autograd::grad({Pi.sum()}, {Xr}, {}, /*retain_graph=*/true,
+                                             /*create_graph=*/true)[0];  // S×n
+        at::Tensor Gs = torch::mm(G, sigma_t);                            // S×m
+        at::Tensor a = Gs.pow(2).sum(1);
+        at::Tensor drift = (G * sde.drift_torch(Xr)).sum(1);
+        at::Tensor tr = torch::zeros({S}, torch::kFloat64);
+        for (int c = 0; c < m; ++c) {
+          at::Tensor sc_col = sigma_t.select(1, c);
+          at::Tensor dir = (Gs.select(1, c)).sum();
+          if (!dir.requires_grad()) continue;  // ∇p_i constant: Hessian is zero
+          at::Tensor hv = torch::autograd::grad({dir}, {Xr}, {}, /*retain_graph=*/true,
+                                                /*create_graph=*/false, /*allow_unused=*/true)[0];
+          if (hv.defined()) tr = tr + torch::mv(hv, sc_col);
+        }
+        drift = drift + 0.5 * tr;
+        auto a_acc = a.detach().contiguous();
+        auto d_acc = drift.detach().contiguous();
+        for (int s = 0; s < S; ++s) {
+          sc.a[size_t(s)] = a_acc[s].item<double>();
+          sc.drift[size_t(s)] = d_acc[s].item<double>();
+        }
+        // Cross-diffusion ∇p_iᵀσσᵀ∇p_j at the same states.
+        for (int j = 0; j < k; ++j) {
+          if (j == i) continue;
+          at::Tensor Gj = torch::autograd::grad({P.select(1, j).sum()}, {Xr}, {}, true, false, true)[0];
+          if (!Gj.defined()) continue;
+          at::Tensor Gjs = torch::mm(Gj, sigma_t);
+          at::Tensor num = (Gs.detach() * Gjs).sum(1).abs();
+          at::Tensor den = (a.detach() * Gjs.pow(2).sum(1)).sqrt().clamp_min(1e-300);
+          cross_max = std::max(cross_max, (num / den).max().item<double>());
+        }
+      }
+
+      st.a_min = *std::min_element(sc.a.begin(), sc.a.end());
+      st.a_max = *std::max_element(sc.a.begin(), sc.a.end());
+      st.drift_min = *std::min_element(sc.drift.begin(), sc.drift.end());
+      st.drift_max = *std::max_element(sc.drift.begin(), sc.drift.end());
+      for (int s = 0; s < S; ++s) {
+        st.a_mean += sc.a[size_t(s)] / S;
+        st.drift_mean += sc.drift[size_t(s)] / S;
+      }
+      rep.min_a = std::min(rep.min_a, st.a_min);
+      a_scale = std::max(a_scale, std::abs(st.a_mean));
+      d_scale = std::max(d_scale, std::abs(st.drift_mean));
+      a_spread = std::max(a_spread, st.a_max - st.a_min);
+      d_spread = std::max(d_spread, st.drift_max - st.drift_min);
+      xs.push_back(level);
+      a_means.push_back(st.a_mean);
+      d_means.push_back(st.drift_mean);
+      rep.levels.push_back(st);
+      summary.states_sampled += S;
+    }
+    rep.spread_a = a_scale > 1e-12 ? a_spread / a_scale : a_spread;
+    rep.spread_drift = d_scale > 1e-12 ? d_spread / d_scale : d_spread;
+
+    if (W != nullptr && sde.is_linear()) {
+      rep.closed_form = true;
+      const Eigen::VectorXd& wi = w[size_t(i)];
+      const Eigen::VectorXd& atw = At_w[size_t(i)];
+      double lambda = wi.dot(atw) / wi.squaredNorm();
+      double nrm = atw.norm();
+      rep.closed_form_residual = nrm > 0 ? (atw - lambda * wi).norm() / nrm : 0.0;
+    }
+
+    ReducedFeature rf;
+    rf.alpha = fit_function(xs, a_means, options.fit, options.fit_tolerance);
+    rf.alpha.spread = rep.spread_a;
+    rf.drift = fit_function(xs, d_means, options.fit, options.fit_tolerance);
+    rf.drift.spread = rep.spread_drift;
+    if (rep.closed_form && rep.closed_form_residual <= options.tolerance) {
+      // Exact closed form: α = ‖σᵀw‖², αβ = λ ξ.
+      const Eigen::VectorXd& wi = w[size_t(i)];
+      double a = sde.sigma().apply_transpose(wi).squaredNorm();
+      double lambda = wi.dot(At_w[size_t(i)]) / wi.squaredNorm();
+      rf.alpha = Fit1D::constant_fit(a);
+      rf.alpha.spread = rep.spread_a;
+      rf.drift = Fit1D::affine_fit(lambda, 0.0);
+      rf.drift.spread = rep.spread_drift;
+    }
+    summary.model.features.push_back(rf);
+  }
+
+  summary.model.cross_diffusion = cross_max;
+
+  bool exact = cross_max <= options.tolerance;
+  if (!exact) {
+    std::ostringstream s;
+    s << "features are correlated: cross-diffusion " << cross_max << " > tolerance "
+      << options.tolerance;
+    summary.notes.push_back(s.str());
+  }
+  for (int i = 0; i < k; ++i) {
+    const auto& rep = summary.features[size_t(i)];
+    std::ostringstream s;
+    if (rep.spread_a > options.tolerance) {
+      s << "feature " << i + 1 << ": a varies on level sets (relative spread " << rep.spread_a << ")";
+      summary.notes.push_back(s.str());
+      exact = false;
+    }
+    if (rep.spread_drift > options.tolerance) {
+      std::ostringstream d;
+      d << "feature " << i + 1 << ": a*b varies on level sets (relative spread "
+        << rep.spread_drift << ")";
+      summary.notes.push_back(d.str());
+      exact = false;
+    }
+    if (!(rep.min_a > 0)) {
+      std::ostringstream d;
+      d << "feature " << i + 1 << ": a(x) is not positive (min " << rep.min_a
+        << "), Assumption 2 fails";
+      summary.notes.push_back(d.str());
+      exact = false;
+    }
+  }
+  summary.model.exact = exact;
+  summary.wall_s = clock.seconds();
+  return summary;
+}
+
+}  // namespace pirl::reduction

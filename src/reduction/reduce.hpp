@@ -1,0 +1,71 @@
+// Comparison-theorem reduction (paper, "Comparison Theorem for Feature
+// Identification"): for each feature p_i,
+//   a_i(x) = ∇p_iᵀ σσᵀ ∇p_i,
+//   a_i(x) b_i(x) = A^U p_i(x) = ∇p_i · f(x) + ½ Tr(∇²p_i σσᵀ),
+// sampled on level sets {x : p_i(x) = ξ}. Assumption 1 holds when a_i and
+// a_i b_i do not vary on each level set; then α_i(ξ) = a_i, α_iβ_i(ξ) = a_i b_i.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "core/context.hpp"
+#include "reduction/reduced_model.hpp"
+#include "systems/cost.hpp"
+#include "systems/features.hpp"
+#include "systems/sde.hpp"
+
+namespace pirl::reduction {
+
+struct ReductionOptions {
+  enum class Method { automatic, closed_form, autograd };
+  Method method = Method::automatic;  // automatic: closed form for linear p, else autograd
+  int samples_per_level = 64;    // states sampled on each level set
+  double sample_scale = 1.0;     // std. dev. of the random offset before projecting onto the level set
+  double tolerance = 1e-6;       // relative spread (and cross-diffusion) below which Assumption 1 holds
+  double fit_tolerance = 1e-6;   // relative residual below which a constant / affine fit is accepted
+  std::string fit = "auto";      // "auto" | "constant" | "affine" | "table"
+  int projection_iters = 50;     // Newton steps onto a nonlinear level set
+};
+
+// a_i and a_i b_i on one level set.
+struct LevelStats {
+  double xi = 0.0;
+  double a_mean = 0.0, a_min = 0.0, a_max = 0.0;
+  double drift_mean = 0.0, drift_min = 0.0, drift_max = 0.0;
+  double projection_err = 0.0;  // max |p_i(x) - ξ| of the sampled states
+};
+
+struct FeatureReport {
+  std::vector<LevelStats> levels;
+  double spread_a = 0.0;      // max_ξ (a⁺ - a⁻) / max_ξ |ā|
+  double spread_drift = 0.0;  // max_ξ ((ab)⁺ - (ab)⁻) / max_ξ |ab̄| (absolute when that is ~0)
+  double min_a = 0.0;         // Assumption 2 needs a > 0
+  // Linear p and linear f: Aᵀw_i must be parallel to w_i; relative residual.
+  bool closed_form = false;
+  double closed_form_residual = 0.0;
+};
+
+struct ReductionSummary {
+  ReducedModel model;
+  std::vector<FeatureReport> features;
+  std::string method;       // "closed_form" or "autograd"
+  double tolerance = 0.0;
+  int64_t states_sampled = 0;
+  uint64_t seed = 0;
+  double wall_s = 0.0;
+  std::vector<std::string> notes;  // why a reduction is not exact, etc.
+};
+
+// `levels[i]` are the ξ values at which the level sets of p_i are sampled.
+ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& features,
+                        const systems::FeatureCost& cost, ProblemKind problem,
+                        const std::vector<std::vector<double>>& levels,
+                        const ReductionOptions& options, const RunContext& ctx);
+
+// Fits y(ξ) by the simplest of constant / affine / table whose relative
+// residual is within tolerance ("auto"), or by the requested kind.
+Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y,
+                   const std::string& kind, double tolerance);
+
+}  // namespace pirl::reduction
