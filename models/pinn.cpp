@@ -1,0 +1,58 @@
+#include "models/pinn.hpp"
+
+#include <cmath>
+
+namespace pirl::models {
+
+PinnMlpImpl::PinnMlpImpl(const PinnOptions& options) : options_(options) {
+  TORCH_CHECK(options_.inputs >= 1, "PinnMlp: inputs must be >= 1");
+  int64_t in = options_.inputs;
+  std::vector<int64_t> widths = options_.hidden;
+  widths.push_back(1);
+  for (size_t l = 0; l < widths.size(); ++l) {
+    TORCH_CHECK(widths[l] >= 1, "PinnMlp: layer width must be >= 1");
+    auto lin = register_module("l" + std::to_string(l), torch::nn::Linear(in, widths[l]));
+    torch::NoGradGuard g;
+    double fan_in = double(in), fan_out = double(widths[l]);
+    if (options_.init == "glorot_normal") {
+      lin->weight.normal_(0.0, std::sqrt(2.0 / (fan_in + fan_out)));
+    } else {
+      double a = std::sqrt(6.0 / (fan_in + fan_out));
+      lin->weight.uniform_(-a, a);
+    }
+    lin->bias.zero_();
+    layers_.push_back(lin);
+    in = widths[l];
+  }
+}
+
+torch::Tensor PinnMlpImpl::activate(const torch::Tensor& x) const {
+  const auto& a = options_.activation;
+  if (a == "tanh") return torch::tanh(x);
+  if (a == "sin") return torch::sin(x);
+  if (a == "softplus") return torch::softplus(x);
+  if (a == "gelu") return torch::gelu(x);
+  TORCH_CHECK(false, "PinnMlp: unknown activation ", a);
+}
+
+torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) {
+  torch::Tensor h = z;
+  for (size_t l = 0; l + 1 < layers_.size(); ++l) h = activate(layers_[l]->forward(h));
+  return layers_.back()->forward(h);
+}
+
+MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q) {
+  torch::Tensor z = z_in.detach().requires_grad_(true);
+  MlpJet j;
+  j.value = net->forward(z);
+  j.grad = torch::autograd::grad({j.value.sum()}, {z}, {}, /*retain_graph=*/true, /*create_graph=*/true)[0];
+  std::vector<torch::Tensor> cols;
+  for (int64_t i = 0; i < q; ++i) {
+    auto g2 = torch::autograd::grad({j.grad.select(1, i).sum()}, {z}, {}, true, true)[0];
+    cols.push_back(g2.select(1, i));
+  }
+  j.hess_diag = q > 0 ? torch::stack(cols, 1) : torch::zeros({z.size(0), 0}, z.options());
+  return j;
+}
+
+}  // namespace pirl::models

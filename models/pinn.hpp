@@ -1,0 +1,51 @@
+// The PINN: a plain MLP R^d -> R on normalised inputs z, plus the "jet"
+// interface that returns its value and the input derivatives a PDE residual
+// needs. Normalisation and output transforms are applied by the caller
+// (pde/), composed with ordinary tensor ops, so that autograd sees them.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <torch/torch.h>
+
+namespace pirl::models {
+
+struct PinnOptions {
+  int64_t inputs = 3;                          // d = k features + time
+  std::vector<int64_t> hidden = {32, 32, 32};  // hidden widths (default: the paper's 3 x 32)
+  std::string activation = "tanh";             // "tanh" | "sin" | "softplus" | "gelu"
+  std::string init = "glorot_uniform";         // "glorot_uniform" | "glorot_normal"
+};
+
+class PinnMlpImpl : public torch::nn::Module {
+ public:
+  explicit PinnMlpImpl(const PinnOptions& options);
+
+  // z: (N×d) -> (N×1).
+  torch::Tensor forward(const torch::Tensor& z);
+  torch::Tensor activate(const torch::Tensor& x) const;
+
+  const PinnOptions& options() const { return options_; }
+  // Linear layers in order: hidden layers, then the output layer.
+  const std::vector<torch::nn::Linear>& layers() const { return layers_; }
+
+ private:
+  PinnOptions options_;
+  std::vector<torch::nn::Linear> layers_;
+};
+TORCH_MODULE(PinnMlp);
+
+// Value of the network and its input derivatives at z (N×d):
+//   value (N×1), grad (N×d) = ∂u/∂z_j, hess_diag (N×q) = ∂²u/∂z_j² for j < q.
+// All outputs are differentiable with respect to the network parameters.
+struct MlpJet {
+  torch::Tensor value;
+  torch::Tensor grad;
+  torch::Tensor hess_diag;
+};
+
+// Reference implementation: nested torch::autograd::grad with create_graph.
+MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z, int64_t second_order_inputs);
+
+}  // namespace pirl::models

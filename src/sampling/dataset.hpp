@@ -1,0 +1,30 @@
+// A Monte Carlo (or exact) dataset on (ξ, t): the PINN's training data.
+#pragma once
+#include <cstdint>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "reduction/reduced_model.hpp"
+
+namespace pirl::sampling {
+
+// One estimate. For value problems value = φ̄(ξ, t) = E exp(-S) with horizon
+// T - t; for safety problems value = F̄(ξ, t) with horizon t.
+struct DataRow {
+  std::vector<double> xi;  // k features
+  double t = 0.0;
+  double horizon = 0.0;
+  double value = 0.0;
+  double stderr_value = 0.0;  // standard error of `value`
+  int64_t n_paths = 0;        // 0 for exact rows
+};
+
+struct Dataset {
+  int k = 0;
+  reduction::ProblemKind problem = reduction::ProblemKind::value;
+  std::vector<DataRow> rows;
+  nlohmann::json meta = nlohmann::json::object();  // system, seed, dt_sim, estimator, wall time
+};
+
+}  // namespace pirl::sampling
