@@ -4,6 +4,7 @@
 
 #include "app/commands.hpp"
 #include "core/timer.hpp"
+#include "io/problem.hpp"
 #include "io/reduced_model_json.hpp"
 #include "reduction/reduce.hpp"
 #include "systems/cost.hpp"
@@ -18,11 +19,10 @@ int run_reduce(const CommandArgs& a) {
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context();
 
-  const bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
-  auto sde = systems::Sde::from_options(cfg.system, /*include_nominal=*/safety);
-  auto features = systems::make_features(cfg.features, cfg.n());
-  systems::FeatureCost cost(cfg.cost);
-  auto summary = reduction::reduce(sde, *features, cost, cfg.problem.kind, cfg.grid.xi, cfg.reduction, ctx);
+  io::Problem problem = io::build_problem(cfg, ctx);
+  const auto& summary = problem.reduction;
+  const auto& sde = problem.sde;
+  const auto& features = problem.features;
 
   nlohmann::json model = io::to_json(summary.model);
   nlohmann::json metrics = io::to_json(summary);

@@ -11,6 +11,7 @@ struct TrainOptions {
   std::string activation = "tanh";
   int64_t adam_steps = 5000;
   double lr = 1e-3;
+  std::string derivatives = "autograd";  // "autograd" | "jet": how input derivatives are computed
 };
 
 }  // namespace pirl::training
