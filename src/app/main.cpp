@@ -56,15 +56,31 @@ int main(int argc, char** argv) {
         ("o,out", "run directory (default runs/<name>/<command>)", cxxopts::value<std::string>())
         ("seed", "base random seed", cxxopts::value<uint64_t>()->default_value("1"))
         ("threads", "worker threads", cxxopts::value<int>()->default_value("1"))
-        ("set", "override a config value: key.path=value (repeatable)",
-         cxxopts::value<std::vector<std::string>>())
+        ("set", "override a config value: key.path=value (repeatable; the value is JSON or a string)",
+         cxxopts::value<std::string>())
         ("q,quiet", "no progress lines")
         ("force", "run even if the resource estimate exceeds this machine")
         ("h,help", "show this help")
         ("config", "experiment config (JSON)", cxxopts::value<std::string>());
     if (cmd->add_options) cmd->add_options(options);
     options.parse_positional({"config"});
-    auto parsed = options.parse(argc - 1, argv + 1);
+    // --set values are JSON and may contain commas, which cxxopts would split
+    // as a vector; collect them here and hand the rest to cxxopts.
+    std::vector<std::string> sets;
+    std::vector<char*> rest = {argv[1]};
+    for (int i = 2; i < argc; ++i) {
+      std::string arg = argv[i];
+      if (arg == "--set") {
+        if (i + 1 >= argc) throw pirl::InputError("--set: expected key.path=value");
+        sets.push_back(argv[++i]);
+      } else if (arg.rfind("--set=", 0) == 0) {
+        sets.push_back(arg.substr(6));
+      } else {
+        rest.push_back(argv[i]);
+      }
+    }
+    int rest_argc = int(rest.size());
+    auto parsed = options.parse(rest_argc, rest.data());
     if (parsed.count("help")) {
       std::cout << options.help() << "\n";
       return 0;
@@ -83,7 +99,7 @@ int main(int argc, char** argv) {
     a.seed = parsed["seed"].as<uint64_t>();
     a.threads = parsed["threads"].as<int>();
     if (a.threads < 1 || a.threads > 1024) throw pirl::InputError("--threads: expected 1..1024, got " + std::to_string(a.threads));
-    if (parsed.count("set")) a.sets = parsed["set"].as<std::vector<std::string>>();
+    a.sets = sets;
     a.quiet = parsed.count("quiet") > 0;
     a.force = parsed.count("force") > 0;
     // Small networks train fastest on one intra-op thread; sampling uses

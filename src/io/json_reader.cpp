@@ -298,6 +298,11 @@ json parse_json_text(const std::string& text, const std::string& source) {
     s << source << ":" << line << ":" << col << ": invalid JSON ("
       << (p == std::string::npos ? what : what.substr(p)) << ")";
     throw InputError(s.str());
+  } catch (const json::exception& e) {
+    // e.g. a number that overflows a double (1e999).
+    std::string what = e.what();
+    auto p = what.find(']');
+    throw InputError(source + ": invalid JSON (" + (p == std::string::npos ? what : what.substr(p + 2)) + ")");
   }
 }
 

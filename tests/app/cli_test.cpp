@@ -1,0 +1,75 @@
+// CLI end-to-end: exit codes, help, run directories, atomic outputs.
+#include <gtest/gtest.h>
+
+#include "support/test_support.hpp"
+
+namespace pirl {
+namespace {
+
+TEST(Cli, UsageAndHelp) {
+  auto r = test::run_pirl({});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("usage: pirl <command>"), std::string::npos);
+  r = test::run_pirl({"--help"});
+  EXPECT_EQ(r.exit_code, 0);
+  r = test::run_pirl({"frobnicate"});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("unknown command 'frobnicate'"), std::string::npos);
+  r = test::run_pirl({"reduce", "--help"});
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_NE(r.out.find("--set"), std::string::npos);
+  EXPECT_NE(r.out.find("--threads"), std::string::npos);
+}
+
+TEST(Cli, ReduceThousandDimensionalSystem) {
+  auto dir = test::fresh_dir("run");
+  auto r = test::run_pirl({"reduce", test::source_path("experiments/value_1000d.json"), "--out", dir.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(dir / "metrics.json");
+  EXPECT_TRUE(m["exact"].get<bool>());
+  for (int i = 0; i < 2; ++i) {
+    EXPECT_EQ(m["features"][i]["alpha"]["kind"], "constant");
+    EXPECT_NEAR(m["features"][i]["alpha"]["value"].get<double>(), 500.0, 1e-9);
+    EXPECT_EQ(m["features"][i]["drift"]["kind"], "affine");
+    EXPECT_NEAR(m["features"][i]["drift"]["slope"].get<double>(), 1.1, 1e-9);
+    EXPECT_TRUE(m["features"][i]["drift"].contains("spread"));
+  }
+  auto c = test::read_json(dir / "config.resolved.json");
+  EXPECT_EQ(c["run"]["seed"], 1);
+  EXPECT_EQ(c["run"]["command"], "reduce");
+  EXPECT_EQ(c["system"]["dim"], 1000);
+  EXPECT_TRUE(std::filesystem::exists(dir / "reduced_model.json"));
+}
+
+TEST(Cli, BadConfigExitsTwoAndWritesNothing) {
+  auto dir = test::fresh_dir("bad");
+  auto cfg = test::read_json(test::source_path("experiments/value_3d.json"));
+  cfg["system"]["drift"]["A"]["dense"] = {{1, 0}, {0, 1}, {0, 0}};
+  auto path = test::write_config(dir, "bad.json", cfg);
+  auto out = dir / "out";
+  auto r = test::run_pirl({"reduce", path, "--out", out.string()});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("system.drift.A.dense: expected 3x3, got 3x2"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
+  r = test::run_pirl({"reduce", (dir / "missing.json").string()});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("cannot open file"), std::string::npos);
+  r = test::run_pirl({"reduce", test::source_path("experiments/value_3d.json"), "--threads", "0"});
+  EXPECT_EQ(r.exit_code, 2);
+  r = test::run_pirl({"reduce", test::source_path("experiments/value_3d.json"), "--set", "grid.t.step=-1",
+                      "--out", out.string()});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("grid.t.step: expected a positive number, got -1"), std::string::npos) << r.err;
+}
+
+TEST(Cli, NonExactReductionIsReported) {
+  auto dir = test::fresh_dir("nonexact");
+  auto r = test::run_pirl({"reduce", test::source_path("experiments/value_3d.json"), "--set",
+                           "system.drift.A.dense=[[1,0,1],[0,2,-1],[0,0,1]]", "--out", dir.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_FALSE(test::read_json(dir / "metrics.json")["exact"].get<bool>());
+  EXPECT_NE(r.out.find("exact: false"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace pirl
