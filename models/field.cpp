@@ -1,0 +1,272 @@
+#include "models/field.hpp"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+#include <torch/script.h>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "core/rng.hpp"
+
+#if __has_include("models/jet.hpp")
+#include "models/jet.hpp"
+#define PIRL_HAVE_FUSED_JET 1
+#else
+#define PIRL_HAVE_FUSED_JET 0
+#endif
+
+namespace pirl::models {
+
+const char* to_string(OutputTransform o) {
+  switch (o) {
+    case OutputTransform::identity: return "identity";
+    case OutputTransform::value_exp: return "value_exp";
+    case OutputTransform::safety_linear: return "safety_linear";
+  }
+  return "?";
+}
+
+OutputTransform output_transform_from_string(const std::string& s) {
+  if (s == "identity") return OutputTransform::identity;
+  if (s == "value_exp") return OutputTransform::value_exp;
+  if (s == "safety_linear") return OutputTransform::safety_linear;
+  throw std::invalid_argument("unknown output transform '" + s + "'");
+}
+
+bool fused_jet_available() { return PIRL_HAVE_FUSED_JET != 0; }
+
+JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log) {
+#if PIRL_HAVE_FUSED_JET
+  if (resolve_derivatives(net, q, name, log) == DerivativePath::jet)
+    return [](PinnMlp& m, const torch::Tensor& z, int64_t qq) { return mlp_jet_fused(m, z, qq); };
+  return mlp_jet_autograd;
+#else
+  (void)net, (void)q, (void)log;
+  if (name == "autograd" || name == "auto") return mlp_jet_autograd;
+  if (name == "jet")
+    throw pirl::InputError("train.derivatives: \"jet\" needs the fused jet (models/jet.hpp), not built in this version");
+  throw pirl::InputError("train.derivatives: expected \"autograd\", \"jet\" or \"auto\", got \"" + name + "\"");
+#endif
+}
+
+PinnFieldImpl::PinnFieldImpl(FieldOptions options) : options_(std::move(options)) {
+  const int64_t d = options_.k + 1;
+  TORCH_CHECK(options_.k >= 1, "PinnField: k must be >= 1");
+  options_.net.inputs = d;
+  net_ = register_module("net", PinnMlp(options_.net));
+  {
+    torch::NoGradGuard g;
+    const auto& layers = net_->layers();
+    for (size_t l = 0; l < layers.size(); ++l) {
+      auto& w = layers[l]->weight;
+      const double fan_out = double(w.size(0)), fan_in = double(w.size(1));
+      RandomStream rs(options_.seed, 0x5049'4e4e'0000'0000ULL + l);  // "PINN" + layer
+      std::vector<double> v(size_t(w.numel()));
+      if (options_.net.init == "glorot_normal") {
+        const double sd = std::sqrt(2.0 / (fan_in + fan_out));
+        for (auto& x : v) x = sd * rs.normal();
+      } else {
+        const double a = std::sqrt(6.0 / (fan_in + fan_out));
+        for (auto& x : v) x = a * (2.0 * rs.uniform() - 1.0);
+      }
+      w.copy_(torch::tensor(v, torch::kFloat64).view(w.sizes()));
+      layers[l]->bias.zero_();
+    }
+  }
+  std::vector<double> lo(size_t(d), -1.0), sc(size_t(d), 1.0);
+  if (!options_.lower.empty()) {
+    TORCH_CHECK(int64_t(options_.lower.size()) == d && int64_t(options_.upper.size()) == d,
+                "PinnField: normalisation box needs k + 1 bounds");
+    for (size_t j = 0; j < size_t(d); ++j) {
+      TORCH_CHECK(options_.upper[j] > options_.lower[j], "PinnField: empty normalisation interval");
+      lo[j] = options_.lower[j];
+      sc[j] = 2.0 / (options_.upper[j] - options_.lower[j]);
+    }
+  } else {
+    // Identity map: z = (x + 1)·1 − 1.
+  }
+  lower_ = register_buffer("lower", torch::tensor(lo, torch::kFloat64).view({1, d}).to(torch::kFloat32));
+  scale_ = register_buffer("scale", torch::tensor(sc, torch::kFloat64).view({1, d}).to(torch::kFloat32));
+  if (options_.output == OutputTransform::value_exp && options_.terminal.kind == TerminalCost::Kind::quadratic)
+    TORCH_CHECK(int(options_.terminal.weights.size()) == options_.k, "PinnField: terminal weights need k entries");
+}
+
+torch::Tensor PinnFieldImpl::normalise(const torch::Tensor& xi, const torch::Tensor& t) const {
+  return (torch::cat({xi, t.reshape({-1, 1})}, 1) - lower_) * scale_ - 1.0;
+}
+
+void PinnFieldImpl::terminal_jet(const torch::Tensor& xi, torch::Tensor& r, torch::Tensor& r_x,
+                                 torch::Tensor& r_xx) const {
+  const auto& tc = options_.terminal;
+  auto opts = xi.options();
+  switch (tc.kind) {
+    case TerminalCost::Kind::none:
+      r = torch::zeros({xi.size(0), 1}, opts);
+      r_x = torch::zeros_like(xi);
+      r_xx = torch::zeros_like(xi);
+      return;
+    case TerminalCost::Kind::quadratic: {
+      auto w = torch::tensor(tc.weights, torch::kFloat64).to(opts).view({1, -1});
+      r = (xi * xi * w).sum(1, true);
+      r_x = 2.0 * w * xi;
+      r_xx = (2.0 * w).expand_as(xi);
+      return;
+    }
+    case TerminalCost::Kind::min_affine: {
+      std::vector<double> c;
+      for (const auto& row : tc.C) c.insert(c.end(), row.begin(), row.end());
+      auto C = torch::tensor(c, torch::kFloat64).to(opts).view({int64_t(tc.C.size()), -1});
+      auto dd = torch::tensor(tc.d, torch::kFloat64).to(opts).view({1, -1});
+      auto pieces = torch::mm(xi, C.t()) + dd;
+      auto mn = pieces.min(1, true);
+      r = std::get<0>(mn);
+      r_x = C.index_select(0, std::get<1>(mn).view({-1}));
+      r_xx = torch::zeros_like(xi);
+      return;
+    }
+  }
+}
+
+torch::Tensor PinnFieldImpl::neg_log(const torch::Tensor& xi, const torch::Tensor& t) {
+  TORCH_CHECK(options_.output == OutputTransform::value_exp, "PinnField::neg_log needs the value_exp transform");
+  auto tt = t.reshape({-1, 1});
+  auto n = net_->forward(normalise(xi, tt));
+  torch::Tensor r, rx, rxx;
+  terminal_jet(xi, r, rx, rxx);
+  return r + (options_.T - tt) * n;
+}
+
+torch::Tensor PinnFieldImpl::forward(const torch::Tensor& xi, const torch::Tensor& t) {
+  auto tt = t.reshape({-1, 1});
+  switch (options_.output) {
+    case OutputTransform::identity: return net_->forward(normalise(xi, tt));
+    case OutputTransform::value_exp: return torch::exp(-neg_log(xi, tt));
+    case OutputTransform::safety_linear: return 1.0 - tt * net_->forward(normalise(xi, tt));
+  }
+  return {};
+}
+
+FieldJet PinnFieldImpl::jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn) {
+  const int64_t k = options_.k;
+  auto tt = t.reshape({-1, 1});
+  MlpJet m = fn(net_, normalise(xi, tt).detach(), k);
+  // Chain rule through the affine normalisation z_j = (x_j − lo_j)·s_j − 1.
+  auto s = scale_.to(m.grad.dtype());
+  auto s_x = s.narrow(1, 0, k);
+  torch::Tensor n = m.value;
+  torch::Tensor n_x = m.grad.narrow(1, 0, k) * s_x;
+  torch::Tensor n_t = m.grad.narrow(1, k, 1) * s.narrow(1, k, 1);
+  torch::Tensor n_xx = m.hess_diag * (s_x * s_x);
+  FieldJet j;
+  switch (options_.output) {
+    case OutputTransform::identity:
+      j.u = n, j.u_t = n_t, j.u_x = n_x, j.u_xx = n_xx;
+      break;
+    case OutputTransform::safety_linear:
+      j.u = 1.0 - tt * n;
+      j.u_t = -n - tt * n_t;
+      j.u_x = -tt * n_x;
+      j.u_xx = -tt * n_xx;
+      break;
+    case OutputTransform::value_exp: {
+      torch::Tensor r, r_x, r_xx;
+      terminal_jet(xi, r, r_x, r_xx);
+      auto tau = options_.T - tt;
+      j.g = r + tau * n;
+      j.g_t = -n + tau * n_t;
+      j.g_x = r_x + tau * n_x;
+      j.g_xx = r_xx + tau * n_xx;
+      j.u = torch::exp(-j.g);
+      j.u_t = -j.u * j.g_t;
+      j.u_x = -j.u * j.g_x;
+      j.u_xx = j.u * (j.g_x * j.g_x - j.g_xx);
+      break;
+    }
+  }
+  return j;
+}
+
+// ---------------------------------------------------------------- export
+
+namespace {
+
+std::string activation_source(const std::string& a) {
+  if (a == "tanh") return "torch.tanh";
+  if (a == "sin") return "torch.sin";
+  if (a == "softplus") return "torch.softplus";
+  if (a == "gelu") return "torch.gelu";
+  throw std::invalid_argument("export: unknown activation " + a);
+}
+
+}  // namespace
+
+void export_torchscript(PinnField& field, const std::string& path) {
+  const auto& o = field->options();
+  const auto& layers = field->net()->layers();
+  torch::NoGradGuard no_grad;
+  torch::jit::Module m("PinnField");
+  for (size_t l = 0; l < layers.size(); ++l) {
+    m.register_parameter("W" + std::to_string(l), layers[l]->weight.detach().clone(), false);
+    m.register_parameter("b" + std::to_string(l), layers[l]->bias.detach().clone(), false);
+  }
+  auto dtype = layers[0]->weight.scalar_type();
+  auto topt = torch::TensorOptions().dtype(dtype);
+  m.register_buffer("lower", field->named_buffers()["lower"].detach().to(dtype).clone());
+  m.register_buffer("scale", field->named_buffers()["scale"].detach().to(dtype).clone());
+  m.register_attribute("T", c10::FloatType::get(), o.T);
+  m.register_attribute("k", c10::IntType::get(), int64_t(o.k));
+  m.register_attribute("output", c10::StringType::get(), std::string(to_string(o.output)));
+
+  std::ostringstream src;
+  const std::string act = activation_source(o.net.activation);
+  src << "def raw(self, xi: Tensor, t: Tensor) -> Tensor:\n"
+      << "    t = t.to(self.lower.dtype).reshape([-1, 1])\n"
+      << "    h = (torch.cat([xi.to(self.lower.dtype), t], 1) - self.lower) * self.scale - 1.0\n";
+  for (size_t l = 0; l < layers.size(); ++l) {
+    std::string lin = "torch.addmm(self.b" + std::to_string(l) + ", h, self.W" + std::to_string(l) + ".t())";
+    if (l + 1 < layers.size())
+      src << "    h = " << act << "(" << lin << ")\n";
+    else
+      src << "    return " << lin << "\n";
+  }
+  // r_T(ξ) for the value transform.
+  src << "def terminal(self, xi: Tensor) -> Tensor:\n";
+  switch (o.terminal.kind) {
+    case TerminalCost::Kind::none:
+      src << "    return torch.zeros([xi.size(0), 1], dtype=self.lower.dtype)\n";
+      break;
+    case TerminalCost::Kind::quadratic:
+      m.register_buffer("wT", torch::tensor(o.terminal.weights, torch::kFloat64).to(topt).view({1, -1}));
+      src << "    x = xi.to(self.lower.dtype)\n    return (x * x * self.wT).sum(1, keepdim=True)\n";
+      break;
+    case TerminalCost::Kind::min_affine: {
+      std::vector<double> c;
+      for (const auto& row : o.terminal.C) c.insert(c.end(), row.begin(), row.end());
+      m.register_buffer("C", torch::tensor(c, torch::kFloat64).to(topt).view({int64_t(o.terminal.C.size()), -1}));
+      m.register_buffer("d", torch::tensor(o.terminal.d, torch::kFloat64).to(topt).view({1, -1}));
+      src << "    x = xi.to(self.lower.dtype)\n"
+          << "    return torch.min(torch.mm(x, self.C.t()) + self.d, 1, True)[0]\n";
+      break;
+    }
+  }
+  src << "def neg_log(self, xi: Tensor, t: Tensor) -> Tensor:\n"
+      << "    tt = t.to(self.lower.dtype).reshape([-1, 1])\n"
+      << "    return self.terminal(xi) + (self.T - tt) * self.raw(xi, t)\n";
+  src << "def forward(self, xi: Tensor, t: Tensor) -> Tensor:\n";
+  switch (o.output) {
+    case OutputTransform::identity: src << "    return self.raw(xi, t)\n"; break;
+    case OutputTransform::value_exp: src << "    return torch.exp(-self.neg_log(xi, t))\n"; break;
+    case OutputTransform::safety_linear:
+      src << "    tt = t.to(self.lower.dtype).reshape([-1, 1])\n"
+          << "    return 1.0 - tt * self.raw(xi, t)\n";
+      break;
+  }
+  m.define(src.str());
+  auto tmp = temp_name_for(path);
+  m.save(tmp.string());
+  commit_file(tmp, path);
+}
+
+}  // namespace pirl::models

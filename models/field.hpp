@@ -1,0 +1,99 @@
+// The PINN as a field u(ξ, t): input normalisation, the MLP, and an output
+// transform that builds the terminal (value) or initial (safety) condition in
+// exactly. Also its derivative jet (u, u_t, ∇_ξ u, diag ∇²_ξ u), composed by
+// the chain rule from the MLP's jet in normalised inputs, and TorchScript
+// export of the whole map (ξ, t) -> u.
+#pragma once
+#include <cstdint>
+#include <functional>
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+#include <torch/torch.h>
+
+#include "models/pinn.hpp"
+
+namespace pirl::models {
+
+// Terminal cost r_T(ξ) baked into the value transform.
+struct TerminalCost {
+  enum class Kind { none, quadratic, min_affine };
+  Kind kind = Kind::none;
+  std::vector<double> weights;           // quadratic: r_T = Σ_i w_i ξ_i²
+  std::vector<std::vector<double>> C;    // min_affine: r_T = min_j (C_j · ξ + d_j)
+  std::vector<double> d;
+};
+
+// How the MLP output n(z) becomes the field u(ξ, t).
+//   identity      u = n
+//   value_exp     φ = exp(−g), g = r_T(ξ) + (T − t)·n: φ(·, T) = exp(−r_T) holds
+//                 exactly and g = V = −log φ is learned on an O(1) scale, so a
+//                 φ of 1e-3 keeps the relative accuracy of a φ of 1.
+//   safety_linear F = 1 − t·n: F(·, 0) = 1 holds exactly (F is then
+//                 unconstrained in sign; the data and PDE keep it in [0, 1]).
+enum class OutputTransform { identity, value_exp, safety_linear };
+const char* to_string(OutputTransform o);
+OutputTransform output_transform_from_string(const std::string& s);
+
+struct FieldOptions {
+  int k = 2;                     // number of features; the MLP has k + 1 inputs
+  PinnOptions net;               // `inputs` is overwritten with k + 1
+  // Box of (ξ_1..ξ_k, t) mapped affinely onto [−1, 1]^{k+1}; empty = no normalisation.
+  std::vector<double> lower, upper;
+  OutputTransform output = OutputTransform::identity;
+  double T = 1.0;                // value_exp: final time
+  TerminalCost terminal;         // value_exp: r_T
+  // Weights are drawn from the counter-based Philox stream (seed, layer), so
+  // the initial network depends on the seed alone, not on torch's global RNG.
+  uint64_t seed = 0;
+};
+
+// Values and input derivatives of the field at N points; all differentiable
+// with respect to the parameters. For value_exp, g* holds the same jet of
+// g = −log φ (undefined otherwise), which a log-scaled residual uses directly.
+struct FieldJet {
+  torch::Tensor u, u_t, u_x, u_xx;  // (N×1), (N×1), (N×k), (N×k)
+  torch::Tensor g, g_t, g_x, g_xx;
+};
+
+// The MLP's derivative jet: mlp_jet_autograd, or the fused jet (models/jet.hpp)
+// when it is part of the build.
+using JetFunction = std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t)>;
+// `name` is train.derivatives: "autograd" | "jet" | "auto" (jet where it
+// supports `net`, else autograd). Throws pirl::InputError naming
+// train.derivatives for an unknown or unsupported choice.
+JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log);
+bool fused_jet_available();
+
+class PinnFieldImpl : public torch::nn::Module {
+ public:
+  explicit PinnFieldImpl(FieldOptions options);
+
+  // xi (N×k), t (N×1) -> u (N×1).
+  torch::Tensor forward(const torch::Tensor& xi, const torch::Tensor& t);
+  // −log φ for value_exp (N×1); throws otherwise.
+  torch::Tensor neg_log(const torch::Tensor& xi, const torch::Tensor& t);
+  FieldJet jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn = mlp_jet_autograd);
+
+  const FieldOptions& options() const { return options_; }
+  PinnMlp& net() { return net_; }
+  torch::Tensor normalise(const torch::Tensor& xi, const torch::Tensor& t) const;
+
+ private:
+  // r_T and its gradient / diagonal Hessian at xi (no parameters involved).
+  void terminal_jet(const torch::Tensor& xi, torch::Tensor& r, torch::Tensor& r_x, torch::Tensor& r_xx) const;
+
+  FieldOptions options_;
+  PinnMlp net_{nullptr};
+  torch::Tensor lower_, scale_;  // buffers: z = (x − lower)·scale − 1
+};
+TORCH_MODULE(PinnField);
+
+// Writes `field` as a self-contained TorchScript module (written with
+// torch::jit::Module::define, so Python's torch.jit.load reads it too) with
+// methods forward(xi, t) -> u and, for value_exp, neg_log(xi, t) -> −log φ.
+// The file is written atomically.
+void export_torchscript(PinnField& field, const std::string& path);
+
+}  // namespace pirl::models
