@@ -1,0 +1,78 @@
+#include "pde/pde.hpp"
+
+#include <stdexcept>
+
+namespace pirl::pde {
+
+ResidualScale residual_scale_from_string(const std::string& s) {
+  if (s == "plain") return ResidualScale::plain;
+  if (s == "log") return ResidualScale::log;
+  throw std::invalid_argument("unknown residual scale '" + s + "'");
+}
+
+const char* to_string(ResidualScale s) { return s == ResidualScale::plain ? "plain" : "log"; }
+
+torch::Tensor fit_torch(const reduction::Fit1D& f, const torch::Tensor& x) {
+  using K = reduction::Fit1D::Kind;
+  switch (f.kind) {
+    case K::constant: return torch::full_like(x, f.value);
+    case K::affine: return x * f.slope + f.intercept;
+    case K::table: {
+      TORCH_CHECK(!f.grid.empty() && f.grid.size() == f.values.size(), "fit_torch: malformed table");
+      if (f.grid.size() == 1) return torch::full_like(x, f.values[0]);
+      auto opts = x.options();
+      auto g = torch::tensor(f.grid, torch::kFloat64).to(opts);
+      auto v = torch::tensor(f.values, torch::kFloat64).to(opts);
+      const int64_t n = g.size(0);
+      auto flat = x.reshape({-1}).contiguous();
+      // Segment i with g_i <= x < g_{i+1}, clamped to the end segments so that
+      // points outside the table extrapolate linearly.
+      auto idx = (torch::searchsorted(g, flat, /*out_int32=*/false, /*right=*/true) - 1).clamp(0, n - 2);
+      auto g0 = g.index_select(0, idx), g1 = g.index_select(0, idx + 1);
+      auto v0 = v.index_select(0, idx), v1 = v.index_select(0, idx + 1);
+      auto out = v0 + (flat - g0) / (g1 - g0) * (v1 - v0);
+      return out.reshape(x.sizes());
+    }
+  }
+  return {};
+}
+
+FeaturePde::FeaturePde(reduction::ReducedModel model) : model_(std::move(model)) {
+  TORCH_CHECK(model_.k() >= 1, "FeaturePde: the reduced model has no features");
+}
+
+Coefficients FeaturePde::coefficients(const torch::Tensor& xi) const {
+  torch::NoGradGuard no_grad;
+  TORCH_CHECK(xi.dim() == 2 && xi.size(1) == k(), "FeaturePde: xi must be N x k");
+  std::vector<torch::Tensor> a, d;
+  for (int i = 0; i < k(); ++i) {
+    auto col = xi.select(1, i);
+    a.push_back(fit_torch(model_.features[size_t(i)].alpha, col));
+    d.push_back(fit_torch(model_.features[size_t(i)].drift, col));
+  }
+  Coefficients c;
+  c.alpha = torch::stack(a, 1);
+  c.drift = torch::stack(d, 1);
+  if (model_.problem == reduction::ProblemKind::value)
+    c.r = model_.cost.running_torch(xi).to(xi.options()).reshape({-1, 1});
+  else
+    c.r = torch::zeros({xi.size(0), 1}, xi.options());
+  return c;
+}
+
+torch::Tensor FeaturePde::residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const {
+  if (model_.problem == reduction::ProblemKind::safety) {
+    auto gen = (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true);
+    return j.u_t - gen;
+  }
+  if (scale == ResidualScale::log) {
+    if (j.g.defined())
+      return c.r + j.g_t + (c.drift * j.g_x).sum(1, true) - 0.5 * (c.alpha * (j.g_x * j.g_x - j.g_xx)).sum(1, true);
+    auto gen = (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true);
+    return (c.r * j.u - j.u_t - gen) / j.u;
+  }
+  auto gen = (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true);
+  return c.r * j.u - j.u_t - gen;
+}
+
+}  // namespace pirl::pde

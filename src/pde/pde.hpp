@@ -1,0 +1,58 @@
+// The feature-space PDEs of the reduced model and their residuals.
+//
+// With the generator G_t = Σ_i α_iβ_i(ξ_i) ∂_i + ½ Σ_i α_i(ξ_i) ∂_ii:
+//   value  (t ∈ [0, T], horizon T − t):  r φ − φ_t − G_t φ = 0,  φ(·, T) = exp(−r_T)
+//   safety (t = outlook horizon):        F_t − G_t F = 0,         F(·, 0) = 1 on the safe set
+// Coefficients come from the ReducedModel's Fit1D (constant / affine / table),
+// evaluated once per collocation set because they do not depend on the network.
+#pragma once
+#include <string>
+
+#include <torch/torch.h>
+
+#include "models/field.hpp"
+#include "reduction/reduced_model.hpp"
+
+namespace pirl::pde {
+
+// f(x) elementwise, in torch ops: constant, affine, or the table's linear
+// interpolation with linear extrapolation beyond its ends (as Fit1D does).
+torch::Tensor fit_torch(const reduction::Fit1D& f, const torch::Tensor& x);
+
+// How the value residual is scaled.
+//   plain  r φ − φ_t − G_t φ, as the paper writes it.
+//   log    the same divided by φ, i.e. the HJB residual of g = −log φ:
+//          r + g_t + Σ αβ_i g_i − ½ Σ α_i (g_i² − g_ii).
+//          With the paper's text costs φ is 1e-3..3e-2 at early times, so the
+//          plain residual there is ~φ times smaller than near t = T and the
+//          loss ignores exactly the region we test on; dividing by φ weights
+//          every point by its relative error.
+// Safety residuals are always plain (F reaches 0 at the barrier).
+enum class ResidualScale { plain, log };
+ResidualScale residual_scale_from_string(const std::string& s);
+const char* to_string(ResidualScale s);
+
+// Network-independent coefficients at a fixed set of points.
+struct Coefficients {
+  torch::Tensor alpha;  // (N×k) α_i(ξ_i)
+  torch::Tensor drift;  // (N×k) α_iβ_i(ξ_i)
+  torch::Tensor r;      // (N×1) running cost r(ξ) (value problems; zeros for safety)
+};
+
+class FeaturePde {
+ public:
+  explicit FeaturePde(reduction::ReducedModel model);
+
+  reduction::ProblemKind kind() const { return model_.problem; }
+  int k() const { return model_.k(); }
+  const reduction::ReducedModel& model() const { return model_; }
+
+  Coefficients coefficients(const torch::Tensor& xi) const;
+  // Residual (N×1) from the field's jet at the same points as `c`.
+  torch::Tensor residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const;
+
+ private:
+  reduction::ReducedModel model_;
+};
+
+}  // namespace pirl::pde
