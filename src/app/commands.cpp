@@ -21,6 +21,8 @@ const std::vector<Command>& all_commands() {
   static const std::vector<Command> commands = {
       {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},
        run_reduce},
+      {"reference", "exact values: Riccati (linear-quadratic) or finite differences on the config's grid", true, {},
+       run_reference},
   };
   return commands;
 }

@@ -45,5 +45,6 @@ const std::vector<Command>& all_commands();
 
 // Individual commands (one file each).
 int run_reduce(const CommandArgs& a);
+int run_reference(const CommandArgs& a);
 
 }  // namespace pirl::app

@@ -29,6 +29,9 @@ void parse_reference(ObjectReader& r, ExperimentConfig& cfg) {
   o.fd_points = int(r.integer_in("fd_points", o.fd_points, 11, 100000));
   o.fd_dt = r.positive("fd_dt", o.fd_dt);
   o.far_field_sd = r.positive("far_field_sd", o.far_field_sd);
+  o.fd_rannacher_steps = int(r.integer_in("fd_rannacher_steps", o.fd_rannacher_steps, 0, 100));
+  o.fd_split = r.boolean("fd_split", o.fd_split);
+  o.riccati_tol = r.positive("riccati_tol", o.riccati_tol);
 }
 
 void parse_train(ObjectReader& r, ExperimentConfig& cfg) {

@@ -7,11 +7,59 @@
 namespace pirl::training {
 
 struct TrainOptions {
-  std::vector<int64_t> hidden = {32, 32, 32};  // hidden layer widths
-  std::string activation = "tanh";
+  // ---- network
+  std::vector<int64_t> hidden = {32, 32, 32};  // hidden layer widths (the paper's 3 x 32)
+  std::string activation = "tanh";             // "tanh" | "sin" | "softplus" | "gelu"
+  std::string init = "glorot_uniform";         // "glorot_uniform" | "glorot_normal"
+  bool normalize = true;                       // map the (ξ, t) domain box affinely onto [-1, 1]
+  // "auto": value_exp for value problems, safety_linear for safety; or
+  // "identity" | "value_exp" | "safety_linear" (see models/field.hpp).
+  std::string output = "auto";
+  std::string dtype = "float32";               // "float32" | "float64"
+  std::string derivatives = "autograd";        // "autograd" | "jet": how input derivatives are computed
+
+  // ---- data selection (which dataset rows are training data)
+  // "well_posed": interior rows with t in interior_t plus rows on the lateral
+  // faces of the ξ grid box for every t (cheap reduced MC makes them available);
+  // "paper": interior_t rows only, as in the paper (ill-posed: no lateral data).
+  std::string protocol = "well_posed";
+  // [lo, hi] times of interior data; empty = the paper's choice: the last third
+  // of [0, T] for value problems ([1, 1.5] for T = 1.5), the first half for safety.
+  std::vector<double> interior_t;
+  bool exclude_test = true;  // never train on interior rows at an evaluate.test_t slice
+
+  // ---- loss
+  double w_pde = 1.0;   // ω_p
+  double w_data = 1.0;  // ω_d
+  // "auto": log for value problems, plain for safety; or "plain" | "log" (see pde/pde.hpp).
+  std::string residual = "auto";
+  // "mse": mean (u − ū)² as in the paper; "relative": mean ((u − ū)/ū)²;
+  // "weighted": κ · mean ((u − ū)/s)², s² = SE² + (1e-3·|ū|)², inverse-variance
+  // weights with κ = median s²/ū² (the loss then reads as a squared relative
+  // error, like "relative", without dividing by noisy ū). "auto": relative for
+  // value problems, mse for safety.
+  std::string data_loss = "auto";
+
+  // ---- collocation
+  int64_t collocation = 600;      // PDE points on box × time (the paper's 600)
+  std::string sampler = "halton";  // "halton" (randomly shifted) | "random"
+  int64_t resample_every = 0;      // draw a fresh collocation set every this many Adam steps (0 = never)
+  bool anchors = true;             // also enforce the PDE at the data points
+  // [lo, hi] of the PDE time domain; empty = the data grid's time range.
+  std::vector<double> pde_t;
+
+  // ---- optimisation
   int64_t adam_steps = 5000;
   double lr = 1e-3;
-  std::string derivatives = "autograd";  // "autograd" | "jet": how input derivatives are computed
+  std::string lr_schedule = "exponential";  // "constant" | "exponential" | "cosine" (lr -> lr_final)
+  double lr_final = 1e-4;
+  int64_t lbfgs_steps = 0;        // L-BFGS iterations after Adam (strong Wolfe line search)
+  int64_t lbfgs_history = 50;
+  int64_t lbfgs_chunk = 20;       // iterations per optimizer.step() call (checkpoint/log granularity)
+
+  // ---- bookkeeping
+  int64_t log_every = 10;          // rows of loss_history.csv (every this many steps)
+  int64_t checkpoint_every = 1000; // steps between checkpoints (0 = only at the end)
 };
 
 }  // namespace pirl::training

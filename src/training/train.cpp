@@ -1,0 +1,670 @@
+#include "training/train.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <fstream>
+#include <sstream>
+
+#include "core/atomic_file.hpp"
+#include "core/error.hpp"
+#include "core/progress.hpp"
+#include "core/rng.hpp"
+#include "core/timer.hpp"
+#include "pde/pde.hpp"
+
+namespace pirl::training {
+
+namespace {
+
+constexpr double kTimeTol = 1e-9;
+
+bool near(double a, double b, double scale = 1.0) { return std::abs(a - b) <= kTimeTol * std::max(1.0, scale); }
+
+std::string resolve_output(const Domain& dom, const TrainOptions& o) {
+  if (o.output != "auto") return o.output;
+  return dom.model.problem == reduction::ProblemKind::value ? "value_exp" : "safety_linear";
+}
+
+std::string resolve_residual(const Domain& dom, const TrainOptions& o) {
+  if (o.residual != "auto") return o.residual;
+  return dom.model.problem == reduction::ProblemKind::value ? "log" : "plain";
+}
+
+std::string resolve_data_loss(const Domain& dom, const TrainOptions& o) {
+  if (o.data_loss != "auto") return o.data_loss;
+  return dom.model.problem == reduction::ProblemKind::value ? "relative" : "mse";
+}
+
+std::pair<double, double> pde_time_range(const Domain& dom, const TrainOptions& o) {
+  if (o.pde_t.size() == 2) return {o.pde_t[0], o.pde_t[1]};
+  return {dom.t_axis.front(), dom.t_axis.back()};
+}
+
+double radical_inverse(uint64_t i, uint64_t base) {
+  double f = 1.0, r = 0.0;
+  while (i > 0) {
+    f /= double(base);
+    r += f * double(i % base);
+    i /= base;
+  }
+  return r;
+}
+
+// Collocation set number `epoch`: N points on box × [t_lo, t_hi], a pure
+// function of (seed, epoch) so that a resumed run redraws the same set.
+void collocation(const Domain& dom, const TrainOptions& o, uint64_t seed, int64_t epoch, Eigen::MatrixXd& X,
+                 Eigen::VectorXd& T) {
+  static const uint64_t primes[] = {2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47};
+  const int k = dom.k(), d = k + 1;
+  TORCH_CHECK(d <= 15, "collocation: at most 14 features");
+  const int64_t n = o.collocation;
+  auto [t_lo, t_hi] = pde_time_range(dom, o);
+  RandomStream rs(seed, 0x434f4c4c00000000ULL + uint64_t(epoch));  // "COLL" + epoch
+  std::vector<double> shift(static_cast<size_t>(d));
+  for (auto& s : shift) s = rs.uniform();
+  X.resize(n, k);
+  T.resize(n);
+  for (int64_t i = 0; i < n; ++i) {
+    for (int j = 0; j < d; ++j) {
+      double u = o.sampler == "random" ? rs.uniform() : radical_inverse(uint64_t(i + 1), primes[j]) + shift[size_t(j)];
+      u -= std::floor(u);  // Cranley–Patterson rotation of the Halton points
+      if (j < k) {
+        double lo = dom.xi_axes[size_t(j)].front(), hi = dom.xi_axes[size_t(j)].back();
+        X(i, j) = lo + u * (hi - lo);
+      } else {
+        T(i) = t_lo + u * (t_hi - t_lo);
+      }
+    }
+  }
+}
+
+torch::Tensor to_tensor(const Eigen::MatrixXd& m, torch::Dtype dt) {
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> r = m;
+  return torch::from_blob(r.data(), {r.rows(), r.cols()}, torch::kFloat64).clone().to(dt);
+}
+
+torch::Tensor to_tensor(const std::vector<double>& v, torch::Dtype dt) {
+  return torch::tensor(v, torch::kFloat64).view({-1, 1}).to(dt);
+}
+
+double learning_rate(const TrainOptions& o, int64_t step) {
+  if (o.lr_schedule == "constant" || o.adam_steps <= 1) return o.lr;
+  double f = double(step) / double(o.adam_steps - 1);
+  if (o.lr_schedule == "cosine") return o.lr_final + 0.5 * (o.lr - o.lr_final) * (1.0 + std::cos(M_PI * f));
+  return o.lr * std::pow(o.lr_final / o.lr, f);  // exponential
+}
+
+torch::Tensor history_tensor(const std::vector<HistoryRow>& h) {
+  auto t = torch::zeros({int64_t(h.size()), 7}, torch::kFloat64);
+  auto a = t.accessor<double, 2>();
+  for (size_t i = 0; i < h.size(); ++i) {
+    a[int64_t(i)][0] = double(h[i].step);
+    a[int64_t(i)][1] = h[i].phase;
+    a[int64_t(i)][2] = h[i].lr;
+    a[int64_t(i)][3] = h[i].loss;
+    a[int64_t(i)][4] = h[i].pde;
+    a[int64_t(i)][5] = h[i].data;
+    a[int64_t(i)][6] = h[i].wall_s;
+  }
+  return t;
+}
+
+std::vector<HistoryRow> history_from(const torch::Tensor& t) {
+  std::vector<HistoryRow> h(size_t(t.size(0)));
+  auto a = t.accessor<double, 2>();
+  for (size_t i = 0; i < h.size(); ++i) {
+    h[i].step = int64_t(a[int64_t(i)][0]);
+    h[i].phase = int(a[int64_t(i)][1]);
+    h[i].lr = a[int64_t(i)][2];
+    h[i].loss = a[int64_t(i)][3];
+    h[i].pde = a[int64_t(i)][4];
+    h[i].data = a[int64_t(i)][5];
+    h[i].wall_s = a[int64_t(i)][6];
+  }
+  return h;
+}
+
+std::string sci(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.3e", v);
+  return b;
+}
+
+}  // namespace
+
+bool on_lateral_face(const Domain& dom, const std::vector<double>& xi) {
+  for (int i = 0; i < dom.k(); ++i) {
+    const auto& ax = dom.xi_axes[size_t(i)];
+    double scale = std::max(std::abs(ax.front()), std::abs(ax.back()));
+    if (near(xi[size_t(i)], ax.front(), scale) || near(xi[size_t(i)], ax.back(), scale)) return true;
+  }
+  return false;
+}
+
+DataSelection select_training_rows(const Domain& dom, const sampling::Dataset& data, const TrainOptions& o) {
+  DataSelection s;
+  s.protocol = o.protocol;
+  if (o.interior_t.size() == 2) {
+    s.interior_lo = o.interior_t[0];
+    s.interior_hi = o.interior_t[1];
+  } else if (dom.model.problem == reduction::ProblemKind::value) {
+    s.interior_lo = dom.T * 2.0 / 3.0;
+    s.interior_hi = dom.T;
+  } else {
+    s.interior_lo = 0.0;
+    s.interior_hi = dom.T / 2.0;
+  }
+  const bool lateral = o.protocol == "well_posed";
+  s.is_training.assign(data.rows.size(), false);
+  for (size_t r = 0; r < data.rows.size(); ++r) {
+    const auto& row = data.rows[r];
+    if (int(row.xi.size()) != dom.k())
+      throw InputError("dataset row " + std::to_string(r) + ": expected " + std::to_string(dom.k()) +
+                       " features, got " + std::to_string(row.xi.size()));
+    bool face = on_lateral_face(dom, row.xi);
+    bool in_t = row.t >= s.interior_lo - kTimeTol && row.t <= s.interior_hi + kTimeTol;
+    if (in_t && o.exclude_test)
+      for (double tt : dom.test_t)
+        if (near(row.t, tt, dom.T)) in_t = false;
+    if (lateral && face) {
+      ++s.lateral;
+    } else if (in_t) {
+      ++s.interior;
+    } else {
+      continue;
+    }
+    s.rows.push_back(r);
+    s.is_training[r] = true;
+  }
+  return s;
+}
+
+models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uint64_t seed) {
+  models::FieldOptions f;
+  f.k = dom.k();
+  f.net.hidden = o.hidden;
+  f.net.activation = o.activation;
+  f.net.init = o.init;
+  f.seed = seed;
+  f.T = dom.T;
+  f.output = models::output_transform_from_string(resolve_output(dom, o));
+  if (o.normalize) {
+    for (const auto& ax : dom.xi_axes) {
+      f.lower.push_back(ax.front());
+      f.upper.push_back(ax.back() > ax.front() ? ax.back() : ax.front() + 1.0);
+    }
+    auto [t_lo, t_hi] = pde_time_range(dom, o);
+    f.lower.push_back(t_lo);
+    f.upper.push_back(t_hi > t_lo ? t_hi : t_lo + 1.0);
+  }
+  const auto& spec = dom.model.cost.spec();
+  if (f.output == models::OutputTransform::value_exp) {
+    if (spec.kind == systems::CostSpec::Kind::quadratic) {
+      f.terminal.kind = models::TerminalCost::Kind::quadratic;
+      const auto& w = spec.terminal_weights.size() ? spec.terminal_weights : spec.weights;
+      f.terminal.weights.assign(w.data(), w.data() + w.size());
+    } else {
+      f.terminal.kind = models::TerminalCost::Kind::min_affine;
+      for (int j = 0; j < spec.C.rows(); ++j) {
+        std::vector<double> row(size_t(spec.C.cols()));
+        for (int i = 0; i < spec.C.cols(); ++i) row[size_t(i)] = spec.C(j, i);
+        f.terminal.C.push_back(row);
+      }
+      f.terminal.d.assign(spec.d.data(), spec.d.data() + spec.d.size());
+    }
+  }
+  return f;
+}
+
+void write_history_csv(const std::vector<HistoryRow>& h, const std::filesystem::path& path) {
+  std::ostringstream s;
+  s << "step,phase,lr,loss,pde,data,wall_s\n";
+  s.precision(10);
+  for (const auto& r : h)
+    s << r.step << "," << (r.phase == 0 ? "adam" : "lbfgs") << "," << r.lr << "," << r.loss << "," << r.pde << ","
+      << r.data << "," << r.wall_s << "\n";
+  write_file_atomic(path, s.str());
+}
+
+TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainOptions& o, const RunContext& ctx,
+                  const TrainControl& control) {
+  Stopwatch clock;
+  const int k = dom.k();
+  if (k != dom.model.k())
+    throw InputError("train: the grid has " + std::to_string(k) + " feature axes but the reduced model has " +
+                     std::to_string(dom.model.k()) + " features");
+  if (data.k != 0 && data.k != k)
+    throw InputError("train: the dataset has k = " + std::to_string(data.k) + ", the problem k = " + std::to_string(k));
+  if (data.problem != dom.model.problem)
+    throw InputError(std::string("train: a ") + reduction::to_string(data.problem) + " dataset for a " +
+                     reduction::to_string(dom.model.problem) + " problem");
+
+  TrainResult res;
+  auto& sum = res.summary;
+  sum.seed = ctx.seed;
+  sum.output = resolve_output(dom, o);
+  sum.residual = resolve_residual(dom, o);
+  sum.data_loss = resolve_data_loss(dom, o);
+  sum.protocol = o.protocol;
+  sum.dtype = o.dtype;
+  sum.derivatives = o.derivatives;
+  sum.adam_steps = o.adam_steps;
+  sum.lbfgs_steps = o.lbfgs_steps;
+
+  res.selection = select_training_rows(dom, data, o);
+  const auto& sel = res.selection;
+  sum.n_data = int64_t(sel.rows.size());
+  sum.n_data_interior = sel.interior;
+  sum.n_data_lateral = sel.lateral;
+  if (sel.rows.empty()) throw InputError("train: no dataset rows are selected as training data (train.interior_t)");
+
+  const torch::Dtype dt = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
+  const bool value = dom.model.problem == reduction::ProblemKind::value;
+  const auto scale = pde::residual_scale_from_string(sum.residual);
+  if (sum.data_loss == "relative" || sum.output == "value_exp")
+    for (size_t r : sel.rows)
+      if (!(data.rows[r].value > 0))
+        throw InputError("dataset row " + std::to_string(r) + ": value " + std::to_string(data.rows[r].value) +
+                         " must be > 0 for train.data_loss = relative / output = value_exp");
+  models::PinnField field(field_options(dom, o, ctx.seed));
+  const models::JetFunction jet_fn = models::jet_function(o.derivatives, field->net()->options(), k, ctx.log);
+  field->to(dt);
+  res.field = field;
+  for (const auto& p : field->parameters()) sum.parameters += p.numel();
+
+  pde::FeaturePde pde(dom.model);
+
+  // Training data tensors.
+  const int64_t nd = int64_t(sel.rows.size());
+  Eigen::MatrixXd Xd(nd, k);
+  std::vector<double> td, yd, wd;
+  for (int64_t i = 0; i < nd; ++i) {
+    const auto& row = data.rows[sel.rows[size_t(i)]];
+    for (int j = 0; j < k; ++j) Xd(i, j) = row.xi[size_t(j)];
+    td.push_back(row.t);
+    yd.push_back(row.value);
+    double floor = 1e-3 * std::abs(row.value);
+    wd.push_back(1.0 / (row.stderr_value * row.stderr_value + floor * floor + 1e-300));
+  }
+  auto Xd_t = to_tensor(Xd, dt), td_t = to_tensor(td, dt), yd_t = to_tensor(yd, dt);
+  // Inverse-variance weights scaled by κ = median (s²/ū²), so that the data
+  // loss at the noise level is the typical squared relative error, as for
+  // "relative" (normalising by the mean weight instead would hand all weight
+  // to the noise-free rows, e.g. the terminal slice).
+  {
+    std::vector<double> rel;
+    for (int64_t i = 0; i < nd; ++i)
+      if (yd[size_t(i)] != 0) rel.push_back(1.0 / (wd[size_t(i)] * yd[size_t(i)] * yd[size_t(i)]));
+    double kappa = 1.0;
+    if (!rel.empty()) {
+      std::nth_element(rel.begin(), rel.begin() + long(rel.size() / 2), rel.end());
+      kappa = rel[rel.size() / 2];
+    }
+    for (auto& w : wd) w *= kappa;
+  }
+  auto wd_t = to_tensor(wd, dt);
+  auto inv_y = 1.0 / yd_t;
+  pde::Coefficients c_anchor = pde.coefficients(Xd_t);
+
+  // Collocation (plus anchors): points and their coefficients.
+  torch::Tensor XP, tP;
+  pde::Coefficients cP;
+  int64_t epoch_loaded = -1;
+  auto load_collocation = [&](int64_t epoch) {
+    if (epoch == epoch_loaded) return;
+    Eigen::MatrixXd Xc;
+    Eigen::VectorXd Tc;
+    collocation(dom, o, ctx.seed, epoch, Xc, Tc);
+    auto Xc_t = to_tensor(Xc, dt);
+    auto tc_t = torch::from_blob(Tc.data(), {Tc.size(), 1}, torch::kFloat64).clone().to(dt);
+    auto cc = pde.coefficients(Xc_t);
+    if (o.anchors) {
+      XP = torch::cat({Xc_t, Xd_t});
+      tP = torch::cat({tc_t, td_t});
+      cP = {torch::cat({cc.alpha, c_anchor.alpha}), torch::cat({cc.drift, c_anchor.drift}),
+            torch::cat({cc.r, c_anchor.r})};
+    } else {
+      XP = Xc_t, tP = tc_t, cP = cc;
+    }
+    epoch_loaded = epoch;
+  };
+  sum.n_collocation = o.collocation;
+  const int64_t nc = o.collocation;
+
+  struct Terms {
+    double loss = 0, pde = 0, data = 0;
+  } last;
+  auto loss_fn = [&]() -> torch::Tensor {
+    auto j = field->jet(XP, tP, jet_fn);
+    auto R = pde.residual(j, cP, scale);
+    auto Lp = R.pow(2).mean();
+    torch::Tensor ud = o.anchors ? j.u.narrow(0, nc, nd) : field->forward(Xd_t, td_t);
+    torch::Tensor Ld;
+    if (sum.data_loss == "relative")
+      Ld = ((ud - yd_t) * inv_y).pow(2).mean();
+    else if (sum.data_loss == "weighted")
+      Ld = (wd_t * (ud - yd_t).pow(2)).mean();
+    else
+      Ld = (ud - yd_t).pow(2).mean();
+    auto L = o.w_pde * Lp + o.w_data * Ld;
+    last.pde = Lp.item<double>();
+    last.data = Ld.item<double>();
+    last.loss = L.item<double>();
+    return L;
+  };
+  (void)value;
+
+  const int64_t total = o.adam_steps + o.lbfgs_steps;
+  int64_t step = 0;
+  std::vector<HistoryRow>& hist = sum.history;
+
+  torch::optim::Adam adam(field->parameters(), torch::optim::AdamOptions(o.lr));
+  auto lbfgs_opts = torch::optim::LBFGSOptions(1.0)
+                        .max_iter(o.lbfgs_chunk)
+                        .history_size(o.lbfgs_history)
+                        .tolerance_grad(1e-12)
+                        .tolerance_change(1e-15)
+                        .line_search_fn("strong_wolfe");
+  torch::optim::LBFGS lbfgs(field->parameters(), lbfgs_opts);
+
+  const auto ckpt_path = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.pt";
+  auto save_checkpoint = [&]() {
+    if (ckpt_path.empty()) return;
+    torch::serialize::OutputArchive a, am, aa, al;
+    field->save(am);
+    adam.save(aa);
+    // LBFGS keeps its `al` scratch vector pre-sized with undefined tensors,
+    // which the archive cannot pickle; they are overwritten before each use,
+    // so empty placeholders change nothing.
+    for (auto& kv : lbfgs.state()) {
+      auto& st = static_cast<torch::optim::LBFGSParamState&>(*kv.second);
+      if (st.al()) {
+        auto v = *st.al();
+        for (auto& x : v)
+          if (!x.defined()) x = torch::empty({0}, torch::TensorOptions().dtype(dt));
+        st.al(v);
+      }
+    }
+    lbfgs.save(al);
+    a.write("model", am);
+    a.write("adam", aa);
+    a.write("lbfgs", al);
+    a.write("step", torch::tensor({step}, torch::kInt64));
+    a.write("history", history_tensor(hist));
+    a.write("seed", torch::tensor({int64_t(ctx.seed)}, torch::kInt64));
+    auto tmp = temp_name_for(ckpt_path);
+    a.save_to(tmp.string());
+    commit_file(tmp, ckpt_path);
+    write_history_csv(hist, control.dir / "loss_history.csv");
+  };
+
+  if (control.resume) {
+    if (ckpt_path.empty() || !std::filesystem::exists(ckpt_path))
+      throw InputError("--resume: no checkpoint at " + (ckpt_path.empty() ? std::string("(no run directory)")
+                                                                           : ckpt_path.string()));
+    try {
+      torch::serialize::InputArchive a, am, aa, al;
+      a.load_from(ckpt_path.string());
+      a.read("model", am);
+      field->load(am);
+      a.read("adam", aa);
+      adam.load(aa);
+      a.read("lbfgs", al);
+      lbfgs.load(al);
+      torch::Tensor st, h, sd;
+      a.read("step", st);
+      a.read("history", h);
+      a.read("seed", sd);
+      step = st.item<int64_t>();
+      hist = history_from(h);
+      if (uint64_t(sd.item<int64_t>()) != ctx.seed)
+        throw InputError("--resume: the checkpoint was written with seed " + std::to_string(sd.item<int64_t>()) +
+                         ", this run uses --seed " + std::to_string(ctx.seed));
+    } catch (const c10::Error& e) {
+      throw InputError("--resume: " + ckpt_path.string() + " does not match this configuration: " +
+                       e.what_without_backtrace());
+    }
+    sum.resumed_from = step;
+  }
+  if (!control.dir.empty()) std::filesystem::create_directories(control.dir);
+
+  Progress progress("train", total, "steps", *ctx.log, 1.0, ctx.progress);
+  const int64_t start_step = step;
+  auto check_finite = [&](int64_t s) {
+    if (!std::isfinite(last.loss))
+      throw RuntimeFailure("train: non-finite loss at step " + std::to_string(s) + " (pde " + sci(last.pde) +
+                           ", data " + sci(last.data) + ")" +
+                           (ckpt_path.empty() ? std::string() : "; last good checkpoint: " + ckpt_path.string()));
+  };
+  auto stop_now = [&]() { return control.stop_after >= 0 && step >= control.stop_after; };
+  auto record = [&](int phase, double lr) {
+    hist.push_back({step, phase, lr, last.loss, last.pde, last.data, clock.seconds()});
+  };
+  auto show = [&](double lr) {
+    progress.update(step, "loss " + sci(last.loss) + " pde " + sci(last.pde) + " data " + sci(last.data) + " lr " +
+                              sci(lr));
+  };
+
+  sum.termination = "completed";
+  // ---- Adam
+  while (step < o.adam_steps) {
+    load_collocation(o.resample_every > 0 ? step / o.resample_every : 0);
+    const double lr = learning_rate(o, step);
+    for (auto& g : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    adam.zero_grad();
+    auto L = loss_fn();
+    check_finite(step);
+    L.backward();
+    adam.step();
+    if (step % o.log_every == 0) record(0, lr);
+    ++step;
+    show(lr);
+    if (o.checkpoint_every > 0 && step % o.checkpoint_every == 0) save_checkpoint();
+    if (stop_now()) {
+      sum.termination = "stopped";
+      break;
+    }
+  }
+  // ---- L-BFGS on the last collocation set
+  if (sum.termination == "completed" && o.lbfgs_steps > 0) {
+    load_collocation(o.resample_every > 0 ? std::max<int64_t>(0, o.adam_steps - 1) / o.resample_every : 0);
+    int64_t last_ckpt = step;
+    while (step < total) {
+      const int64_t iters = std::min<int64_t>(o.lbfgs_chunk, total - step);
+      static_cast<torch::optim::LBFGSOptions&>(lbfgs.param_groups()[0].options()).max_iter(iters);
+      lbfgs.step([&]() -> torch::Tensor {
+        lbfgs.zero_grad();
+        auto L = loss_fn();
+        if (!std::isfinite(last.loss)) return L;  // reported after step() returns
+        L.backward();
+        return L;
+      });
+      check_finite(step);
+      step += iters;
+      record(1, 1.0);
+      show(1.0);
+      if (o.checkpoint_every > 0 && step - last_ckpt >= o.checkpoint_every) {
+        save_checkpoint();
+        last_ckpt = step;
+      }
+      if (stop_now()) {
+        sum.termination = "stopped";
+        break;
+      }
+    }
+  }
+  // Final loss terms at the final parameters (L-BFGS's last closure call may
+  // have been a line-search trial point).
+  {
+    auto L = loss_fn();
+    check_finite(step);
+    (void)L;
+  }
+  sum.steps_done = step;
+  sum.final_loss = last.loss;
+  sum.final_pde = last.pde;
+  sum.final_data = last.data;
+  sum.train_s = clock.seconds();
+  sum.steps_per_s = sum.train_s > 0 ? double(step - start_step) / sum.train_s : 0.0;
+  save_checkpoint();
+  progress.finish("loss " + sci(last.loss) + " pde " + sci(last.pde) + " data " + sci(last.data));
+  return res;
+}
+
+// ---------------------------------------------------------------- evaluation
+
+namespace {
+
+struct Accum {
+  double abs = 0, pct = 0, vabs = 0, max = 0;
+  int64_t n = 0;
+  void add(double pred, double truth, bool value) {
+    double e = std::abs(pred - truth);
+    abs += e;
+    pct += truth != 0 ? e / std::abs(truth) * 100.0 : 0.0;
+    if (value && pred > 0 && truth > 0) vabs += std::abs(std::log(pred) - std::log(truth));
+    max = std::max(max, e);
+    ++n;
+  }
+  SliceError result(double t) const {
+    SliceError s;
+    s.t = t;
+    s.points = n;
+    if (n > 0) {
+      s.abs_err = abs / double(n);
+      s.pct_err = pct / double(n);
+      s.v_abs_err = vabs / double(n);
+      s.max_abs_err = max;
+    }
+    return s;
+  }
+};
+
+}  // namespace
+
+EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& truth, const DataSelection* trained,
+                     const sampling::Dataset* data) {
+  torch::NoGradGuard no_grad;
+  const int k = dom.k();
+  const bool value = dom.model.problem == reduction::ProblemKind::value;
+  // Tensor grid of ξ (row-major over axes, last axis fastest).
+  std::vector<std::vector<double>> pts(1);
+  for (int i = 0; i < k; ++i) {
+    std::vector<std::vector<double>> next;
+    for (const auto& p : pts)
+      for (double x : dom.xi_axes[size_t(i)]) {
+        auto q = p;
+        q.push_back(x);
+        next.push_back(q);
+      }
+    pts.swap(next);
+  }
+  const int64_t np = int64_t(pts.size());
+  Eigen::MatrixXd X(np, k);
+  for (int64_t i = 0; i < np; ++i)
+    for (int j = 0; j < k; ++j) X(i, j) = pts[size_t(i)][size_t(j)];
+  auto dt = field->parameters()[0].scalar_type();
+  auto Xt = to_tensor(X, dt);
+
+  // Training rows at (ξ, t), to separate seen from unseen test points.
+  auto seen = [&](const std::vector<double>& xi, double t) {
+    if (!trained || !data) return false;
+    for (size_t r : trained->rows) {
+      const auto& row = data->rows[r];
+      if (!near(row.t, t, dom.T)) continue;
+      bool same = true;
+      for (int j = 0; j < k && same; ++j) same = near(row.xi[size_t(j)], xi[size_t(j)], 1.0 + std::abs(xi[size_t(j)]));
+      if (same) return true;
+    }
+    return false;
+  };
+  auto is_test = [&](double t) {
+    for (double tt : dom.test_t)
+      if (near(t, tt, dom.T)) return true;
+    return false;
+  };
+
+  EvalSummary ev;
+  Accum test, unseen;
+  for (double t : dom.t_axis) {
+    auto tt = torch::full({np, 1}, t, torch::TensorOptions().dtype(dt));
+    auto pred = field->forward(Xt, tt).to(torch::kFloat64).contiguous();
+    const double* pp = pred.data_ptr<double>();
+    Accum slice;
+    const bool tst = is_test(t);
+    for (int64_t i = 0; i < np; ++i) {
+      double tr = truth(X.row(i).transpose(), t);
+      slice.add(pp[i], tr, value);
+      if (tst) {
+        test.add(pp[i], tr, value);
+        if (!seen(pts[size_t(i)], t)) unseen.add(pp[i], tr, value);
+      }
+    }
+    ev.slices.push_back(slice.result(t));
+  }
+  // Test slices that are not on the grid's time axis.
+  for (double t : dom.test_t) {
+    bool on_axis = false;
+    for (double ta : dom.t_axis) on_axis = on_axis || near(t, ta, dom.T);
+    if (on_axis) continue;
+    auto tt = torch::full({np, 1}, t, torch::TensorOptions().dtype(dt));
+    auto pred = field->forward(Xt, tt).to(torch::kFloat64).contiguous();
+    const double* pp = pred.data_ptr<double>();
+    Accum slice;
+    for (int64_t i = 0; i < np; ++i) {
+      double tr = truth(X.row(i).transpose(), t);
+      slice.add(pp[i], tr, value);
+      test.add(pp[i], tr, value);
+      unseen.add(pp[i], tr, value);
+    }
+    ev.slices.push_back(slice.result(t));
+  }
+  std::sort(ev.slices.begin(), ev.slices.end(), [](const SliceError& a, const SliceError& b) { return a.t < b.t; });
+  ev.test = test.result(dom.test_t.empty() ? 0.0 : dom.test_t.front());
+  ev.test_unseen = unseen.result(ev.test.t);
+  return ev;
+}
+
+static nlohmann::json slice_json(const SliceError& s) {
+  return {{"t", s.t},           {"points", s.points},   {"abs_err", s.abs_err},
+          {"pct_err", s.pct_err}, {"v_abs_err", s.v_abs_err}, {"max_abs_err", s.max_abs_err}};
+}
+
+nlohmann::json to_json(const TrainSummary& s) {
+  return {{"seed", s.seed},
+          {"output", s.output},
+          {"residual", s.residual},
+          {"data_loss", s.data_loss},
+          {"protocol", s.protocol},
+          {"dtype", s.dtype},
+          {"derivatives", s.derivatives},
+          {"adam_steps", s.adam_steps},
+          {"lbfgs_steps", s.lbfgs_steps},
+          {"n_collocation", s.n_collocation},
+          {"n_data", s.n_data},
+          {"n_data_interior", s.n_data_interior},
+          {"n_data_lateral", s.n_data_lateral},
+          {"parameters", s.parameters},
+          {"steps_done", s.steps_done},
+          {"resumed_from", s.resumed_from},
+          {"termination", s.termination},
+          {"final_loss", s.final_loss},
+          {"final_pde", s.final_pde},
+          {"final_data", s.final_data},
+          {"train_s", s.train_s},
+          {"steps_per_s", s.steps_per_s}};
+}
+
+nlohmann::json metrics_json(const TrainSummary& s, const EvalSummary& e) {
+  nlohmann::json j;
+  j["test"] = slice_json(e.test);
+  j["test_unseen"] = slice_json(e.test_unseen);
+  j["slices"] = nlohmann::json::array();
+  for (const auto& sl : e.slices) j["slices"].push_back(slice_json(sl));
+  j["train_s"] = s.train_s;
+  j["steps_per_s"] = s.steps_per_s;
+  j["train"] = to_json(s);
+  return j;
+}
+
+}  // namespace pirl::training

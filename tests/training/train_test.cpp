@@ -1,0 +1,177 @@
+// The trainer on a one-feature LQ problem with a closed-form solution:
+// data selection, convergence within a fixed budget, exact resume, failure on
+// a non-finite loss, and the metrics it reports.
+#include <filesystem>
+
+#include <gtest/gtest.h>
+
+#include "core/error.hpp"
+#include "core/grid.hpp"
+#include "pde/lq_closed_form.hpp"
+#include "support/test_support.hpp"
+#include "training/train.hpp"
+
+namespace pirl {
+namespace {
+
+using reduction::Fit1D;
+
+const test::ScalarLq kLq{1.0, 1.0, 0.5, 0.5};  // dξ = ξ dt + dB, r = ½ξ²
+constexpr double kT = 1.0;
+
+training::Domain tiny_domain() {
+  training::Domain d;
+  d.model.problem = reduction::ProblemKind::value;
+  d.model.features = {{Fit1D::constant_fit(kLq.alpha), Fit1D::affine_fit(kLq.a, 0.0)}};
+  systems::CostSpec c;
+  c.kind = systems::CostSpec::Kind::quadratic;
+  c.weights = Eigen::VectorXd::Constant(1, kLq.r2);
+  d.model.cost = systems::FeatureCost(c);
+  d.T = kT;
+  d.xi_axes = {make_axis(0.5, 1.5, 0.125)};
+  d.t_axis = make_axis(0.0, 1.0, 0.125);
+  d.test_t = {0.25};
+  return d;
+}
+
+double truth(const Eigen::VectorXd& xi, double t) { return test::lq_phi({kLq}, {xi(0)}, t, kT); }
+
+sampling::Dataset exact_data(const training::Domain& d) {
+  sampling::Dataset ds;
+  ds.k = 1;
+  ds.problem = reduction::ProblemKind::value;
+  for (double t : d.t_axis)
+    for (double x : d.xi_axes[0]) {
+      sampling::DataRow r;
+      r.xi = {x};
+      r.t = t;
+      r.horizon = kT - t;
+      r.value = test::lq_phi({kLq}, {x}, t, kT);
+      ds.rows.push_back(r);
+    }
+  return ds;
+}
+
+training::TrainOptions tiny_options() {
+  training::TrainOptions o;
+  o.hidden = {16, 16};
+  o.interior_t = {0.5, 1.0};
+  o.collocation = 200;
+  o.adam_steps = 400;
+  o.lr = 5e-3;
+  o.lr_final = 5e-4;
+  o.lbfgs_steps = 100;
+  o.checkpoint_every = 0;
+  return o;
+}
+
+RunContext quiet_ctx(uint64_t seed = 5) {
+  RunContext ctx;
+  ctx.seed = seed;
+  ctx.progress = false;
+  return ctx;
+}
+
+TEST(DataSelection, WellPosedAddsLateralFacesForAllTimes) {
+  auto d = tiny_domain();
+  auto ds = exact_data(d);
+  auto o = tiny_options();
+  auto wp = training::select_training_rows(d, ds, o);
+  // 9 times x 2 faces; interior: t in {0.5, ..., 1.0} (5 times) x 7 inner points.
+  EXPECT_EQ(wp.lateral, 18);
+  EXPECT_EQ(wp.interior, 35);
+  o.protocol = "paper";
+  auto pp = training::select_training_rows(d, ds, o);
+  EXPECT_EQ(pp.lateral, 0);
+  EXPECT_EQ(pp.interior, 45);
+  o.interior_t = {0.0, 1.0};  // the test slice t = 0.25 stays out
+  auto ex = training::select_training_rows(d, ds, o);
+  EXPECT_EQ(ex.interior, 8 * 9);
+}
+
+// A tiny well-posed problem trains below 0.5 % test error (t = 0.25, which
+// has no interior data) within 400 Adam + 100 L-BFGS steps.
+TEST(Train, TinyProblemReachesStatedError) {
+  auto d = tiny_domain();
+  auto ds = exact_data(d);
+  auto res = training::train(d, ds, tiny_options(), quiet_ctx());
+  auto ev = training::evaluate(res.field, d, truth, &res.selection, &ds);
+  EXPECT_EQ(res.summary.termination, "completed");
+  EXPECT_EQ(res.summary.steps_done, 500);
+  EXPECT_LT(ev.test.pct_err, 0.5) << "abs " << ev.test.abs_err;
+  EXPECT_LT(ev.test_unseen.pct_err, 0.5);
+  EXPECT_GT(ev.test_unseen.points, 0);
+  EXPECT_LT(ev.test.v_abs_err, 0.005);
+  auto m = training::metrics_json(res.summary, ev);
+  EXPECT_DOUBLE_EQ(m["test"]["pct_err"].get<double>(), ev.test.pct_err);
+  EXPECT_TRUE(m.contains("train_s"));
+  EXPECT_TRUE(m.contains("steps_per_s"));
+  EXPECT_TRUE(m["test"].contains("v_abs_err"));
+}
+
+void expect_same_parameters(training::TrainResult& a, training::TrainResult& b) {
+  auto pa = a.field->parameters(), pb = b.field->parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
+}
+
+// Stop at step K (as if killed after a checkpoint), resume, and end with
+// bit-identical parameters: once inside Adam, once inside L-BFGS.
+TEST(Train, ResumeIsBitIdentical) {
+  auto d = tiny_domain();
+  auto ds = exact_data(d);
+  auto o = tiny_options();
+  o.adam_steps = 30;
+  o.lbfgs_steps = 20;
+  o.lbfgs_chunk = 5;
+  o.checkpoint_every = 10;
+  o.resample_every = 7;  // collocation sets must be redrawn identically too
+  auto full = training::train(d, ds, o, quiet_ctx(), {test::fresh_dir("full")});
+  for (int64_t stop : {20, 40}) {
+    auto dir = test::fresh_dir("stop" + std::to_string(stop));
+    auto part = training::train(d, ds, o, quiet_ctx(), {dir, false, stop});
+    EXPECT_EQ(part.summary.termination, "stopped");
+    EXPECT_EQ(part.summary.steps_done, stop);
+    auto rest = training::train(d, ds, o, quiet_ctx(), {dir, true, -1});
+    EXPECT_EQ(rest.summary.resumed_from, stop);
+    EXPECT_EQ(rest.summary.steps_done, 50);
+    expect_same_parameters(full, rest);
+    EXPECT_EQ(rest.summary.history.size(), full.summary.history.size());
+    EXPECT_TRUE(std::filesystem::exists(dir / "loss_history.csv"));
+  }
+  // A different seed gives a different network.
+  auto other = training::train(d, ds, o, quiet_ctx(6));
+  EXPECT_FALSE(torch::equal(other.field->parameters()[0], full.field->parameters()[0]));
+}
+
+TEST(Train, ResumeWithoutCheckpointIsAnInputError) {
+  auto d = tiny_domain();
+  auto ds = exact_data(d);
+  EXPECT_THROW(training::train(d, ds, tiny_options(), quiet_ctx(), {test::fresh_dir("none"), true, -1}),
+               InputError);
+}
+
+// A diverging run (absurd learning rate, float32 overflow) stops with a
+// RuntimeFailure and leaves its last checkpoint loadable.
+TEST(Train, NonFiniteLossFailsAndKeepsCheckpoint) {
+  auto d = tiny_domain();
+  auto ds = exact_data(d);
+  auto o = tiny_options();
+  o.output = "identity";
+  o.residual = "plain";
+  o.data_loss = "mse";
+  o.lr = 1e30;
+  o.lr_schedule = "constant";
+  o.checkpoint_every = 1;
+  auto dir = test::fresh_dir("nan");
+  EXPECT_THROW(training::train(d, ds, o, quiet_ctx(), {dir}), RuntimeFailure);
+  ASSERT_TRUE(std::filesystem::exists(dir / "checkpoint.pt"));
+  torch::serialize::InputArchive a;
+  a.load_from((dir / "checkpoint.pt").string());
+  torch::Tensor st;
+  a.read("step", st);
+  EXPECT_GE(st.item<int64_t>(), 1);
+}
+
+}  // namespace
+}  // namespace pirl
