@@ -36,15 +36,67 @@ void parse_reference(ObjectReader& r, ExperimentConfig& cfg) {
 
 void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.train;
+  const bool value = cfg.problem.kind == reduction::ProblemKind::value;
+  const double T = cfg.problem.T;
   auto hidden = r.integers("hidden", std::vector<long long>(o.hidden.begin(), o.hidden.end()));
+  if (hidden.empty()) throw_input(r.path_of("hidden"), "expected at least one hidden layer, got []");
   for (size_t i = 0; i < hidden.size(); ++i)
-    if (hidden[i] < 1)
+    if (hidden[i] < 1 || hidden[i] > 65536)
       throw_input(r.path_of("hidden") + "[" + std::to_string(i) + "]",
-                  "layer width must be >= 1, got " + std::to_string(hidden[i]));
+                  "layer width must be in 1..65536, got " + std::to_string(hidden[i]));
   o.hidden.assign(hidden.begin(), hidden.end());
   o.activation = r.choice("activation", o.activation, {"tanh", "sin", "softplus", "gelu"});
+  o.init = r.choice("init", o.init, {"glorot_uniform", "glorot_normal"});
+  o.normalize = r.boolean("normalize", o.normalize);
+  o.output = r.choice("output", o.output, {"auto", "identity", "value_exp", "safety_linear"});
+  if ((o.output == "value_exp" && !value) || (o.output == "safety_linear" && value))
+    throw_input(r.path_of("output"), "\"" + o.output + "\" does not fit a " +
+                                         reduction::to_string(cfg.problem.kind) + " problem");
+  o.dtype = r.choice("dtype", o.dtype, {"float32", "float64"});
+  o.derivatives = r.choice("derivatives", o.derivatives, {"autograd", "jet", "auto"});
+
+  o.protocol = r.choice("protocol", o.protocol, {"well_posed", "paper"});
+  // A [lo, hi] time interval inside [0, T].
+  auto interval = [&](const char* key, std::vector<double> def) {
+    auto v = r.numbers(key, def);
+    if (v.empty()) return v;
+    if (v.size() != 2) throw_input(r.path_of(key), "expected [lo, hi], got " + show(json(v)));
+    if (!(v[0] <= v[1])) throw_input(r.path_of(key), "lo " + show(v[0]) + " exceeds hi " + show(v[1]));
+    if (v[0] < -1e-12 || v[1] > T + 1e-9)
+      throw_input(r.path_of(key), "interval " + show(json(v)) + " is outside the domain [0, problem.T = " +
+                                      show(T) + "]");
+    return v;
+  };
+  if (o.interior_t.empty()) o.interior_t = value ? std::vector<double>{T * 2.0 / 3.0, T} : std::vector<double>{0.0, T / 2.0};
+  o.interior_t = interval("interior_t", o.interior_t);
+  o.exclude_test = r.boolean("exclude_test", o.exclude_test);
+
+  o.w_pde = r.nonnegative("w_pde", o.w_pde);
+  o.w_data = r.nonnegative("w_data", o.w_data);
+  o.residual = r.choice("residual", o.residual, {"auto", "plain", "log"});
+  if (o.residual == "log" && !value)
+    throw_input(r.path_of("residual"), "\"log\" scales the value PDE; safety residuals are plain");
+  o.data_loss = r.choice("data_loss", o.data_loss, {"auto", "mse", "relative", "weighted"});
+
+  o.collocation = r.integer_in("collocation", o.collocation, 0, 10'000'000);
+  o.sampler = r.choice("sampler", o.sampler, {"halton", "random"});
+  o.resample_every = r.integer_in("resample_every", o.resample_every, 0, 100'000'000);
+  o.anchors = r.boolean("anchors", o.anchors);
+  if (o.pde_t.empty() && !cfg.grid.t.empty()) o.pde_t = {cfg.grid.t.front(), cfg.grid.t.back()};
+  o.pde_t = interval("pde_t", o.pde_t);
+  if (o.pde_t.size() == 2 && !(o.pde_t[1] > o.pde_t[0]))
+    throw_input(r.path_of("pde_t"), "the PDE time domain must have positive length, got " + show(json(o.pde_t)));
+
   o.adam_steps = r.integer_in("adam_steps", o.adam_steps, 0, 100'000'000);
   o.lr = r.positive("lr", o.lr);
+  o.lr_schedule = r.choice("lr_schedule", o.lr_schedule, {"constant", "exponential", "cosine"});
+  o.lr_final = r.positive("lr_final", o.lr_final);
+  o.lbfgs_steps = r.integer_in("lbfgs_steps", o.lbfgs_steps, 0, 100'000'000);
+  o.lbfgs_history = r.integer_in("lbfgs_history", o.lbfgs_history, 1, 10'000);
+  o.lbfgs_chunk = r.integer_in("lbfgs_chunk", o.lbfgs_chunk, 1, 100'000);
+  o.log_every = r.integer_in("log_every", o.log_every, 1, 100'000'000);
+  o.checkpoint_every = r.integer_in("checkpoint_every", o.checkpoint_every, 0, 100'000'000);
+  if (o.adam_steps + o.lbfgs_steps == 0) throw_input(r.path_of("adam_steps"), "adam_steps + lbfgs_steps must be > 0");
 }
 
 }  // namespace pirl::io
