@@ -23,6 +23,10 @@ const std::vector<Command>& all_commands() {
        run_reduce},
       {"reference", "exact values: Riccati (linear-quadratic) or finite differences on the config's grid", true, {},
        run_reference},
+      {"train", "PINN: fit data + feature-space PDE residual, evaluate vs the exact reference, export model.pt",
+       true, add_train_options, run_train},
+      {"predict", "evaluate an exported model.pt at the points of a CSV (pirl predict MODEL.pt --points P.csv)",
+       false, add_predict_options, run_predict},
   };
   return commands;
 }
