@@ -21,6 +21,7 @@ const std::vector<Command>& all_commands() {
   static const std::vector<Command> commands = {
       {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},
        run_reduce},
+      {"bench", "time a PINN training step: autograd jet vs fused jet, side by side", true, {}, run_bench},
       {"reference", "exact values: Riccati (linear-quadratic) or finite differences on the config's grid", true, {},
        run_reference},
       {"train", "PINN: fit data + feature-space PDE residual, evaluate vs the exact reference, export model.pt",

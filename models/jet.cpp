@@ -1,0 +1,339 @@
+#include "models/jet.hpp"
+
+#include <algorithm>
+#include <ostream>
+#include <sstream>
+
+#include "core/error.hpp"
+
+namespace pirl::models {
+namespace {
+
+// Points per block. 64 points x 6 streams x 32 neurons is 48 KiB in float32:
+// a layer's input and output jets of one block stay in L2 through the GEMM
+// and the activation pass, and 64 is a multiple of every vector width.
+constexpr int64_t kBlock = 64;
+
+// Sizes of one evaluation and where each block keeps what backward needs.
+struct JetShape {
+  int64_t points = 0;   // N
+  int64_t d = 0;        // inputs
+  int64_t q = 0;        // inputs with a diagonal second derivative
+  int64_t streams = 0;  // S = 1 + d + q
+  int64_t blocks = 0;
+  std::vector<int64_t> widths;  // hidden widths, then 1 (the output)
+  // Per hidden layer, offsets inside a block's workspace of the
+  // pre-activation jet A (width x S x kBlock), the activation's value V and
+  // first derivative D (width x kBlock each).
+  std::vector<int64_t> offset_a, offset_v, offset_d;
+  int64_t block_stride = 0;
+};
+
+template <typename T>
+struct JetLayer {
+  const T* weight;  // out x in, row-major (torch::nn::Linear's layout)
+  const T* bias;    // out
+  int64_t out;
+  int64_t in;
+};
+
+JetShape make_shape(int64_t points, int64_t d, int64_t q, const std::vector<int64_t>& widths) {
+  JetShape sh;
+  sh.points = points;
+  sh.d = d;
+  sh.q = q;
+  sh.streams = 1 + d + q;
+  sh.blocks = (points + kBlock - 1) / kBlock;
+  sh.widths = widths;
+  int64_t off = 0;
+  for (size_t l = 0; l + 1 < widths.size(); ++l) {
+    sh.offset_a.push_back(off);
+    off += widths[l] * sh.streams * kBlock;
+    sh.offset_v.push_back(off);
+    off += widths[l] * kBlock;
+    sh.offset_d.push_back(off);
+    off += widths[l] * kBlock;
+  }
+  sh.block_stride = off;
+  return sh;
+}
+
+// The kernels, once per instruction set (see jet.inc for why). Their
+// vector-typed helpers have internal linkage, so the ABI note is moot.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wpsabi"
+namespace isa_generic {
+#define JET_VBYTES 16
+#define JET_MR 4
+#define JET_NV 2
+#define JET_TR 2
+#define JET_TK 2
+#include "models/jet.inc"
+#undef JET_MR
+#undef JET_VBYTES
+#undef JET_NV
+#undef JET_TR
+#undef JET_TK
+}  // namespace isa_generic
+
+#pragma GCC push_options
+#pragma GCC target("avx2,fma")
+namespace isa_avx2 {
+#define JET_VBYTES 32
+#define JET_MR 4
+#define JET_NV 2
+#define JET_TR 2
+#define JET_TK 4
+#include "models/jet.inc"
+#undef JET_MR
+#undef JET_VBYTES
+#undef JET_NV
+#undef JET_TR
+#undef JET_TK
+}  // namespace isa_avx2
+#pragma GCC pop_options
+
+#pragma GCC push_options
+#pragma GCC target("avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")
+namespace isa_avx512 {
+#define JET_VBYTES 64
+#define JET_MR 4
+#define JET_NV 2
+#define JET_TR 4
+#define JET_TK 4
+#include "models/jet.inc"
+#undef JET_MR
+#undef JET_VBYTES
+#undef JET_NV
+#undef JET_TR
+#undef JET_TK
+}  // namespace isa_avx512
+#pragma GCC pop_options
+
+
+int activation_code(const std::string& a) {
+  if (a == "tanh") return isa_generic::kTanh;
+  if (a == "sin") return isa_generic::kSin;
+  if (a == "softplus") return isa_generic::kSoftplus;
+  return -1;
+}
+
+JetIsa resolve_isa(JetIsa isa) {
+  if (isa == JetIsa::automatic) return jet_isa_selected();
+  TORCH_CHECK(jet_isa_available(isa), "mlp_jet_fused: instruction set ", to_string(isa), " not available on this CPU");
+  return isa;
+}
+
+template <typename T>
+void run_forward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, T* ws, T* value,
+                 T* grad, T* hess) {
+  switch (isa) {
+    case JetIsa::avx512: return isa_avx512::jet_forward<T>(act, sh, layers, z, ws, value, grad, hess);
+    case JetIsa::avx2: return isa_avx2::jet_forward<T>(act, sh, layers, z, ws, value, grad, hess);
+    default: return isa_generic::jet_forward<T>(act, sh, layers, z, ws, value, grad, hess);
+  }
+}
+
+template <typename T>
+void run_backward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* ws,
+                  const T* gv, const T* gg, const T* gh, T* const* dw, T* const* db) {
+  switch (isa) {
+    case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, ws, gv, gg, gh, dw, db);
+    case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, ws, gv, gg, gh, dw, db);
+    default: return isa_generic::jet_backward<T>(act, sh, layers, z, ws, gv, gg, gh, dw, db);
+  }
+}
+
+template <typename T>
+std::vector<JetLayer<T>> layer_views(const std::vector<torch::Tensor>& params) {
+  std::vector<JetLayer<T>> layers;
+  for (size_t i = 0; i < params.size(); i += 2) {
+    const auto& w = params[i];
+    layers.push_back({w.data_ptr<T>(), params[i + 1].data_ptr<T>(), w.size(0), w.size(1)});
+  }
+  return layers;
+}
+
+std::vector<int64_t> widths_of(const std::vector<torch::Tensor>& params) {
+  std::vector<int64_t> w;
+  for (size_t i = 0; i < params.size(); i += 2) w.push_back(params[i].size(0));
+  return w;
+}
+
+using torch::autograd::AutogradContext;
+using torch::autograd::variable_list;
+
+// params = {W_0, b_0, ..., W_L, b_L}: passed as a TensorList so that autograd
+// registers each as an input and routes backward's gradients to it.
+class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
+ public:
+  static variable_list forward(AutogradContext* ctx, const torch::Tensor& z, int64_t q, int64_t act, int64_t isa,
+                               at::TensorList params) {
+    const int64_t n = z.size(0), d = z.size(1);
+    std::vector<torch::Tensor> ps(params.begin(), params.end());
+    JetShape sh = make_shape(n, d, q, widths_of(ps));
+    auto opt = z.options();
+    torch::Tensor ws = torch::empty({std::max<int64_t>(1, sh.blocks * sh.block_stride)}, opt);
+    torch::Tensor value = torch::empty({n, 1}, opt), grad = torch::empty({n, d}, opt),
+                  hess = torch::empty({n, q}, opt);
+    AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet_fused", [&] {
+      auto layers = layer_views<scalar_t>(ps);
+      run_forward<scalar_t>(JetIsa(isa), int(act), sh, layers.data(), z.data_ptr<scalar_t>(),
+                            ws.data_ptr<scalar_t>(), value.data_ptr<scalar_t>(), grad.data_ptr<scalar_t>(),
+                            hess.data_ptr<scalar_t>());
+    });
+    std::vector<torch::Tensor> saved = {z};
+    saved.insert(saved.end(), ps.begin(), ps.end());
+    ctx->save_for_backward(saved);
+    ctx->saved_data["workspace"] = ws;
+    ctx->saved_data["q"] = q;
+    ctx->saved_data["act"] = act;
+    ctx->saved_data["isa"] = isa;
+    return {value, grad, hess};
+  }
+
+  static variable_list backward(AutogradContext* ctx, variable_list upstream) {
+    auto saved = ctx->get_saved_variables();
+    torch::Tensor z = saved[0];
+    std::vector<torch::Tensor> ps(saved.begin() + 1, saved.end());
+    const int64_t q = ctx->saved_data["q"].toInt();
+    const int act = int(ctx->saved_data["act"].toInt());
+    const JetIsa isa = JetIsa(ctx->saved_data["isa"].toInt());
+    torch::Tensor ws = ctx->saved_data["workspace"].toTensor();
+    JetShape sh = make_shape(z.size(0), z.size(1), q, widths_of(ps));
+    auto gv = upstream[0].to(z.scalar_type()).contiguous();
+    auto gg = upstream[1].to(z.scalar_type()).contiguous();
+    auto gh = upstream[2].to(z.scalar_type()).contiguous();
+    std::vector<torch::Tensor> grads;
+    for (const auto& p : ps) grads.push_back(torch::zeros_like(p));
+    AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet_fused_backward", [&] {
+      auto layers = layer_views<scalar_t>(ps);
+      std::vector<scalar_t*> dw, db;
+      for (size_t i = 0; i < grads.size(); i += 2) {
+        dw.push_back(grads[i].data_ptr<scalar_t>());
+        db.push_back(grads[i + 1].data_ptr<scalar_t>());
+      }
+      run_backward<scalar_t>(isa, act, sh, layers.data(), z.data_ptr<scalar_t>(), ws.data_ptr<scalar_t>(),
+                             gv.data_ptr<scalar_t>(), gg.data_ptr<scalar_t>(), gh.data_ptr<scalar_t>(), dw.data(),
+                             db.data());
+    });
+    // One entry per forward argument: z, q, act, isa get none.
+    variable_list out = {torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    out.insert(out.end(), grads.begin(), grads.end());
+    return out;
+  }
+};
+
+}  // namespace
+
+bool jet_isa_available(JetIsa isa) {
+  switch (isa) {
+    case JetIsa::automatic:
+    case JetIsa::generic: return true;
+    case JetIsa::avx2: return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+    case JetIsa::avx512:
+      return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512vl") &&
+             __builtin_cpu_supports("avx512dq") && __builtin_cpu_supports("avx512bw") &&
+             jet_isa_available(JetIsa::avx2);
+  }
+  return false;
+}
+
+JetIsa jet_isa_selected() {
+  if (jet_isa_available(JetIsa::avx512)) return JetIsa::avx512;
+  if (jet_isa_available(JetIsa::avx2)) return JetIsa::avx2;
+  return JetIsa::generic;
+}
+
+std::string to_string(JetIsa isa) {
+  switch (isa) {
+    case JetIsa::automatic: return "automatic";
+    case JetIsa::generic: return "generic";
+    case JetIsa::avx2: return "avx2";
+    case JetIsa::avx512: return "avx512";
+  }
+  return "?";
+}
+
+bool jet_supports(const PinnOptions& options, int64_t q, std::string* why) {
+  std::ostringstream reason;
+  if (activation_code(options.activation) < 0)
+    reason << "activation \"" << options.activation << "\" is not one of tanh, sin, softplus";
+  else if (q < 0 || q > options.inputs)
+    reason << q << " second-order inputs requested for a network with " << options.inputs << " inputs";
+  if (why) *why = reason.str();
+  return reason.str().empty();
+}
+
+MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa) {
+  const PinnOptions& o = net->options();
+  std::string why;
+  TORCH_CHECK(jet_supports(o, q, &why), "mlp_jet_fused: unsupported network: ", why);
+  // z are collocation points: the jet has no backward for them.
+  TORCH_CHECK(!z.requires_grad(), "mlp_jet_fused: z must not require grad (no gradient with respect to z)");
+  TORCH_CHECK(z.dim() == 2 && z.size(1) == o.inputs, "mlp_jet_fused: z must be N x ", o.inputs, ", got ",
+              z.sizes());
+  TORCH_CHECK(z.device().is_cpu(), "mlp_jet_fused: CPU tensors only");
+  TORCH_CHECK(z.scalar_type() == torch::kFloat || z.scalar_type() == torch::kDouble,
+              "mlp_jet_fused: float32 or float64 only, got ", z.scalar_type());
+  std::vector<torch::Tensor> params;
+  for (const auto& lin : net->layers()) {
+    TORCH_CHECK(lin->weight.scalar_type() == z.scalar_type() && lin->bias.defined() &&
+                    lin->bias.scalar_type() == z.scalar_type(),
+                "mlp_jet_fused: parameters and z must have the same dtype");
+    TORCH_CHECK(lin->weight.is_contiguous() && lin->bias.is_contiguous(),
+                "mlp_jet_fused: parameters must be contiguous");
+    params.push_back(lin->weight);
+    params.push_back(lin->bias);
+  }
+  auto out = FusedJetFunction::apply(z.contiguous(), q, int64_t(activation_code(o.activation)),
+                                     int64_t(resolve_isa(isa)), at::TensorList(params));
+  return MlpJet{out[0], out[1], out[2]};
+}
+
+const std::vector<std::string>& derivative_choices() {
+  static const std::vector<std::string> choices = {"autograd", "jet", "auto"};
+  return choices;
+}
+
+DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
+                                   std::ostream* log) {
+  if (requested == "autograd") return DerivativePath::autograd;
+  if (requested != "jet" && requested != "auto")
+    throw_input("train.derivatives", "expected one of \"autograd\", \"jet\", \"auto\", got \"" + requested + "\"");
+  std::string why;
+  if (jet_supports(options, q, &why)) return DerivativePath::jet;
+  if (requested == "jet")
+    throw_input("train.derivatives",
+                "\"jet\" does not support this network (" + why + "); use \"autograd\" or \"auto\"");
+  if (log) *log << "note: train.derivatives: the fused jet does not support this network (" << why
+                << "); using autograd\n";
+  return DerivativePath::autograd;
+}
+
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path) {
+  return path == DerivativePath::jet ? mlp_jet_fused(net, z, q) : mlp_jet_autograd(net, z, q);
+}
+
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
+               std::ostream* log) {
+  return mlp_jet(net, z, q, resolve_derivatives(net->options(), q, derivatives, log));
+}
+
+double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points) {
+  const double s = double(1 + options.inputs + q);
+  std::vector<int64_t> widths = options.hidden;
+  widths.push_back(1);
+  double per_point = 0;
+  int64_t in = options.inputs;
+  for (size_t l = 0; l < widths.size(); ++l) {
+    double macs = double(widths[l]) * double(in) * s;
+    per_point += 2 * macs;           // forward: A = W H
+    per_point += 2 * macs;           // backward: dW += dA H^T
+    if (l > 0) per_point += 2 * macs;  // backward: dH = W^T dA (none for the inputs)
+    in = widths[l];
+  }
+  return per_point * double(n_points);
+}
+
+}  // namespace pirl::models

@@ -1,0 +1,78 @@
+// Fused derivative jet of the PINN MLP: the value, all first derivatives and
+// the diagonal second derivatives the PDE residual needs, in one blocked pass
+// with a hand-written backward for the parameters.
+//
+// It computes exactly what mlp_jet_autograd (models/pinn.hpp) computes, but
+// instead of nested autograd graphs (three to four graph traversals over
+// unfused (streams x points x width) tensors) it carries value, first- and
+// second-derivative streams layer by layer through small register-tiled GEMMs
+// over blocks of points that stay in cache. The result is a single
+// torch::autograd::Function: the residual and the loss are still composed
+// from its outputs with ordinary tensor ops and autograd does the rest.
+//
+// Contract and limits:
+//  - z (N x d) holds collocation points. The gradient with respect to z is
+//    not computed: z must not require grad (checked). Parameters may.
+//  - Backward is first order only: the gradients it returns are not
+//    themselves differentiable (no double backward through the jet).
+//  - float32 and float64 on the CPU; activations tanh, sin, softplus; any
+//    depth and width; 0 <= q <= d.
+#pragma once
+#include <cstdint>
+#include <iosfwd>
+#include <string>
+#include <vector>
+
+#include <torch/torch.h>
+
+#include "models/pinn.hpp"
+
+namespace pirl::models {
+
+// Instruction set of the fused kernels. `automatic` takes the widest the CPU
+// has; the others exist so that tests can check every variant.
+enum class JetIsa { automatic, generic, avx2, avx512 };
+bool jet_isa_available(JetIsa isa);
+// The variant `automatic` resolves to on this CPU.
+JetIsa jet_isa_selected();
+std::string to_string(JetIsa isa);
+
+// Same contract as mlp_jet_autograd: value (N x 1), grad (N x d), hess_diag
+// (N x q), differentiable with respect to the network parameters.
+MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa = JetIsa::automatic);
+
+// Whether mlp_jet_fused can evaluate networks built from `options` with q
+// second-order inputs; if not, `why` (when given) says what is unsupported.
+bool jet_supports(const PinnOptions& options, int64_t q, std::string* why = nullptr);
+
+// ---------------------------------------------------------------------------
+// Path selection (config key train.derivatives).
+
+enum class DerivativePath { autograd, jet };
+
+// Valid values of train.derivatives. "auto" takes the jet where supported and
+// falls back to autograd otherwise.
+const std::vector<std::string>& derivative_choices();
+
+// Resolves the requested path once, where the config is validated:
+//  - "autograd": autograd;
+//  - "jet": jet, or pirl::InputError naming train.derivatives when the model
+//    is unsupported (the CLI exits with 2);
+//  - "auto": jet when supported, else autograd with a notice on `log`.
+// Unknown values are an InputError too.
+DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
+                                   std::ostream* log);
+
+// The jet by the chosen path.
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path);
+// Convenience for one-off calls: resolves `derivatives` and evaluates.
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
+               std::ostream* log);
+
+// Floating-point operations of one fused jet forward plus its backward on
+// n_points points, counted analytically from the layer shapes (multiply-adds
+// count two; the activation's transcendental work is not counted). Used to
+// report achieved GFLOP/s for either path.
+double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points);
+
+}  // namespace pirl::models

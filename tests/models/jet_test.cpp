@@ -1,0 +1,280 @@
+// The fused derivative jet against the nested-autograd reference: values,
+// input derivatives, parameter gradients, a training run, and path selection.
+#include <gtest/gtest.h>
+
+#include <sstream>
+
+#include "core/error.hpp"
+#include "models/jet.hpp"
+#include "models/pinn.hpp"
+
+namespace pirl::models {
+namespace {
+
+// max |a - b| / max |b|: relative to the tensor's scale, so that entries that
+// happen to be near zero do not dominate.
+double rel_err(const torch::Tensor& a, const torch::Tensor& b) {
+  double scale = b.abs().max().item<double>();
+  double diff = (a - b).abs().max().item<double>();
+  return scale > 0 ? diff / scale : diff;
+}
+
+struct NetCase {
+  std::vector<int64_t> hidden;
+  std::string activation;
+  int64_t k;
+};
+
+std::string describe(const NetCase& c) {
+  std::ostringstream s;
+  s << c.activation << " k=" << c.k << " hidden=[";
+  for (auto w : c.hidden) s << w << ",";
+  s << "]";
+  return s.str();
+}
+
+std::vector<NetCase> net_cases() {
+  std::vector<NetCase> cases;
+  // Widths that are not multiples of the register tiles on purpose. (No
+  // hidden-free network: the autograd reference cannot differentiate its
+  // constant gradient; LinearNetworkIsExact covers it.)
+  const std::vector<std::vector<int64_t>> shapes = {{32, 32, 32}, {7, 5, 3}, {16}, {40, 9}};
+  for (const std::string act : {"tanh", "sin", "softplus"})
+    for (int64_t k = 1; k <= 3; ++k)
+      for (const auto& h : shapes) cases.push_back({h, act, k});
+  return cases;
+}
+
+PinnMlp make_net(const NetCase& c, torch::Dtype dtype, uint64_t seed) {
+  torch::manual_seed(seed);
+  PinnOptions o;
+  o.inputs = c.k + 1;
+  o.hidden = c.hidden;
+  o.activation = c.activation;
+  PinnMlp net(o);
+  {
+    // Non-zero biases and a wider weight scale than Glorot, so that every
+    // term of the chain rule (and the far range of each activation) is hit.
+    torch::NoGradGuard g;
+    for (auto& lin : net->layers()) {
+      lin->weight.mul_(1.5);
+      lin->bias.uniform_(-0.5, 0.5);
+    }
+  }
+  net->to(dtype);
+  return net;
+}
+
+// A random scalar functional of all outputs, nonlinear so that the upstream
+// gradients differ from point to point.
+torch::Tensor functional(const MlpJet& j, uint64_t seed) {
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(seed);
+  auto opt = j.value.options().requires_grad(false);
+  auto c1 = torch::randn(j.value.sizes(), gen, opt);
+  auto c2 = torch::randn(j.grad.sizes(), gen, opt);
+  auto c3 = torch::randn(j.hess_diag.sizes(), gen, opt);
+  auto l = (c1 * j.value).sum() + (c2 * j.grad).sum() + (c3 * j.hess_diag).sum() +
+           (j.value.pow(2) * j.grad.select(1, 0).unsqueeze(1)).sum();
+  if (j.hess_diag.size(1) > 0) l = l + (j.hess_diag.pow(2)).sum();
+  return l;
+}
+
+struct Comparison {
+  double value = 0, grad = 0, hess = 0, params = 0;
+};
+
+Comparison compare(const NetCase& c, torch::Dtype dtype, JetIsa isa, int64_t n_points, uint64_t seed) {
+  PinnMlp net = make_net(c, dtype, seed);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(seed + 1000);
+  auto z = torch::rand({n_points, c.k + 1}, gen, torch::TensorOptions().dtype(dtype)) * 3.0 - 1.5;
+
+  auto params = net->parameters();
+  MlpJet ref = mlp_jet_autograd(net, z, c.k);
+  auto gref = torch::autograd::grad({functional(ref, seed + 7)}, params);
+  MlpJet jet = mlp_jet_fused(net, z, c.k, isa);
+  auto gjet = torch::autograd::grad({functional(jet, seed + 7)}, params);
+
+  Comparison r;
+  r.value = rel_err(jet.value, ref.value);
+  r.grad = rel_err(jet.grad, ref.grad);
+  r.hess = c.k > 0 ? rel_err(jet.hess_diag, ref.hess_diag) : 0.0;
+  for (size_t i = 0; i < params.size(); ++i) r.params = std::max(r.params, rel_err(gjet[i], gref[i]));
+  EXPECT_EQ(jet.value.sizes(), ref.value.sizes());
+  EXPECT_EQ(jet.grad.sizes(), ref.grad.sizes());
+  EXPECT_EQ(jet.hess_diag.sizes(), ref.hess_diag.sizes());
+  return r;
+}
+
+std::vector<JetIsa> isas() {
+  std::vector<JetIsa> v;
+  for (JetIsa i : {JetIsa::generic, JetIsa::avx2, JetIsa::avx512})
+    if (jet_isa_available(i)) v.push_back(i);
+  return v;
+}
+
+TEST(FusedJet, Float64MatchesAutogradToOneEMinus10) {
+  uint64_t seed = 11;
+  for (JetIsa isa : isas()) {
+    for (const auto& c : net_cases()) {
+      // 150 points: two full blocks and a padded one.
+      Comparison r = compare(c, torch::kDouble, isa, 150, seed++);
+      SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
+      EXPECT_LT(r.value, 1e-10);
+      EXPECT_LT(r.grad, 1e-10);
+      EXPECT_LT(r.hess, 1e-10);
+      EXPECT_LT(r.params, 1e-10);
+    }
+  }
+}
+
+TEST(FusedJet, Float32AgreesWithAutograd) {
+  uint64_t seed = 500;
+  for (JetIsa isa : isas()) {
+    for (const auto& c : net_cases()) {
+      Comparison r = compare(c, torch::kFloat, isa, 150, seed++);
+      SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
+      // float32 eps is 1.2e-7; a few hundred roundings per output.
+      EXPECT_LT(r.value, 2e-5);
+      EXPECT_LT(r.grad, 2e-5);
+      EXPECT_LT(r.hess, 2e-5);
+      EXPECT_LT(r.params, 2e-5);
+    }
+  }
+}
+
+TEST(FusedJet, OutputsHaveTheAutogradShapesAndDtype) {
+  NetCase c{{8, 8}, "tanh", 2};
+  PinnMlp net = make_net(c, torch::kFloat, 3);
+  auto z = torch::rand({5, 3});
+  MlpJet j = mlp_jet_fused(net, z, 0);
+  EXPECT_EQ(j.value.sizes(), (std::vector<int64_t>{5, 1}));
+  EXPECT_EQ(j.grad.sizes(), (std::vector<int64_t>{5, 3}));
+  EXPECT_EQ(j.hess_diag.sizes(), (std::vector<int64_t>{5, 0}));
+  EXPECT_EQ(j.value.scalar_type(), torch::kFloat);
+  EXPECT_TRUE(j.value.requires_grad());
+}
+
+TEST(FusedJet, LinearNetworkIsExact) {
+  NetCase c{{}, "tanh", 2};
+  PinnMlp net = make_net(c, torch::kDouble, 4);
+  auto z = torch::rand({70, 3}, torch::kDouble);
+  MlpJet j = mlp_jet_fused(net, z, 2);
+  const auto& lin = net->layers().back();
+  EXPECT_LT(rel_err(j.value, torch::matmul(z, lin->weight.t()) + lin->bias), 1e-14);
+  EXPECT_LT(rel_err(j.grad, lin->weight.expand({70, 3})), 1e-15);
+  EXPECT_EQ(j.hess_diag.abs().max().item<double>(), 0.0);
+  // d/dW of sum(value) is the column sums of z; d/db is N.
+  auto g = torch::autograd::grad({j.value.sum() + j.grad.sum()}, {lin->weight, lin->bias});
+  EXPECT_LT(rel_err(g[0], z.sum(0, true) + 70.0), 1e-14);
+  EXPECT_NEAR(g[1].item<double>(), 70.0, 1e-12);
+}
+
+TEST(FusedJet, RejectsPointsThatRequireGrad) {
+  NetCase c{{8}, "tanh", 1};
+  PinnMlp net = make_net(c, torch::kFloat, 3);
+  auto z = torch::rand({4, 2}).requires_grad_(true);
+  EXPECT_THROW(mlp_jet_fused(net, z, 1), c10::Error);
+}
+
+// A residual-style loss of the value PDE, r u - u_t - sum drift_i u_i -
+// 1/2 sum alpha_i u_ii, plus a data term, trained with Adam by either path.
+std::vector<double> train_curve(const std::string& derivatives, int steps) {
+  NetCase c{{16, 16}, "tanh", 2};
+  PinnMlp net = make_net(c, torch::kDouble, 42);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(9);
+  auto opt = torch::TensorOptions().dtype(torch::kDouble);
+  auto z = torch::rand({130, 3}, gen, opt);
+  auto zd = torch::rand({20, 3}, gen, opt);
+  auto target = (zd.narrow(1, 0, 2).pow(2)).sum(1, true);
+  auto xi = z.narrow(1, 0, 2);
+  auto r = 0.5 * xi.pow(2).sum(1, true);
+  auto drift = -xi;
+  auto alpha = torch::tensor({0.8, 1.2}, opt);
+  DerivativePath path = resolve_derivatives(net->options(), 2, derivatives, nullptr);
+  torch::optim::Adam adam(net->parameters(), torch::optim::AdamOptions(1e-2));
+  std::vector<double> curve;
+  for (int s = 0; s < steps; ++s) {
+    adam.zero_grad();
+    MlpJet j = mlp_jet(net, z, 2, path);
+    auto res = r * j.value - j.grad.select(1, 2).unsqueeze(1) - (drift * j.grad.narrow(1, 0, 2)).sum(1, true) -
+               0.5 * (alpha * j.hess_diag).sum(1, true);
+    auto loss = res.pow(2).mean() + (net->forward(zd) - target).pow(2).mean();
+    loss.backward();
+    adam.step();
+    curve.push_back(loss.item<double>());
+  }
+  return curve;
+}
+
+TEST(FusedJet, HundredAdamStepsFollowTheAutogradLossCurve) {
+  auto ag = train_curve("autograd", 100);
+  auto jet = train_curve("jet", 100);
+  ASSERT_EQ(ag.size(), jet.size());
+  // The run must actually move, or agreement would be trivial.
+  EXPECT_LT(ag.back(), 0.5 * ag.front());
+  for (size_t i = 0; i < ag.size(); ++i) EXPECT_NEAR(jet[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
+}
+
+TEST(DerivativeSelection, SupportedModelsResolveToTheRequestedPath) {
+  PinnOptions o;  // the default 3 x 32 tanh
+  std::ostringstream log;
+  EXPECT_TRUE(jet_supports(o, 2));
+  EXPECT_EQ(resolve_derivatives(o, 2, "jet", &log), DerivativePath::jet);
+  EXPECT_EQ(resolve_derivatives(o, 2, "auto", &log), DerivativePath::jet);
+  EXPECT_EQ(resolve_derivatives(o, 2, "autograd", &log), DerivativePath::autograd);
+  EXPECT_TRUE(log.str().empty());
+  for (const std::string a : {"sin", "softplus"}) {
+    o.activation = a;
+    EXPECT_TRUE(jet_supports(o, 2)) << a;
+  }
+}
+
+TEST(DerivativeSelection, UnsupportedModelFallsBackWithANoticeUnderAuto) {
+  PinnOptions o;
+  o.activation = "gelu";
+  std::string why;
+  EXPECT_FALSE(jet_supports(o, 2, &why));
+  EXPECT_NE(why.find("gelu"), std::string::npos) << why;
+  std::ostringstream log;
+  EXPECT_EQ(resolve_derivatives(o, 2, "auto", &log), DerivativePath::autograd);
+  EXPECT_NE(log.str().find("train.derivatives"), std::string::npos) << log.str();
+  EXPECT_NE(log.str().find("autograd"), std::string::npos) << log.str();
+
+  // The fallback evaluates exactly the autograd jet.
+  torch::manual_seed(5);
+  PinnMlp net(o);
+  auto z = torch::rand({10, 3});
+  std::ostringstream log2;
+  MlpJet a = mlp_jet(net, z, 2, "auto", &log2);
+  MlpJet b = mlp_jet_autograd(net, z, 2);
+  EXPECT_TRUE(torch::equal(a.value, b.value));
+  EXPECT_TRUE(torch::equal(a.hess_diag, b.hess_diag));
+  EXPECT_FALSE(log2.str().empty());
+}
+
+TEST(DerivativeSelection, UnsupportedModelIsAnInputErrorWhenJetIsExplicit) {
+  PinnOptions o;
+  o.activation = "gelu";
+  try {
+    resolve_derivatives(o, 2, "jet", nullptr);
+    FAIL() << "expected InputError";
+  } catch (const InputError& e) {
+    std::string m = e.what();
+    EXPECT_EQ(m.rfind("train.derivatives:", 0), 0u) << m;
+    EXPECT_NE(m.find("gelu"), std::string::npos) << m;
+  }
+  PinnOptions ok;
+  EXPECT_FALSE(jet_supports(ok, 4));  // q > d
+  EXPECT_THROW(resolve_derivatives(ok, 4, "jet", nullptr), InputError);
+  EXPECT_THROW(resolve_derivatives(ok, 2, "fast", nullptr), InputError);
+}
+
+TEST(JetFlops, CountsTheStreamGemms) {
+  PinnOptions o;  // 3 -> 32 -> 32 -> 32 -> 1, q = 2: six streams
+  // forward + dW: 2 * 2 * 6 * (96 + 1024 + 1024 + 32); dH: 2 * 6 * (1024 + 1024 + 32).
+  double per_point = 4.0 * 6 * 2176 + 2.0 * 6 * 2080;
+  EXPECT_DOUBLE_EQ(jet_flops(o, 2, 10), 10 * per_point);
+}
+
+}  // namespace
+}  // namespace pirl::models
