@@ -22,6 +22,12 @@ const std::vector<Command>& all_commands() {
       {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},
        run_reduce},
       {"bench", "time a PINN training step: autograd jet vs fused jet, side by side", true, {}, run_bench},
+      {"simulate", "Monte Carlo dataset (full-dimensional or reduced): value phi/V or safety F with standard errors",
+       true,
+       [](cxxopts::Options& o) {
+         o.add_options()("sample-complexity", "error vs number of paths against the exact reference");
+       },
+       run_simulate},
       {"reference", "exact values: Riccati (linear-quadratic) or finite differences on the config's grid", true, {},
        run_reference},
       {"train", "PINN: fit data + feature-space PDE residual, evaluate vs the exact reference, export model.pt",

@@ -45,11 +45,12 @@ const std::vector<Command>& all_commands();
 
 // Individual commands (one file each).
 int run_reduce(const CommandArgs& a);
-int run_bench(const CommandArgs& a);
 int run_train(const CommandArgs& a);
 void add_train_options(cxxopts::Options& o);
 int run_predict(const CommandArgs& a);
 void add_predict_options(cxxopts::Options& o);
+int run_bench(const CommandArgs& a);
+int run_simulate(const CommandArgs& a);
 int run_reference(const CommandArgs& a);
 
 }  // namespace pirl::app

@@ -8,7 +8,8 @@ void parse_simulate(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.simulate;
   std::string mode = r.choice("mode", "reduced", {"reduced", "full"});
   o.mode = mode == "reduced" ? sampling::SimulateOptions::Mode::reduced : sampling::SimulateOptions::Mode::full;
-  o.paths = r.integer_in("paths", o.paths, 1, 1LL << 40);
+  // Two paths at least: every estimate carries a standard error.
+  o.paths = r.integer_in("paths", o.paths, 2, 1LL << 40);
   o.dt_sim = r.positive("dt_sim", std::min(o.dt_sim, cfg.grid.dt));
   if (o.dt_sim > cfg.grid.dt * (1 + 1e-9))
     throw_input(r.path_of("dt_sim"), "dt_sim = " + show(o.dt_sim) + " exceeds the data grid's dt = " +
@@ -17,10 +18,74 @@ void parse_simulate(ObjectReader& r, ExperimentConfig& cfg) {
   if (std::abs(ratio - std::round(ratio)) > 1e-6)
     throw_input(r.path_of("dt_sim"), "dt_sim = " + show(o.dt_sim) + " must divide the data grid's dt = " +
                                          show(cfg.grid.dt));
+  // Every horizon (T - t or t) must be a whole number of Euler steps.
+  const bool value = cfg.problem.kind == reduction::ProblemKind::value;
+  for (double t : cfg.grid.t) {
+    double h = value ? cfg.problem.T - t : t;
+    double q = h / o.dt_sim;
+    if (std::abs(q - std::round(q)) > 1e-6 * std::max(1.0, q))
+      throw_input(r.path_of("dt_sim"), "dt_sim = " + show(o.dt_sim) + " does not divide the horizon " +
+                                           show(h) + " of grid time t = " + show(t));
+  }
   o.bridge = r.boolean("bridge", o.bridge);
   o.block = r.integer_in("block", o.block, 1, 1 << 20);
   o.lift = r.choice("lift", o.lift, {"min_norm", "state"});
   if (o.lift == "state") o.lift_state = r.vector("lift_state", cfg.system.dim);
+  o.quadrature = r.choice("quadrature", o.quadrature, {"trapezoid", "left"});
+  o.output = r.choice("output", o.output, {"phi", "V"});
+  if (!value && o.output == "V")
+    throw_input(r.path_of("output"), "\"V\" applies to value problems only, got a safety problem");
+  o.states.clear();
+  if (r.has("states")) {
+    if (o.mode != sampling::SimulateOptions::Mode::full)
+      throw_input(r.path_of("states"), "explicit start states need mode \"full\", got \"" + mode + "\"");
+    Eigen::MatrixXd S = r.matrix("states", std::nullopt, cfg.system.dim);
+    for (int i = 0; i < S.rows(); ++i) o.states.push_back(S.row(i).transpose());
+  }
+  if (!value && o.bridge && o.mode == sampling::SimulateOptions::Mode::full &&
+      cfg.features.kind == systems::FeatureSpec::Kind::squared_norm)
+    throw_input(r.path_of("bridge"), "the Brownian-bridge correction of a full-dimensional run needs linear "
+                                     "features; set it to false or use mode \"reduced\"");
+  {
+    static const json empty = json::object();
+    json sub_resolved;
+    ObjectReader sc = r.has("sample_complexity") ? r.object("sample_complexity")
+                                                 : ObjectReader(empty, r.path_of("sample_complexity"), &sub_resolved);
+    auto& c = o.sample_complexity;
+    auto paths = sc.integers("paths", std::vector<long long>(c.paths.begin(), c.paths.end()));
+    if (paths.empty()) throw_input(sc.path_of("paths"), "expected at least one path count");
+    for (size_t i = 0; i < paths.size(); ++i)
+      if (paths[i] < 2)
+        throw_input(sc.path_of("paths") + "[" + std::to_string(i) + "]",
+                    "expected at least 2 paths, got " + std::to_string(paths[i]));
+    c.paths.assign(paths.begin(), paths.end());
+    std::vector<std::string> modes;
+    if (sc.has("modes")) {
+      const json& m = sc.raw("modes");
+      if (!m.is_array() || m.empty())
+        throw_input(sc.path_of("modes"), "expected a non-empty array of \"full\" / \"reduced\", got " + show(m));
+      for (size_t i = 0; i < m.size(); ++i) {
+        if (!m[i].is_string() || (m[i] != "full" && m[i] != "reduced"))
+          throw_input(sc.path_of("modes") + "[" + std::to_string(i) + "]",
+                      "expected \"full\" or \"reduced\", got " + show(m[i]));
+        modes.push_back(m[i].get<std::string>());
+      }
+    } else {
+      modes = c.modes;
+    }
+    sc.record("modes", json(modes));
+    c.modes = modes;
+    // evaluate.test_t is parsed after this section: a negative t means
+    // "the first test slice", resolved by the command.
+    c.t = sc.number("t", -1.0);
+    if (c.t >= 0) {
+      bool on_grid = false;
+      for (double t : cfg.grid.t) on_grid |= std::abs(t - c.t) <= 1e-9 * std::max(1.0, std::abs(t));
+      if (!on_grid) throw_input(sc.path_of("t"), "slice t = " + show(c.t) + " is not a time of the data grid");
+    }
+    sc.finish();
+    if (!r.has("sample_complexity")) r.record("sample_complexity", sub_resolved);
+  }
 }
 
 void parse_reference(ObjectReader& r, ExperimentConfig& cfg) {

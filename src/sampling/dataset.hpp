@@ -18,6 +18,10 @@ struct DataRow {
   double value = 0.0;
   double stderr_value = 0.0;  // standard error of `value`
   int64_t n_paths = 0;        // 0 for exact rows
+  // Value problems: log φ̄ = −V̄ and its standard error (delta method), finite
+  // even where φ̄ itself underflows (costs of ~1e3). Zero for safety rows.
+  double log_value = 0.0;
+  double stderr_log = 0.0;
 };
 
 struct Dataset {

@@ -1,0 +1,177 @@
+// pirl simulate CONFIG: the Monte Carlo dataset (full-dimensional or reduced).
+#include <sys/resource.h>
+
+#include <cmath>
+#include <cstdio>
+#include <iostream>
+
+#include "app/commands.hpp"
+#include "core/error.hpp"
+#include "core/timer.hpp"
+#include "io/dataset_csv.hpp"
+#include "io/problem.hpp"
+#include "reference/exact_solution.hpp"
+#include "sampling/normals.hpp"
+#include "sampling/sampler.hpp"
+#include "sampling/start_points.hpp"
+
+namespace pirl::app {
+
+namespace {
+
+double process_cpu_s() {
+  rusage u{};
+  getrusage(RUSAGE_SELF, &u);
+  return double(u.ru_utime.tv_sec) + 1e-6 * double(u.ru_utime.tv_usec) + double(u.ru_stime.tv_sec) +
+         1e-6 * double(u.ru_stime.tv_usec);
+}
+
+}  // namespace
+
+// One Monte Carlo dataset for the config's grid (or explicit start states).
+sampling::Dataset simulate_config(const io::ExperimentConfig& cfg, const io::Problem& problem,
+                                  const sampling::SimulateOptions& opt, const RunContext& ctx,
+                                  sampling::SamplerSummary* summary) {
+  auto xi = sampling::tensor_grid(cfg.grid.xi);
+  if (opt.mode == sampling::SimulateOptions::Mode::full) {
+    std::vector<Eigen::VectorXd> x0 = opt.states;
+    if (x0.empty()) {
+      sampling::check_feature_range(*problem.features, xi, "grid.xi");
+      x0 = sampling::lift_starts(*problem.features, xi, opt.lift, opt.lift_state);
+    }
+    return sampling::simulate_full(problem.sde, *problem.features, problem.cost, cfg.problem.kind, cfg.problem.T,
+                                   x0, cfg.grid.t, opt, ctx, summary);
+  }
+  sampling::check_feature_range(*problem.features, xi, "grid.xi");
+  return sampling::simulate_reduced(problem.model(), cfg.problem.kind, cfg.problem.T, xi, cfg.grid.t, opt, ctx,
+                                    summary);
+}
+
+// --sample-complexity: the paper's percentage error (mean |MC − exact| /
+// |exact| · 100 over the slice's grid points) and absolute error against the
+// exact reference, per mode and path count. Only the slice's horizon is
+// simulated. Path sets are nested: the first N paths of a larger run are the
+// N-path run (same seed, same streams) when N is a multiple of the block.
+static int run_sample_complexity(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::Problem& problem,
+                                 const io::RunDir& dir, const RunContext& ctx) {
+  Stopwatch clock;
+  const auto& sc = cfg.simulate.sample_complexity;
+  double t = sc.t;
+  if (t < 0) {
+    if (cfg.evaluate.test_t.empty())
+      throw_input("simulate.sample_complexity.t", "no slice given and evaluate.test_t is empty");
+    t = cfg.evaluate.test_t.front();
+  }
+  auto truth = reference::make_exact_solution(problem.model(), cfg.problem.T, cfg.grid.xi, {t}, cfg.reference);
+  auto xi = sampling::tensor_grid(cfg.grid.xi);
+  std::string csv = "mode,n_paths,pct_err,abs_err\n";
+  nlohmann::json results = nlohmann::json::array();
+  for (const auto& mode : sc.modes) {
+    for (int64_t n : sc.paths) {
+      sampling::SimulateOptions opt = cfg.simulate;
+      opt.mode = mode == "full" ? sampling::SimulateOptions::Mode::full : sampling::SimulateOptions::Mode::reduced;
+      opt.paths = n;
+      sampling::SamplerSummary s;
+      io::ExperimentConfig one = cfg;
+      one.grid.t = {t};
+      sampling::Dataset d = simulate_config(one, problem, opt, ctx, &s);
+      double pct = 0, abs_err = 0;
+      for (const auto& r : d.rows) {
+        const double ex = truth->value(Eigen::Map<const Eigen::VectorXd>(r.xi.data(), Eigen::Index(r.xi.size())), t);
+        abs_err += std::abs(r.value - ex);
+        pct += std::abs(r.value - ex) / std::abs(ex) * 100.0;
+      }
+      pct /= double(d.rows.size());
+      abs_err /= double(d.rows.size());
+      char line[160];
+      std::snprintf(line, sizeof line, "%s,%lld,%.10g,%.10g\n", mode.c_str(), (long long)n, pct, abs_err);
+      csv += line;
+      std::printf("%-8s %8lld paths: %.4g %% error, abs %.4g (%.2f s)\n", mode.c_str(), (long long)n, pct, abs_err,
+                  s.wall_s);
+      results.push_back({{"mode", mode}, {"n_paths", n}, {"pct_err", pct}, {"abs_err", abs_err}, {"wall_s", s.wall_s}});
+    }
+  }
+  dir.write_text("sample_complexity.csv", csv);
+  nlohmann::json m = {{"t", t}, {"horizon", cfg.problem.kind == reduction::ProblemKind::value ? cfg.problem.T - t : t},
+                      {"reference", truth->method()}, {"results", results}, {"wall_s", clock.seconds()},
+                      {"seed", ctx.seed}};
+  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
+  dir.write_json("metrics.json", m);
+  std::cout << "wrote " << dir.path().string() << "/{sample_complexity.csv,metrics.json}\n";
+  return 0;
+}
+
+int run_simulate(const CommandArgs& a) {
+  Stopwatch clock;
+  io::ExperimentConfig cfg = a.load();
+  io::RunDir dir = a.run_dir(cfg);
+  RunContext ctx = a.context();
+  const auto& opt = cfg.simulate;
+  io::Problem problem = io::build_problem(cfg, ctx);
+  if (opt.mode == sampling::SimulateOptions::Mode::reduced && !problem.model().exact)
+    std::cerr << "pirl simulate: note: Assumption 1 does not hold within tolerance; the reduced process is "
+                 "an approximation (see pirl reduce)\n";
+
+  if (a.parsed && a.parsed->count("sample-complexity")) return run_sample_complexity(a, cfg, problem, dir, ctx);
+
+  // The generator's own throughput on one core, measured in this run, so
+  // that the sampler's normals/s per core can be read against it.
+  const double rng_raw = sampling::measure_normal_throughput(size_t(1) << 24);
+
+  sampling::SamplerSummary s;
+  const double cpu0 = process_cpu_s();
+  sampling::Dataset d = simulate_config(cfg, problem, opt, ctx, &s);
+  const double cpu_s = process_cpu_s() - cpu0;
+  for (size_t i = 0; i < d.rows.size(); ++i) {
+    const auto& r = d.rows[i];
+    if (!std::isfinite(r.value) || !std::isfinite(r.stderr_value) || !std::isfinite(r.log_value) ||
+        !std::isfinite(r.stderr_log))
+      throw RuntimeFailure("simulate: non-finite estimate in row " + std::to_string(i + 1) + " (t = " +
+                           std::to_string(r.t) + ")");
+  }
+
+  d.meta["config"] = cfg.name;
+  d.meta["system"] = problem.sde.describe();
+  d.meta["features"] = problem.features->describe();
+  d.meta["cost"] = problem.cost.describe();
+  d.meta["T"] = cfg.problem.T;
+  d.meta["threads"] = ctx.threads;
+  io::write_dataset_csv(dir.file("dataset.csv"), d);
+
+  const double per_core = s.normals_per_s / double(std::max(1, ctx.threads));
+  nlohmann::json m = {{"paths", s.paths},
+                      {"paths_per_start", s.paths_per_start},
+                      {"starts", s.starts},
+                      {"rows", d.rows.size()},
+                      {"horizons", s.horizons},
+                      {"steps_per_path", s.steps},
+                      {"dt_sim", s.dt_sim},
+                      {"sampler", s.sampler},
+                      {"estimator", s.estimator},
+                      {"seed", s.seed},
+                      {"threads", s.threads},
+                      {"wall_s", s.wall_s},
+                      {"cpu_s", cpu_s},
+                      {"total_wall_s", clock.seconds()},
+                      {"paths_per_s", s.paths_per_s},
+                      {"normals", s.normals},
+                      {"normals_per_s", s.normals_per_s},
+                      {"normals_per_s_per_core", per_core},
+                      {"normals_per_cpu_s", cpu_s > 0 ? double(s.normals) / cpu_s : 0.0},
+                      {"rng_raw_normals_per_s", rng_raw},
+                      {"rng_fraction", rng_raw > 0 ? per_core / rng_raw : 0.0}};
+  m["total_wall_s"] = clock.seconds();
+  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
+  dir.write_json("metrics.json", m);
+
+  std::printf("%s: %s MC, %lld start points x %lld paths, %lld steps of dt_sim = %g, %zu rows\n", cfg.name.c_str(),
+              s.sampler.c_str(), (long long)s.starts, (long long)s.paths_per_start, (long long)s.steps, s.dt_sim,
+              d.rows.size());
+  std::printf("wall %.3f s (cpu %.3f s), %.4g paths/s, %.4g normals/s = %.4g per core (raw generator %.4g "
+              "per core, ratio %.2f)\n",
+              s.wall_s, cpu_s, s.paths_per_s, s.normals_per_s, per_core, rng_raw, rng_raw > 0 ? per_core / rng_raw : 0.0);
+  std::cout << "wrote " << dir.path().string() << "/{dataset.csv,dataset.meta.json,metrics.json}\n";
+  return 0;
+}
+
+}  // namespace pirl::app

@@ -1,0 +1,69 @@
+// Euler–Maruyama Monte Carlo for the PINN's data and for the paper's
+// "MC with and without dimension reduction" baselines.
+//
+// Value problems (measure Q, uncontrolled): φ̄(ξ, t) = mean exp(−S) with
+//   S = ∫₀^h r(ξ_s) ds + r_T(ξ_h), horizon h = T − t,
+// averaged in log space. Safety problems (nominal controller in the drift):
+// F̄(ξ, t) = fraction of paths that stay in {r ≥ 0} up to horizon h = t,
+// optionally with the Brownian-bridge crossing correction.
+//
+// The dynamics are time-homogeneous, so one path set per start point serves
+// every horizon of the time grid: the running cost (or survival weight) is
+// read off at each grid horizon. Work is split into (start point, block of
+// `block` paths) units; block b of start s draws its normals from the
+// Philox stream (seed, s·2³² + b), and block statistics are merged in a fixed
+// order, so the output is bit-identical for any number of threads.
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Dense>
+
+#include "core/context.hpp"
+#include "reduction/reduced_model.hpp"
+#include "sampling/dataset.hpp"
+#include "sampling/options.hpp"
+#include "systems/cost.hpp"
+#include "systems/features.hpp"
+#include "systems/sde.hpp"
+
+namespace pirl::sampling {
+
+struct SamplerSummary {
+  std::string sampler;    // "full" or "reduced"
+  std::string estimator;  // "path_integral", "survival_discrete" or "survival_bridge"
+  int64_t starts = 0;
+  int64_t paths_per_start = 0;
+  int64_t paths = 0;      // total simulated paths (starts × paths_per_start)
+  int64_t blocks = 0;     // RNG work units
+  int64_t steps = 0;      // Euler steps per path (the longest horizon / dt_sim)
+  int64_t normals = 0;    // standard normals drawn (padding lanes included)
+  int64_t horizons = 0;   // grid horizons read off each path
+  double dt_sim = 0.0;
+  uint64_t seed = 0;
+  int threads = 1;
+  double wall_s = 0.0;
+  double paths_per_s = 0.0;
+  double normals_per_s = 0.0;
+};
+
+// The horizon of each grid time: T − t (value) or t (safety).
+std::vector<double> horizons_for(reduction::ProblemKind problem, double T, const std::vector<double>& t_grid);
+
+// Reduced ξ-process dξ_i = α_iβ_i(ξ_i) dt + √α_i(ξ_i) dB_i (independent
+// features). Rows: for each start (in order), for each t of t_grid.
+Dataset simulate_reduced(const reduction::ReducedModel& model, reduction::ProblemKind problem, double T,
+                         const std::vector<Eigen::VectorXd>& xi_starts, const std::vector<double>& t_grid,
+                         const SimulateOptions& options, const RunContext& ctx,
+                         SamplerSummary* summary = nullptr);
+
+// Full n-dimensional SDE from explicit start states; the rows' ξ is p(x₀).
+// `sde` must already contain the nominal feedback for safety problems
+// (Sde::from_options(…, include_nominal = true)).
+Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& features,
+                      const systems::FeatureCost& cost, reduction::ProblemKind problem, double T,
+                      const std::vector<Eigen::VectorXd>& x_starts, const std::vector<double>& t_grid,
+                      const SimulateOptions& options, const RunContext& ctx, SamplerSummary* summary = nullptr);
+
+}  // namespace pirl::sampling
