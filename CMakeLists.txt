@@ -23,6 +23,10 @@ add_library(pirl_flags INTERFACE)
 target_include_directories(pirl_flags INTERFACE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR})
 target_compile_definitions(pirl_flags INTERFACE PIRL_VERSION="${PROJECT_VERSION}")
 target_compile_options(pirl_flags INTERFACE -Wall -Wextra -Wno-unused-parameter)
+# LibTorch's ABI define reaches every target through the libraries' link
+# interface; give it to all targets so the light PCH stays valid too.
+separate_arguments(pirl_torch_cxx_flags UNIX_COMMAND "${TORCH_CXX_FLAGS}")
+target_compile_options(pirl_flags INTERFACE ${pirl_torch_cxx_flags})
 target_link_libraries(pirl_flags INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json Threads::Threads)
 
 # Two precompiled headers: a heavy one with LibTorch for the few libraries that

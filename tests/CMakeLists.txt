@@ -30,12 +30,14 @@ function(pirl_tests DIR)
       target_link_libraries(${t} PRIVATE pirl_test_support GTest::gtest_main)
       target_precompile_headers(${t} REUSE_FROM pirl_pch_torch)
       add_dependencies(${t} pirl)
-      set(labels ${DIR})
+      # One label per binary: gtest_discover_tests' PROPERTIES are key/value
+      # pairs, so a list-valued LABELS would be split and lose "slow".
+      set(label ${DIR})
       if(kind STREQUAL "slow")
-        list(APPEND labels slow)
+        set(label slow)
       endif()
       gtest_discover_tests(${t} WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
-        PROPERTIES LABELS "${labels}" DISCOVERY_TIMEOUT 120)
+        PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 120)
     endif()
   endforeach()
 endfunction()

@@ -16,6 +16,7 @@
 #include "core/error.hpp"
 #include "core/timer.hpp"
 #include "io/problem.hpp"
+#include "io/reference_csv.hpp"
 #include "reference/exact_solution.hpp"
 
 namespace pirl::app {
@@ -28,40 +29,13 @@ int run_reference(const CommandArgs& a) {
 
   io::Problem problem = io::build_problem(cfg, ctx);
   const auto& model = problem.model();
-  const bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
   const double T = cfg.problem.T;
   auto sol = reference::make_exact_solution(model, T, cfg.grid.xi, cfg.grid.t, cfg.reference);
   const auto& s = sol->summary();
 
   const int k = cfg.k();
-  std::ostringstream csv;
-  csv << std::setprecision(17);
-  for (int i = 0; i < k; ++i) csv << "xi_" << i + 1 << ",";
-  csv << "t,horizon," << (safety ? "F" : "phi,V") << "\n";
-  std::vector<size_t> idx(size_t(k), 0);
   long points = 0;
-  Eigen::VectorXd xi(k);
-  for (double t : cfg.grid.t) {
-    std::fill(idx.begin(), idx.end(), 0);
-    while (true) {
-      for (int i = 0; i < k; ++i) xi[i] = cfg.grid.xi[size_t(i)][idx[size_t(i)]];
-      // Grid labels at 12 digits so that 1.1 reads as 1.1, values at full precision.
-      csv << std::setprecision(12);
-      for (int i = 0; i < k; ++i) csv << xi[i] << ",";
-      csv << t << "," << (safety ? t : T - t) << "," << std::setprecision(17);
-      const double v = sol->value(xi, t);
-      if (!std::isfinite(v)) throw RuntimeFailure("reference: non-finite value at t = " + std::to_string(t));
-      if (safety) csv << v << "\n";
-      else csv << v << "," << sol->cost_to_go(xi, t) << "\n";
-      ++points;
-      int i = k - 1;
-      while (i >= 0 && ++idx[size_t(i)] == cfg.grid.xi[size_t(i)].size()) {
-        idx[size_t(i)] = 0;
-        --i;
-      }
-      if (i < 0) break;
-    }
-  }
+  const std::string csv = io::reference_csv_text(*sol, cfg, &points);
 
   nlohmann::json metrics;
   metrics["method"] = s.method;
@@ -85,7 +59,7 @@ int run_reference(const CommandArgs& a) {
   metrics["solve_s"] = s.wall_s;
   metrics["wall_s"] = clock.seconds();
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
-  dir.write_text("reference.csv", csv.str());
+  dir.write_text("reference.csv", csv);
   dir.write_json("metrics.json", metrics);
 
   std::cout << "problem  " << reduction::to_string(model.problem) << ", T = " << T << ", k = " << k

@@ -19,6 +19,8 @@ io::RunDir CommandArgs::run_dir(const io::ExperimentConfig& cfg) const {
 
 const std::vector<Command>& all_commands() {
   static const std::vector<Command> commands = {
+      {"run", "the whole pipeline: reduce, reference, simulate, train, evaluate, plots, report.md", true, {},
+       run_pipeline},
       {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},
        run_reduce},
       {"bench", "time a PINN training step: autograd jet vs fused jet, side by side", true, {}, run_bench},

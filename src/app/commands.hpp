@@ -52,5 +52,6 @@ void add_predict_options(cxxopts::Options& o);
 int run_bench(const CommandArgs& a);
 int run_simulate(const CommandArgs& a);
 int run_reference(const CommandArgs& a);
+int run_pipeline(const CommandArgs& a);
 
 }  // namespace pirl::app

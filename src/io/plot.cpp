@@ -1,0 +1,84 @@
+#include "io/plot.hpp"
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include "core/atomic_file.hpp"
+
+namespace pirl::io {
+
+static std::string quoted(const std::string& s) {
+  std::string q = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') q += '\\';
+    q += c;
+  }
+  return q + "\"";
+}
+
+bool gnuplot_available() { return std::system("command -v gnuplot >/dev/null 2>&1") == 0; }
+
+bool render_png(const PlotSpec& spec, const std::filesystem::path& png, std::string* why) {
+  if (!gnuplot_available()) {
+    if (why) *why = "gnuplot not found (install gnuplot-nox)";
+    return false;
+  }
+  const auto tmp_png = temp_name_for(png);
+  const auto script = png.parent_path() / ("." + png.filename().string() + ".gp");
+  std::ostringstream s;
+  s.precision(10);
+  for (size_t i = 0; i < spec.series.size(); ++i) {
+    const Series& se = spec.series[i];
+    s << "$d" << i << " << EOD\n";
+    for (size_t j = 0; j < se.x.size(); ++j) {
+      double y = j < se.y.size() ? se.y[j] : NAN;
+      if (!std::isfinite(se.x[j]) || !std::isfinite(y)) continue;
+      s << se.x[j] << " " << y;
+      if (spec.three_d) s << " " << (j < se.z.size() ? se.z[j] : NAN);
+      s << "\n";
+    }
+    s << "EOD\n";
+  }
+  s << "set terminal pngcairo size " << spec.width << "," << spec.height << " noenhanced font 'Sans,10'\n"
+    << "set output " << quoted(tmp_png.string()) << "\n"
+    << "set title " << quoted(spec.title) << "\n"
+    << "set xlabel " << quoted(spec.xlabel) << "\nset ylabel " << quoted(spec.ylabel) << "\n"
+    << "set grid\nset key outside right top\n";
+  if (spec.logx) s << "set logscale x\n";
+  if (spec.logy) s << "set logscale y\n";
+  if (spec.three_d) s << "set zlabel " << quoted(spec.zlabel) << " rotate parallel\nset view 60,35\nset ticslevel 0\n";
+  s << (spec.three_d ? "splot " : "plot ");
+  for (size_t i = 0; i < spec.series.size(); ++i) {
+    if (i) s << ", \\\n  ";
+    s << "$d" << i << (spec.three_d ? " using 1:2:3" : " using 1:2") << " with " << spec.series[i].style
+      << " title " << quoted(spec.series[i].title);
+  }
+  s << "\nunset output\n";
+  {
+    std::ofstream f(script);
+    f << s.str();
+  }
+  std::string cmd = "gnuplot " + quoted(script.string()) + " 2>" + quoted(script.string() + ".err");
+  int rc = std::system(cmd.c_str());
+  std::error_code ec;
+  bool ok = rc == 0 && std::filesystem::exists(tmp_png) && std::filesystem::file_size(tmp_png, ec) > 0;
+  if (!ok) {
+    if (why) {
+      std::ifstream e(script.string() + ".err");
+      std::stringstream es;
+      es << e.rdbuf();
+      *why = "gnuplot failed: " + es.str().substr(0, 300);
+    }
+    std::filesystem::remove(tmp_png, ec);
+  } else {
+    commit_file(tmp_png, png);
+  }
+  std::filesystem::remove(script, ec);
+  std::filesystem::remove(script.string() + ".err", ec);
+  return ok;
+}
+
+}  // namespace pirl::io
