@@ -25,6 +25,7 @@
 
 #include "app/commands.hpp"
 #include "core/error.hpp"
+#include "core/machine.hpp"
 #include "core/timer.hpp"
 #include "io/json_reader.hpp"
 #include "models/jet.hpp"
@@ -91,18 +92,6 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
   r.record("cases", resolved_cases);
   r.finish();
   return cfg;
-}
-
-std::string machine_name() {
-  std::ifstream in("/proc/cpuinfo");
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.rfind("model name", 0) == 0) {
-      auto pos = line.find(':');
-      if (pos != std::string::npos) return line.substr(line.find_first_not_of(" \t", pos + 1));
-    }
-  }
-  return "unknown";
 }
 
 // One training setup: its own network, optimiser and (shared) data.
@@ -177,7 +166,7 @@ int run_bench(const CommandArgs& a) {
   io::RunDir dir(a.out_given ? a.out : std::filesystem::path("runs") / cfg.name / a.command);
   at::set_num_threads(cfg.threads);
 
-  const std::string machine = machine_name();
+  const std::string machine = cpu_model_name();
   nlohmann::json metrics;
   metrics["machine"] = machine;
   metrics["isa"] = models::to_string(models::jet_isa_selected());
