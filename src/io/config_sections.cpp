@@ -141,7 +141,7 @@ void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
   o.residual = r.choice("residual", o.residual, {"auto", "plain", "log"});
   if (o.residual == "log" && !value)
     throw_input(r.path_of("residual"), "\"log\" scales the value PDE; safety residuals are plain");
-  o.data_loss = r.choice("data_loss", o.data_loss, {"auto", "mse", "relative", "weighted"});
+  o.data_loss = r.choice("data_loss", o.data_loss, {"auto", "mse", "relative", "weighted", "log_weighted"});
 
   o.collocation = r.integer_in("collocation", o.collocation, 0, 10'000'000);
   o.sampler = r.choice("sampler", o.sampler, {"halton", "random"});

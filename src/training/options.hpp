@@ -37,7 +37,9 @@ struct TrainOptions {
   // "weighted": κ · mean ((u − ū)/s)², s² = SE² + (1e-3·|ū|)², inverse-variance
   // weights with κ = median s²/ū² (the loss then reads as a squared relative
   // error, like "relative", without dividing by noisy ū). "auto": relative for
-  // value problems, mse for safety.
+  // value problems, mse for safety. "log_weighted" (value problems): the same
+  // inverse-variance fit in V = −log φ space against the dataset's V̄ and its
+  // delta-method standard error; finite where φ̄ underflows.
   std::string data_loss = "auto";
 
   // ---- collocation

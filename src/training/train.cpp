@@ -261,7 +261,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   const torch::Dtype dt = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
   const bool value = dom.model.problem == reduction::ProblemKind::value;
   const auto scale = pde::residual_scale_from_string(sum.residual);
-  if (sum.data_loss == "relative" || sum.output == "value_exp")
+  if ((sum.data_loss == "relative" || sum.output == "value_exp") && sum.data_loss != "log_weighted")
     for (size_t r : sel.rows)
       if (!(data.rows[r].value > 0))
         throw InputError("dataset row " + std::to_string(r) + ": value " + std::to_string(data.rows[r].value) +
@@ -278,31 +278,46 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   const int64_t nd = int64_t(sel.rows.size());
   Eigen::MatrixXd Xd(nd, k);
   std::vector<double> td, yd, wd;
+  const bool log_space = sum.data_loss == "log_weighted";
+  if (log_space && sum.output != "value_exp")
+    throw InputError("train.data_loss: \"log_weighted\" fits V = -log phi and needs train.output = value_exp "
+                     "(a value problem), got output " + sum.output);
   for (int64_t i = 0; i < nd; ++i) {
     const auto& row = data.rows[sel.rows[size_t(i)]];
     for (int j = 0; j < k; ++j) Xd(i, j) = row.xi[size_t(j)];
     td.push_back(row.t);
-    yd.push_back(row.value);
-    double floor = 1e-3 * std::abs(row.value);
-    wd.push_back(1.0 / (row.stderr_value * row.stderr_value + floor * floor + 1e-300));
+    if (log_space) {
+      // V̄ = −log φ̄ and its delta-method standard error; the floor 1e-3 in V
+      // is the relative floor 1e-3 in φ of the "weighted" loss.
+      yd.push_back(-row.log_value);
+      wd.push_back(1.0 / (row.stderr_log * row.stderr_log + 1e-6));
+    } else {
+      yd.push_back(row.value);
+      double floor = 1e-3 * std::abs(row.value);
+      wd.push_back(1.0 / (row.stderr_value * row.stderr_value + floor * floor + 1e-300));
+    }
   }
   auto Xd_t = to_tensor(Xd, dt), td_t = to_tensor(td, dt), yd_t = to_tensor(yd, dt);
-  // Inverse-variance weights scaled by κ = median (s²/ū²), so that the data
-  // loss at the noise level is the typical squared relative error, as for
-  // "relative" (normalising by the mean weight instead would hand all weight
-  // to the noise-free rows, e.g. the terminal slice).
+  // Inverse-variance weights scaled by κ = median (s²/ū²) (φ space) or
+  // median s² (V space), so that the data loss at the noise level is the
+  // typical squared relative error, as for "relative" (normalising by the
+  // mean weight instead would hand all weight to the noise-free rows, e.g.
+  // the terminal slice). The loss uses √w·(u − ū): w itself reaches 1e50 for
+  // φ̄ ~ 1e-25 (the paper text's costs) and would overflow float32.
   {
     std::vector<double> rel;
-    for (int64_t i = 0; i < nd; ++i)
-      if (yd[size_t(i)] != 0) rel.push_back(1.0 / (wd[size_t(i)] * yd[size_t(i)] * yd[size_t(i)]));
+    for (int64_t i = 0; i < nd; ++i) {
+      const double y = log_space ? 1.0 : yd[size_t(i)];
+      if (y != 0) rel.push_back(1.0 / (wd[size_t(i)] * y * y));
+    }
     double kappa = 1.0;
     if (!rel.empty()) {
       std::nth_element(rel.begin(), rel.begin() + long(rel.size() / 2), rel.end());
       kappa = rel[rel.size() / 2];
     }
-    for (auto& w : wd) w *= kappa;
+    for (auto& w : wd) w = std::sqrt(w * kappa);
   }
-  auto wd_t = to_tensor(wd, dt);
+  auto sw_t = to_tensor(wd, dt);
   auto inv_y = 1.0 / yd_t;
   pde::Coefficients c_anchor = pde.coefficients(Xd_t);
 
@@ -338,12 +353,13 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     auto j = field->jet(XP, tP, jet_fn);
     auto R = pde.residual(j, cP, scale);
     auto Lp = R.pow(2).mean();
-    torch::Tensor ud = o.anchors ? j.u.narrow(0, nc, nd) : field->forward(Xd_t, td_t);
+    torch::Tensor ud = log_space ? (o.anchors ? j.g.narrow(0, nc, nd) : field->neg_log(Xd_t, td_t))
+                                 : (o.anchors ? j.u.narrow(0, nc, nd) : field->forward(Xd_t, td_t));
     torch::Tensor Ld;
     if (sum.data_loss == "relative")
       Ld = ((ud - yd_t) * inv_y).pow(2).mean();
-    else if (sum.data_loss == "weighted")
-      Ld = (wd_t * (ud - yd_t).pow(2)).mean();
+    else if (sum.data_loss == "weighted" || log_space)
+      Ld = (sw_t * (ud - yd_t)).pow(2).mean();
     else
       Ld = (ud - yd_t).pow(2).mean();
     auto L = o.w_pde * Lp + o.w_data * Ld;

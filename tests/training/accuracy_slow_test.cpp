@@ -120,7 +120,22 @@ void value_benchmark(const char* config, const char* name, const std::string& pr
 }
 
 TEST(Accuracy, Value3dCodeScalingWellPosed) { value_benchmark("experiments/value_3d_code.json", "value_3d_code", "well_posed", 1.0); }
-TEST(Accuracy, Value3dTextCostsWellPosed) { value_benchmark("experiments/value_3d.json", "value_3d", "well_posed", 5.0); }
+// The paper text's costs, end to end through `pirl run` on real reduced MC
+// data (experiments/value_3d.json: 10,000 paths per point, V-space data loss).
+// φ at t = 0.5 is 1e-3..3e-2 and the path costs are heavy-tailed, so the
+// Gaussian 1000-path noise model above does not describe this regime.
+TEST(Accuracy, Value3dTextCostsPipeline) {
+  auto dir = test::fresh_dir("acc_value_3d_text");
+  auto r = test::run_pirl({"run", test::source_path("experiments/value_3d.json"), "--out", dir.string(), "-q",
+                           "--threads", "2"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(dir / "metrics.json");
+  std::printf("[value_3d pipeline] test pct %.3f %%, V abs %.4f, MC data pct %.3f %%\n",
+              m["test"]["pct_err"].get<double>(), m["test"]["v_abs_err"].get<double>(),
+              m["mc"]["test"]["pct_err"].get<double>());
+  EXPECT_LT(m["test"]["pct_err"].get<double>(), 5.0);
+  EXPECT_LT(m["test"]["pct_err"].get<double>(), m["mc"]["test"]["pct_err"].get<double>());
+}
 // The paper's protocol is reported, not asserted: it is ill-posed (NOTES.md).
 TEST(Accuracy, Value3dCodeScalingPaperProtocol) { value_benchmark("experiments/value_3d_code.json", "value_3d_code/paper", "paper", -1); }
 
