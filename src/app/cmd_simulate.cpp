@@ -12,6 +12,7 @@
 #include "io/problem.hpp"
 #include "reference/exact_solution.hpp"
 #include "sampling/normals.hpp"
+#include "io/plot.hpp"
 #include "sampling/sampler.hpp"
 #include "sampling/start_points.hpp"
 
@@ -52,8 +53,8 @@ sampling::Dataset simulate_config(const io::ExperimentConfig& cfg, const io::Pro
 // exact reference, per mode and path count. Only the slice's horizon is
 // simulated. Path sets are nested: the first N paths of a larger run are the
 // N-path run (same seed, same streams) when N is a multiple of the block.
-static int run_sample_complexity(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::Problem& problem,
-                                 const io::RunDir& dir, const RunContext& ctx) {
+static int sample_complexity(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::Problem& problem,
+                             const io::RunDir& dir, const RunContext& ctx) {
   Stopwatch clock;
   const auto& sc = cfg.simulate.sample_complexity;
   double t = sc.t;
@@ -92,13 +93,40 @@ static int run_sample_complexity(const CommandArgs& a, const io::ExperimentConfi
     }
   }
   dir.write_text("sample_complexity.csv", csv);
+  io::PlotSpec spec;
+  spec.title = cfg.name + ": Monte Carlo error vs samples at t = " + std::to_string(t).substr(0, 4);
+  spec.xlabel = "paths per start point";
+  spec.ylabel = "mean % error";
+  spec.logx = spec.logy = true;
+  for (const auto& mode : sc.modes) {
+    io::Series s{mode == "full" ? "MC without reduction (full SDE)" : "MC with reduction", {}, {}, {},
+                 "linespoints pt 7 lw 2"};
+    for (const auto& r : results)
+      if (r["mode"] == mode) {
+        s.x.push_back(r["n_paths"].get<double>());
+        s.y.push_back(r["pct_err"].get<double>());
+      }
+    spec.series.push_back(s);
+  }
+  std::string why;
+  const bool plotted = io::render_png(spec, dir.file("sample_complexity.png"), &why);
+  if (!plotted && !a.quiet) std::cerr << "sample_complexity.png not drawn: " << why << "\n";
   nlohmann::json m = {{"t", t}, {"horizon", cfg.problem.kind == reduction::ProblemKind::value ? cfg.problem.T - t : t},
                       {"reference", truth->method()}, {"results", results}, {"wall_s", clock.seconds()},
                       {"seed", ctx.seed}};
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
   dir.write_json("metrics.json", m);
-  std::cout << "wrote " << dir.path().string() << "/{sample_complexity.csv,metrics.json}\n";
+  std::cout << "wrote " << dir.path().string() << "/{sample_complexity.csv,metrics.json"
+            << (plotted ? ",sample_complexity.png" : "") << "}\n";
   return 0;
+}
+
+int run_sample_complexity(const CommandArgs& a) {
+  io::ExperimentConfig cfg = a.load();
+  io::RunDir dir = a.run_dir(cfg);
+  RunContext ctx = a.context();
+  io::Problem problem = io::build_problem(cfg, ctx);
+  return sample_complexity(a, cfg, problem, dir, ctx);
 }
 
 int run_simulate(const CommandArgs& a) {
@@ -112,7 +140,7 @@ int run_simulate(const CommandArgs& a) {
     std::cerr << "pirl simulate: note: Assumption 1 does not hold within tolerance; the reduced process is "
                  "an approximation (see pirl reduce)\n";
 
-  if (a.parsed && a.parsed->count("sample-complexity")) return run_sample_complexity(a, cfg, problem, dir, ctx);
+  if (a.parsed && a.parsed->count("sample-complexity")) return sample_complexity(a, cfg, problem, dir, ctx);
 
   // The generator's own throughput on one core, measured in this run, so
   // that the sampler's normals/s per core can be read against it.

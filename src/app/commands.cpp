@@ -1,5 +1,7 @@
 #include "app/commands.hpp"
 
+#include <iostream>
+
 namespace pirl::app {
 
 RunContext CommandArgs::context() const {
@@ -10,7 +12,15 @@ RunContext CommandArgs::context() const {
   return ctx;
 }
 
-io::ExperimentConfig CommandArgs::load() const { return io::load_config(config_path, sets); }
+io::Experiment CommandArgs::load_experiment() const { return io::load_experiment(config_path, sets); }
+
+io::ExperimentConfig CommandArgs::load() const {
+  io::Experiment ex = load_experiment();
+  if (ex.is_sweep() && !quiet)
+    std::cerr << "pirl " << command << ": note: the config's sweep (" << ex.points.size()
+              << " points) is ignored; `pirl run` expands sweeps, or pin a point with --set\n";
+  return ex.base;
+}
 
 io::RunDir CommandArgs::run_dir(const io::ExperimentConfig& cfg) const {
   if (out_given) return io::RunDir(out);
@@ -34,6 +44,8 @@ const std::vector<Command>& all_commands() {
        run_reference},
       {"train", "PINN: fit data + feature-space PDE residual, evaluate vs the exact reference, export model.pt",
        true, add_train_options, run_train},
+      {"suite", "every experiment of the paper (suite JSON), then REPORT.md: the paper's numbers beside ours", true,
+       add_suite_options, run_suite},
       {"predict", "evaluate an exported model.pt at the points of a CSV (pirl predict MODEL.pt --points P.csv)",
        false, add_predict_options, run_predict},
   };

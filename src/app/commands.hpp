@@ -11,6 +11,7 @@
 
 #include "core/context.hpp"
 #include "io/config.hpp"
+#include "io/variants.hpp"
 #include "io/run_dir.hpp"
 
 namespace pirl::app {
@@ -28,7 +29,8 @@ struct CommandArgs {
   const cxxopts::ParseResult* parsed = nullptr;  // command-specific flags
 
   RunContext context() const;
-  io::ExperimentConfig load() const;  // config + overrides, validated
+  io::ExperimentConfig load() const;  // config + overrides, validated (a sweep is dropped, with a notice)
+  io::Experiment load_experiment() const;  // config + overrides + sweep points, all validated
   // The run directory for `cfg` (creates it).
   io::RunDir run_dir(const io::ExperimentConfig& cfg) const;
 };
@@ -53,5 +55,13 @@ int run_bench(const CommandArgs& a);
 int run_simulate(const CommandArgs& a);
 int run_reference(const CommandArgs& a);
 int run_pipeline(const CommandArgs& a);
+// One pipeline run of a validated config into `dir`; returns its metrics.json.
+nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::RunDir& dir);
+// A sweep: one run_experiment per point in dir/<point>/, then sweep.csv,
+// metrics.json, plots and report.md that compare the points.
+int run_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& dir);
+int run_sample_complexity(const CommandArgs& a);
+int run_suite(const CommandArgs& a);
+void add_suite_options(cxxopts::Options& o);
 
 }  // namespace pirl::app

@@ -1,4 +1,5 @@
 #pragma once
+#include <ctime>
 #include <fstream>
 #include <string>
 
@@ -15,6 +16,14 @@ inline std::string cpu_model_name() {
     }
   }
   return "unknown CPU";
+}
+
+// "YYYY-MM-DD HH:MM UTC", for the headers of generated reports.
+inline std::string today_utc() {
+  std::time_t now = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%d %H:%M UTC", std::gmtime(&now));
+  return buf;
 }
 
 }  // namespace pirl

@@ -127,11 +127,4 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
   return cfg;
 }
 
-ExperimentConfig load_config(const std::string& path, const std::vector<std::string>& overrides) {
-  json root = read_json_file(path);
-  if (!root.is_object()) throw InputError(path + ": expected a JSON object at the top level, got " + show(root));
-  for (const auto& o : overrides) apply_override(root, o);
-  return parse_config(root, path);
-}
-
 }  // namespace pirl::io

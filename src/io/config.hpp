@@ -55,7 +55,8 @@ struct ExperimentConfig {
   int k() const { return int(grid.xi.size()); }
 };
 
-// Reads the file, applies --set overrides, validates.
+// Reads the file, applies --set overrides and the config's scale, validates.
+// A sweep in the file is dropped (see io/variants.hpp: load_experiment).
 ExperimentConfig load_config(const std::string& path, const std::vector<std::string>& overrides = {});
 ExperimentConfig parse_config(const nlohmann::json& root, const std::string& source);
 

@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "io/variants.hpp"
 
 namespace pirl::io {
 
@@ -327,29 +328,7 @@ void apply_override(json& root, const std::string& assignment) {
   } catch (...) {
     parsed = value;
   }
-  json* node = &root;
-  std::stringstream ss(key);
-  std::string part, walked;
-  std::vector<std::string> parts;
-  while (std::getline(ss, part, '.')) parts.push_back(part);
-  for (size_t i = 0; i < parts.size(); ++i) {
-    const std::string& p = parts[i];
-    if (p.empty()) throw InputError("--set " + assignment + ": empty path component");
-    walked += (walked.empty() ? "" : ".") + p;
-    const bool last = i + 1 == parts.size();
-    if (node->is_array()) {
-      char* end = nullptr;
-      long idx = std::strtol(p.c_str(), &end, 10);
-      if (*end != '\0' || idx < 0 || size_t(idx) >= node->size())
-        throw InputError("--set " + walked + ": no such array element");
-      node = &(*node)[size_t(idx)];
-    } else {
-      if (node->is_null()) *node = json::object();
-      if (!node->is_object()) throw InputError("--set " + walked + ": parent is not an object");
-      node = &(*node)[p];
-    }
-    if (last) *node = parsed;
-  }
+  set_path(root, key, parsed, "--set " + key);
 }
 
 }  // namespace pirl::io

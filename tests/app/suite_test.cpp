@@ -1,0 +1,87 @@
+// The experiment suite end to end at smoke scale: every experiment of
+// experiments/suite.json runs, and the outputs are well-formed with finite
+// errors. (The accuracy targets live in the full-scale suite, not here.)
+// Also `pirl run` on a sweep config, and fast failure on a bad suite.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "support/test_support.hpp"
+
+namespace pirl {
+namespace {
+
+bool finite_number(const nlohmann::json& v) { return v.is_number() && std::isfinite(v.get<double>()); }
+
+TEST(CliSuite, SmokeScaleRunsEveryExperiment) {
+  auto dir = test::fresh_dir("suite_smoke");
+  auto r = test::run_pirl({"suite", test::source_path("experiments/suite.json"), "--set", "scale=smoke", "--out",
+                           dir.string(), "--threads", "2", "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err.substr(r.err.size() > 4000 ? r.err.size() - 4000 : 0);
+  auto suite = test::read_json(test::source_path("experiments/suite.json"));
+  auto m = test::read_json(dir / "metrics.json");
+  EXPECT_EQ(m["scale"], "smoke");
+  ASSERT_EQ(m["experiments"].size(), suite["experiments"].size());
+  for (const auto& e : m["experiments"]) {
+    SCOPED_TRACE(e["id"].get<std::string>());
+    EXPECT_TRUE(e["ok"].get<bool>()) << e["error"];
+    auto em = test::read_json(dir / e["id"].get<std::string>() / "metrics.json");
+    if (em.contains("points")) {  // a sweep
+      EXPECT_GE(em["points"].size(), 2u);
+      for (const auto& p : em["points"]) EXPECT_TRUE(finite_number(p["test"]["pct_err"]));
+      EXPECT_TRUE(std::filesystem::exists(dir / e["id"].get<std::string>() / "sweep.csv"));
+    } else if (em.contains("pinn")) {  // sample complexity: three curves
+      for (const char* c : {"full", "reduced", "pinn"}) {
+        ASSERT_GE(em[c].size(), 2u) << c;
+        for (const auto& row : em[c]) EXPECT_TRUE(finite_number(row["pct_err"])) << c;
+      }
+    } else {
+      EXPECT_TRUE(finite_number(em["test"]["abs_err"]));
+      EXPECT_TRUE(finite_number(em["test"]["pct_err"]));
+      EXPECT_TRUE(finite_number(em["mc"]["test"]["abs_err"]));
+    }
+  }
+  std::string report = test::read_text(dir / "REPORT.md");
+  EXPECT_NE(report.find("scale `smoke`"), std::string::npos);
+  EXPECT_NE(report.find("| MC with reduction (10) | 73.9 |"), std::string::npos) << "paper's numbers beside ours";
+  EXPECT_EQ(report.find("FAILED"), std::string::npos);
+  EXPECT_EQ(report.find("| - | - |"), std::string::npos) << "a row with neither the paper's number nor ours";
+}
+
+TEST(CliSuite, SweepRunWritesOneRunPerPointAndAComparison) {
+  auto dir = test::fresh_dir("sweep_run");
+  auto r = test::run_pirl({"run", test::source_path("experiments/ablation_pde_points.json"), "--set", "scale=smoke",
+                           "--out", dir.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(dir / "metrics.json");
+  ASSERT_EQ(m["points"].size(), 2u);
+  EXPECT_EQ(m["points"][0]["label"], "train.collocation=100");
+  EXPECT_EQ(m["points"][1]["values"]["train.collocation"], 200);
+  for (const auto& p : m["points"]) {
+    auto pm = test::read_json(dir / p["dir"].get<std::string>() / "metrics.json");
+    EXPECT_EQ(pm["test"]["pct_err"], p["test"]["pct_err"]);
+    auto resolved = test::read_json(dir / p["dir"].get<std::string>() / "config.resolved.json");
+    EXPECT_EQ(resolved["train"]["collocation"], p["values"]["train.collocation"]);
+  }
+  std::string csv = test::read_text(dir / "sweep.csv");
+  EXPECT_EQ(csv.rfind("point,train.collocation,test_pct_err", 0), 0u) << csv;
+}
+
+TEST(CliSuite, BadSuiteFailsBeforeRunningAnything) {
+  auto dir = test::fresh_dir("suite_bad");
+  auto suite = test::read_json(test::source_path("experiments/suite.json"));
+  suite["experiments"][3]["set"] = {{"train.adam_steps", -1}};
+  // The suite's configs are relative to it: copy them beside the bad suite.
+  for (const auto& f : std::filesystem::directory_iterator(test::source_path("experiments")))
+    if (f.path().extension() == ".json") std::filesystem::copy_file(f.path(), dir / f.path().filename());
+  auto path = test::write_config(dir, "suite.json", suite);
+  auto r = test::run_pirl({"suite", path, "--out", (dir / "out").string(), "-q"});
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("suite experiment " + suite["experiments"][3]["id"].get<std::string>()), std::string::npos)
+      << r.err;
+  EXPECT_NE(r.err.find("train.adam_steps"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+}
+
+}  // namespace
+}  // namespace pirl
