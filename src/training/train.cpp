@@ -317,6 +317,16 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     }
     for (auto& w : wd) w = std::sqrt(w * kappa);
   }
+  if (dt == torch::kFloat32 && !log_space)
+    for (int64_t i = 0; i < nd; ++i)
+      if ((yd[size_t(i)] != 0 && std::abs(yd[size_t(i)]) < 1e-30) || wd[size_t(i)] > 1e30) {
+        std::ostringstream m;
+        m << "dataset row " << sel.rows[size_t(i)] << " (t = " << td[size_t(i)] << "): value " << yd[size_t(i)]
+          << " is below what a float32 " << sum.data_loss
+          << " data loss can represent; use train.data_loss = log_weighted (fits V = -log phi) or "
+             "train.dtype = float64";
+        throw InputError("train.data_loss: " + m.str());
+      }
   auto sw_t = to_tensor(wd, dt);
   auto inv_y = 1.0 / yd_t;
   pde::Coefficients c_anchor = pde.coefficients(Xd_t);

@@ -1,6 +1,7 @@
 // The trainer on a one-feature LQ problem with a closed-form solution:
 // data selection, convergence within a fixed budget, exact resume, failure on
 // a non-finite loss, and the metrics it reports.
+#include <cmath>
 #include <filesystem>
 
 #include <gtest/gtest.h>
@@ -107,6 +108,92 @@ TEST(Train, TinyProblemReachesStatedError) {
   EXPECT_TRUE(m.contains("train_s"));
   EXPECT_TRUE(m.contains("steps_per_s"));
   EXPECT_TRUE(m["test"].contains("v_abs_err"));
+}
+
+// Large costs: φ reaches 1e-25 (r2 = 25) and 1e-49 (r2 = 50, below float32).
+// Inverse-variance weights 1/SE² ~ 1e55 overflow float32, so the weighted
+// loss must carry √w; below float32's range it is refused with a message that
+// names the way out; the V-space loss runs there, and fits V = −log φ to 1 %
+// of its size where the tiny budget resolves V (r2 = 2).
+sampling::Dataset lq_rows(const training::Domain& d, const test::ScalarLq& lq, double* smallest) {
+  sampling::Dataset ds;
+  ds.k = 1;
+  ds.problem = reduction::ProblemKind::value;
+  *smallest = 1;
+  for (double t : d.t_axis)
+    for (double x : d.xi_axes[0]) {
+      sampling::DataRow r;
+      r.xi = {x};
+      r.t = t;
+      r.horizon = kT - t;
+      r.log_value = std::log(test::lq_phi({lq}, {x}, t, kT));
+      r.value = std::exp(r.log_value);
+      const bool terminal = t == kT;
+      r.stderr_value = terminal ? 0.0 : 0.2 * r.value;  // MC-like: 20 % relative
+      r.stderr_log = terminal ? 0.0 : 0.2;
+      *smallest = std::min(*smallest, r.value);
+      ds.rows.push_back(r);
+    }
+  return ds;
+}
+
+training::Domain with_cost(training::Domain d, double r2) {
+  systems::CostSpec c;
+  c.kind = systems::CostSpec::Kind::quadratic;
+  c.weights = Eigen::VectorXd::Constant(1, r2);
+  d.model.cost = systems::FeatureCost(c);
+  return d;
+}
+
+TEST(Train, WeightedLossesHandleUnderflowScaleValues) {
+  double smallest = 1;
+  {
+    const test::ScalarLq lq{1.0, 1.0, 25.0, 25.0};
+    auto d = with_cost(tiny_domain(), lq.r2);
+    auto ds = lq_rows(d, lq, &smallest);
+    ASSERT_LT(smallest, 1e-24);
+    auto o = tiny_options();
+    o.data_loss = "weighted";
+    o.adam_steps = 50;
+    o.lbfgs_steps = 0;
+    auto res = training::train(d, ds, o, quiet_ctx());
+    EXPECT_EQ(res.summary.termination, "completed");
+    EXPECT_TRUE(std::isfinite(res.summary.final_loss));
+    o.data_loss = "log_weighted";
+    res = training::train(d, ds, o, quiet_ctx());
+    EXPECT_TRUE(std::isfinite(res.summary.final_loss));
+  }
+  {
+    // Accuracy of the V-space fit where the tiny budget can resolve V.
+    const test::ScalarLq lq{1.0, 1.0, 2.0, 2.0};
+    auto d = with_cost(tiny_domain(), lq.r2);
+    auto ds = lq_rows(d, lq, &smallest);
+    auto o = tiny_options();
+    o.data_loss = "log_weighted";
+    auto res = training::train(d, ds, o, quiet_ctx());
+    auto truth_lq = [&](const Eigen::VectorXd& xi, double t) { return test::lq_phi({lq}, {xi(0)}, t, kT); };
+    auto ev = training::evaluate(res.field, d, truth_lq, &res.selection, &ds);
+    const double V = -std::log(truth_lq(Eigen::VectorXd::Constant(1, 1.0), d.test_t[0]));
+    EXPECT_LT(ev.test.v_abs_err, 0.01 * V) << "V(1, 0.25) = " << V;
+  }
+  const test::ScalarLq lq{1.0, 1.0, 50.0, 50.0};
+  auto d = with_cost(tiny_domain(), lq.r2);
+  auto ds = lq_rows(d, lq, &smallest);
+  ASSERT_LT(smallest, 1e-45);
+  auto o = tiny_options();
+  o.data_loss = "weighted";
+  try {
+    training::train(d, ds, o, quiet_ctx());
+    ADD_FAILURE() << "expected an InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("use train.data_loss = log_weighted"), std::string::npos) << e.what();
+  }
+  o.data_loss = "log_weighted";
+  o.adam_steps = 20;
+  o.lbfgs_steps = 0;
+  EXPECT_EQ(training::train(d, ds, o, quiet_ctx()).summary.termination, "completed");
+  o.output = "identity";
+  EXPECT_THROW(training::train(d, ds, o, quiet_ctx()), InputError);
 }
 
 void expect_same_parameters(training::TrainResult& a, training::TrainResult& b) {
