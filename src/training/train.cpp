@@ -317,7 +317,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     }
     for (auto& w : wd) w = std::sqrt(w * kappa);
   }
-  if (dt == torch::kFloat32 && !log_space)
+  if (dt == torch::kFloat32 && sum.data_loss == "weighted")
     for (int64_t i = 0; i < nd; ++i)
       if ((yd[size_t(i)] != 0 && std::abs(yd[size_t(i)]) < 1e-30) || wd[size_t(i)] > 1e30) {
         std::ostringstream m;
