@@ -288,7 +288,8 @@ void add_suite_options(cxxopts::Options& o) {
   o.add_options()("only", "run only these experiment ids (comma-separated)", cxxopts::value<std::string>())(
       "report", "write the report here (default: the suite's \"report\" beside the suite file at full scale, "
                 "else OUT/REPORT.md)",
-      cxxopts::value<std::string>());
+      cxxopts::value<std::string>())(
+      "report-only", "run nothing: rebuild the report from the earlier runs in the output folder");
 }
 
 int run_suite(const CommandArgs& a) {
@@ -315,8 +316,9 @@ int run_suite(const CommandArgs& a) {
 
   // Validate every config (with its sets and variants) before running anything.
   std::vector<const Entry*> todo;
+  const bool report_only = a.parsed && a.parsed->count("report-only");
   for (const auto& e : suite.entries) {
-    if (!only.empty() && !only.count(e.id)) continue;
+    if (report_only || (!only.empty() && !only.count(e.id))) continue;
     const fs::path cfg = suite.dir / e.config;
     std::vector<std::string> sets = a.sets;
     sets.insert(sets.end(), e.sets.begin(), e.sets.end());
@@ -392,7 +394,8 @@ int run_suite(const CommandArgs& a) {
       if (fs::exists(dir / "suite_entry.json")) {
         o.wall_s = io::read_json_file((dir / "suite_entry.json").string())["wall_s"].get<double>();
       } else if (fs::exists(out / "metrics.json")) {  // written by the earlier suite run
-        for (const auto& x : read_metrics(out)["experiments"])
+        const json earlier = read_metrics(out);
+        for (const auto& x : earlier["experiments"])
           if (x["id"] == e.id && x["ok"].get<bool>()) o.wall_s = x["wall_s"].get<double>();
       }
       if (o.wall_s < 0) continue;
