@@ -46,6 +46,8 @@ const std::vector<Command>& all_commands() {
        true, add_train_options, run_train},
       {"suite", "every experiment of the paper (suite JSON), then REPORT.md: the paper's numbers beside ours", true,
        add_suite_options, run_suite},
+      {"control", "closed loop: PINN controller vs exact LQ and zero control (common noise), IS refinement of u*",
+       true, add_control_options, run_control},
       {"predict", "evaluate an exported model.pt at the points of a CSV (pirl predict MODEL.pt --points P.csv)",
        false, add_predict_options, run_predict},
   };

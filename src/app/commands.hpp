@@ -63,5 +63,7 @@ int run_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& 
 int run_sample_complexity(const CommandArgs& a);
 int run_suite(const CommandArgs& a);
 void add_suite_options(cxxopts::Options& o);
+int run_control(const CommandArgs& a);
+void add_control_options(cxxopts::Options& o);
 
 }  // namespace pirl::app

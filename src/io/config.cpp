@@ -107,6 +107,7 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
   section("simulate", parse_simulate);
   section("reference", parse_reference);
   section("train", parse_train);
+  section("control", parse_control);
   {
     static const json empty = json::object();
     json* sub = &resolved["evaluate"];

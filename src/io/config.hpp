@@ -9,6 +9,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "control/options.hpp"
 #include "io/json_reader.hpp"
 #include "reduction/reduce.hpp"
 #include "reference/options.hpp"
@@ -49,6 +50,7 @@ struct ExperimentConfig {
   reference::ReferenceOptions reference;
   training::TrainOptions train;
   EvaluateOptions evaluate;
+  control::ControlOptions control;
   nlohmann::json resolved;  // every default filled in
 
   int n() const { return system.dim; }
@@ -69,6 +71,7 @@ void parse_reduction(ObjectReader& r, ExperimentConfig& cfg);
 void parse_simulate(ObjectReader& r, ExperimentConfig& cfg);
 void parse_reference(ObjectReader& r, ExperimentConfig& cfg);
 void parse_train(ObjectReader& r, ExperimentConfig& cfg);
+void parse_control(ObjectReader& r, ExperimentConfig& cfg);
 
 // Number of features a spec defines.
 int feature_count(const systems::FeatureSpec& f);
