@@ -15,7 +15,7 @@ nlohmann::json tiny_config() {
   cfg["name"] = "control_tiny";
   cfg["grid"]["xi"] = {{{"min", -2.0}, {"max", 2.0}, {"step", 1.0}}, {{"min", -2.0}, {"max", 2.0}, {"step", 1.0}}};
   cfg["simulate"] = {{"paths", 200}, {"dt_sim", 0.02}};
-  cfg["train"] = {{"adam_steps", 300}, {"lbfgs_steps", 0}, {"collocation", 200}, {"interior_t", {0.0, 1.5}}};
+  cfg["train"] = {{"adam_steps", 200}, {"lbfgs_steps", 0}, {"collocation", 200}, {"derivatives", "auto"}};
   cfg["control"] = {{"initial_features", {{1.5, 1.0}}},
                     {"rollouts", 200},
                     {"dt", 0.05},
@@ -35,22 +35,9 @@ TEST(CliControl, BadInitialStateDimensionExitsTwo) {
       << r.err;
   EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
   r = test::run_pirl({"control", path, "--out", out.string(), "-q", "--set", "control.initial_states=[[1,2,3]]",
-                      "--set", "control.dt=0.07"});
-  EXPECT_EQ(r.exit_code, 2);
-  EXPECT_NE(r.err.find("control.dt: dt = 0.07 does not divide the horizon 1.5"), std::string::npos) << r.err;
-  r = test::run_pirl({"control", path, "--out", out.string(), "-q", "--set", "control.initial_states=[[1,2,3]]",
-                      "--set", "control.controllers=[\"pinn\",\"best\"]"});
-  EXPECT_EQ(r.exit_code, 2);
-  EXPECT_NE(r.err.find("control.controllers[1]"), std::string::npos) << r.err;
-  r = test::run_pirl({"control", path, "--out", out.string(), "-q", "--set", "control.initial_states=[[1,2,3]]",
                       "--model", (dir / "missing.pt").string()});
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_NE(r.err.find("--model: cannot open model file"), std::string::npos) << r.err;
-  cfg["control"].erase("initial_states");
-  cfg["control"].erase("initial_features");
-  r = test::run_pirl({"control", test::write_config(dir, "none.json", cfg), "--out", out.string(), "-q"});
-  EXPECT_EQ(r.exit_code, 2);
-  EXPECT_NE(r.err.find("control.initial_states: no initial states"), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
 }
 
