@@ -4,6 +4,7 @@
 #include <mutex>
 #include <sstream>
 
+#include <torch/csrc/jit/runtime/graph_executor.h>
 #include <torch/script.h>
 
 #include "core/error.hpp"
@@ -21,6 +22,10 @@ class ScriptValueModel : public ValueModel {
   bool log_space() const override { return neg_log_; }
 
   torch::Tensor cost_to_go(const torch::Tensor& XI, double t) const override {
+    // The graph executor's optimised runs (after profiling runs, per input
+    // shape) round float32 differently from the first ones, so results would
+    // depend on which thread met which block first; run it unoptimised.
+    torch::jit::GraphOptimizerEnabledGuard plain(false);
     auto xi = XI.to(dtype_);
     auto tt = torch::full({XI.size(0), 1}, t, torch::TensorOptions().dtype(dtype_));
     if (neg_log_) return m_.get_method("neg_log")({xi, tt}).toTensor().to(torch::kFloat64).reshape({-1, 1});
@@ -86,6 +91,7 @@ class RiccatiValueModel : public ValueModel {
 std::shared_ptr<ValueModel> load_value_model(const std::string& path, int expected_k, const std::string& where) {
   if (!std::filesystem::is_regular_file(path)) throw_input(where, "cannot open model file \"" + path + "\"");
   torch::jit::Module m;
+  torch::jit::setGraphExecutorOptimize(false);  // see ScriptValueModel::cost_to_go
   try {
     m = torch::jit::load(path);
   } catch (const c10::Error& e) {

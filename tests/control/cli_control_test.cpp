@@ -79,10 +79,12 @@ TEST(CliControl, TinyPipelineTrainsControlsAndRefines) {
     EXPECT_TRUE(std::filesystem::exists(out / "refine_error.png"));
   }
 
-  // The exported model through --model: the same PINN costs, rollout for rollout.
+  // The exported model through --model, on two threads: the same costs,
+  // rollout for rollout (the TorchScript model runs unoptimised, so its
+  // float32 rounding does not depend on which thread evaluates which block).
   auto out2 = dir / "again";
   r = test::run_pirl({"control", path, "--out", out2.string(), "-q", "--model", (out / "model.pt").string(), "--set",
-                      "control.refine.enabled=false"});
+                      "control.refine.enabled=false", "--threads", "2"});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto m2 = test::read_json(out2 / "metrics.json");
   EXPECT_EQ(m2["model"]["source"], "file");
