@@ -17,6 +17,8 @@ find_package(nlohmann_json 3 REQUIRED)
 find_package(cxxopts REQUIRED)
 find_package(Threads REQUIRED)
 
+separate_arguments(pirl_torch_cxx_flags UNIX_COMMAND "${TORCH_CXX_FLAGS}")
+
 # Flags shared by every pirl target. Precompiled headers are reused across
 # targets, which requires identical flags, so everything goes through here.
 add_library(pirl_flags INTERFACE)
@@ -25,7 +27,6 @@ target_compile_definitions(pirl_flags INTERFACE PIRL_VERSION="${PROJECT_VERSION}
 target_compile_options(pirl_flags INTERFACE -Wall -Wextra -Wno-unused-parameter)
 # LibTorch's ABI define reaches every target through the libraries' link
 # interface; give it to all targets so the light PCH stays valid too.
-separate_arguments(pirl_torch_cxx_flags UNIX_COMMAND "${TORCH_CXX_FLAGS}")
 target_compile_options(pirl_flags INTERFACE ${pirl_torch_cxx_flags})
 target_link_libraries(pirl_flags INTERFACE Eigen3::Eigen nlohmann_json::nlohmann_json Threads::Threads)
 
@@ -67,9 +68,15 @@ pirl_library(NAME pirl_pde       DIR src/pde       TORCH DEPS pirl_reduction pir
 pirl_library(NAME pirl_training  DIR src/training  TORCH DEPS pirl_pde pirl_sampling pirl_reference)
 pirl_library(NAME pirl_io        DIR src/io        TORCH DEPS pirl_training)
 
+# The CLI is a library (run_cli) plus a one-line main, so that tests can run
+# the binary's code path in-process.
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/app/*.cpp)
-add_executable(pirl ${app_srcs})
-target_link_libraries(pirl PRIVATE pirl_io cxxopts::cxxopts)
+list(REMOVE_ITEM app_srcs ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
+add_library(pirl_app STATIC ${app_srcs})
+target_link_libraries(pirl_app PUBLIC pirl_io cxxopts::cxxopts)
+target_precompile_headers(pirl_app REUSE_FROM pirl_pch_torch)
+add_executable(pirl ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
+target_link_libraries(pirl PRIVATE pirl_app)
 target_precompile_headers(pirl REUSE_FROM pirl_pch_torch)
 
 if(PIRL_BUILD_TESTS)

@@ -11,7 +11,7 @@ file(GENERATE OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/gen/test_paths.hpp CONTENT
 ")
 
 add_library(pirl_test_support STATIC support/test_support.cpp)
-target_link_libraries(pirl_test_support PUBLIC pirl_io GTest::gtest)
+target_link_libraries(pirl_test_support PUBLIC pirl_app GTest::gtest)
 target_include_directories(pirl_test_support PUBLIC ${CMAKE_CURRENT_BINARY_DIR}/gen ${CMAKE_CURRENT_SOURCE_DIR})
 target_precompile_headers(pirl_test_support REUSE_FROM pirl_pch_torch)
 

@@ -5,9 +5,12 @@
 
 #include <cstdio>
 #include <fstream>
+#include <iostream>
 #include <sstream>
 
 #include <gtest/gtest.h>
+
+#include "app/cli.hpp"
 
 namespace pirl::test {
 
@@ -40,6 +43,27 @@ CliResult run_pirl(const std::vector<std::string>& args) {
   r.err = read_text(err);
   std::filesystem::remove(out);
   std::filesystem::remove(err);
+  return r;
+}
+
+CliResult run_pirl_in_process(const std::vector<std::string>& args) {
+  std::vector<std::string> argv_s = {"pirl"};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : argv_s) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  std::ostringstream out, err;
+  auto* old = std::cout.rdbuf(out.rdbuf());
+  CliResult r;
+  try {
+    r.exit_code = app::run_cli(int(argv_s.size()), argv.data(), err);
+  } catch (...) {
+    std::cout.rdbuf(old);
+    throw;
+  }
+  std::cout.rdbuf(old);
+  r.out = out.str();
+  r.err = err.str();
   return r;
 }
 

@@ -19,6 +19,11 @@ struct CliResult {
 // Runs the pirl binary with `args` (each shell-quoted) and captures its output.
 CliResult run_pirl(const std::vector<std::string>& args);
 
+// Runs the binary's code path (app::run_cli) in this process: the same flag
+// parsing, loading, command and exit-code mapping, without LibTorch's start-up
+// per call. Captures std::cout and the error stream (not printf output).
+CliResult run_pirl_in_process(const std::vector<std::string>& args);
+
 // A fresh, empty folder under the build tree, unique to the calling test.
 std::filesystem::path fresh_dir(const std::string& name);
 
