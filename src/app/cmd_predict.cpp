@@ -15,6 +15,15 @@
 
 namespace pirl::app {
 
+namespace {
+
+std::string first_line(const std::string& s) {
+  auto p = s.find('\n');
+  return p == std::string::npos ? s : s.substr(0, p);
+}
+
+}  // namespace
+
 void add_predict_options(cxxopts::Options& o) {
   o.add_options()("model", "exported model (model.pt from pirl train)", cxxopts::value<std::string>())(
       "points", "CSV of points: columns xi_1..xi_k, t (header line first)", cxxopts::value<std::string>())(
@@ -32,55 +41,83 @@ int run_predict(const CommandArgs& a) {
   if (!p.count("points")) throw InputError("--points: required (CSV with columns xi_1..xi_k, t)");
   const std::string points = p["points"].as<std::string>();
 
+  // Both files are input: check that they open before loading anything.
+  {
+    std::ifstream probe(model_path, std::ios::binary);
+    if (!probe) throw InputError(model_path + ": cannot open model file");
+    if (probe.peek() == std::ifstream::traits_type::eof())
+      throw InputError(model_path + ": file is empty (expected a TorchScript model.pt from pirl train)");
+  }
+  std::ifstream in(points);
+  if (!in) throw InputError(points + ": cannot open points file");
+
   torch::jit::Module m;
   try {
     m = torch::jit::load(model_path);
   } catch (const c10::Error& e) {
-    throw InputError(model_path + ": not a loadable TorchScript model: " + e.what_without_backtrace());
+    throw InputError(model_path + ": not a loadable TorchScript model: " + first_line(e.what_without_backtrace()));
+  } catch (const std::exception& e) {
+    throw InputError(model_path + ": not a loadable TorchScript model: " + first_line(e.what()));
   }
   int64_t k = 0;
   std::string output;
-  try {
-    k = m.attr("k").toInt();
-    output = m.attr("output").toStringRef();
-  } catch (const c10::Error&) {
-    throw InputError(model_path + ": not a pirl PINN export (no 'k' / 'output' attributes)");
-  }
+  // attr() on a missing attribute throws a non-c10 error; ask first.
+  if (!m.hasattr("k") || !m.hasattr("output") || !m.attr("k").isInt() || !m.attr("output").isString())
+    throw InputError(model_path + ": not a pirl PINN export (no int 'k' / string 'output' attributes)");
+  k = m.attr("k").toInt();
+  output = m.attr("output").toStringRef();
+  if (k < 1 || k > 4096) throw InputError(model_path + ": attribute k = " + std::to_string(k) + " is not a feature count");
+  if (output != "value_exp" && output != "safety_linear" && output != "identity")
+    throw InputError(model_path + ": attribute output = \"" + output + "\" is not a pirl output transform");
 
-  std::ifstream in(points);
-  if (!in) throw InputError(points + ": cannot open");
   std::string header, line;
-  if (!std::getline(in, header)) throw InputError(points + ": empty file (expected a header line)");
+  if (!std::getline(in, header)) throw InputError(points + ":1: empty file (expected a header line)");
   std::vector<double> vals;
   int64_t rows = 0, lineno = 1;
   while (std::getline(in, line)) {
     ++lineno;
-    if (line.empty() || line == "\r") continue;
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (line.empty()) continue;
     std::stringstream ss(line);
     std::string cell;
     int64_t cols = 0;
     while (std::getline(ss, cell, ',')) {
-      try {
-        size_t used = 0;
-        double v = std::stod(cell, &used);
-        if (!std::isfinite(v)) throw std::invalid_argument("non-finite");
-        vals.push_back(v);
-      } catch (const std::exception&) {
-        throw InputError(points + ":" + std::to_string(lineno) + ": expected a number, got '" + cell + "'");
-      }
       ++cols;
+      const std::string where = points + ":" + std::to_string(lineno) + ": column " + std::to_string(cols);
+      if (cols > k + 1) break;  // reported below with the count
+      const char* b = cell.c_str();
+      char* e = nullptr;
+      const double v = std::strtod(b, &e);
+      while (e && (*e == ' ' || *e == '\t')) ++e;
+      if (cell.find_first_not_of(" \t") == std::string::npos || *e != '\0' || !std::isfinite(v))
+        throw InputError(where + ": expected a finite number, got '" + cell + "'");
+      vals.push_back(v);
     }
+    if (!line.empty() && line.back() == ',') ++cols;  // a trailing empty cell
     if (cols != k + 1)
       throw InputError(points + ":" + std::to_string(lineno) + ": expected " + std::to_string(k + 1) +
-                       " columns (xi_1..xi_" + std::to_string(k) + ", t), got " + std::to_string(cols));
+                       " columns (xi_1..xi_" + std::to_string(k) + ", t) for this model, got " + std::to_string(cols));
     ++rows;
   }
+  if (rows == 0) throw InputError(points + ":" + std::to_string(lineno + 1) + ": no points after the header");
   auto X = torch::tensor(vals, torch::kFloat64).view({rows, k + 1});
   torch::NoGradGuard g;
   auto xi = X.narrow(1, 0, k), t = X.narrow(1, k, 1);
-  auto u = m.forward({xi, t}).toTensor().to(torch::kFloat64).contiguous();
-  torch::Tensor V;
-  if (output == "value_exp") V = m.get_method("neg_log")({xi, t}).toTensor().to(torch::kFloat64).contiguous();
+  torch::Tensor u, V;
+  try {
+    u = m.forward({xi, t}).toTensor().to(torch::kFloat64).contiguous();
+    if (output == "value_exp") V = m.get_method("neg_log")({xi, t}).toTensor().to(torch::kFloat64).contiguous();
+  } catch (const c10::Error& e) {
+    throw InputError(model_path + ": the model does not evaluate forward(xi, t): " +
+                     first_line(e.what_without_backtrace()));
+  }
+  if (u.dim() != 2 || u.size(0) != rows || u.size(1) != 1 || (V.defined() && V.sizes() != u.sizes()))
+    throw InputError(model_path + ": forward(xi, t) returned shape " + c10::str(u.sizes()) + ", expected [" +
+                     std::to_string(rows) + ", 1]");
+  for (int64_t i = 0; i < rows; ++i)
+    if (!std::isfinite(u[i][0].item<double>()))
+      throw RuntimeFailure("predict: non-finite prediction at " + points + ":" + std::to_string(i + 2) +
+                           " (line of the point, blank lines aside)");
 
   std::filesystem::path out_path;
   if (p.count("predictions"))

@@ -14,6 +14,7 @@
 #include "app/commands.hpp"
 #include "core/error.hpp"
 #include "core/timer.hpp"
+#include "io/dataset_csv.hpp"
 #include "io/problem.hpp"
 #include "models/field.hpp"
 #include "reference/exact_solution.hpp"
@@ -21,10 +22,6 @@
 #if __has_include("sampling/sampler.hpp")
 #include "sampling/sampler.hpp"
 #define PIRL_HAVE_SAMPLER 1
-#endif
-#if __has_include("io/dataset_csv.hpp")
-#include "io/dataset_csv.hpp"
-#define PIRL_HAVE_DATASET_CSV 1
 #endif
 
 namespace pirl::app {
@@ -57,10 +54,22 @@ std::vector<Eigen::VectorXd> grid_points(const std::vector<std::vector<double>>&
 int run_train(const CommandArgs& a) {
   Stopwatch clock;
   io::ExperimentConfig cfg = a.load();
-  io::RunDir dir = a.run_dir(cfg);
-  RunContext ctx = a.context();
   const std::string data_arg = (*a.parsed)["data"].as<std::string>();
   const bool resume = a.parsed->count("resume") > 0;
+  // A dataset file is input: validate it before any work, and before the run
+  // directory exists.
+  sampling::Dataset data;
+  const bool from_file = data_arg != "mc" && data_arg != "exact";
+  if (from_file) {
+    io::DatasetExpectation expect;
+    expect.k = cfg.k();
+    expect.check_problem = true;
+    expect.problem = cfg.problem.kind;
+    expect.T = cfg.problem.T;
+    data = io::read_dataset_csv(data_arg, expect);
+  }
+  io::RunDir dir = a.run_dir(cfg);
+  RunContext ctx = a.context();
 
   io::Problem problem = io::build_problem(cfg, ctx);
   training::Domain dom;
@@ -75,7 +84,6 @@ int run_train(const CommandArgs& a) {
   std::sort(times.begin(), times.end());
   auto exact = reference::make_exact_solution(dom.model, dom.T, dom.xi_axes, times, cfg.reference);
 
-  sampling::Dataset data;
   if (data_arg == "mc") {
 #ifdef PIRL_HAVE_SAMPLER
     data = sampling::simulate_reduced(dom.model, cfg.problem.kind, dom.T, grid_points(dom.xi_axes), dom.t_axis,
@@ -93,19 +101,16 @@ int run_train(const CommandArgs& a) {
         r.t = t;
         r.horizon = cfg.problem.kind == reduction::ProblemKind::value ? dom.T - t : t;
         r.value = exact->value(p, t);
+        // log φ for fits in V space (train.data_loss = "log_weighted"):
+        // −V from the reference, finite where φ underflows.
+        if (cfg.problem.kind == reduction::ProblemKind::value) r.log_value = -exact->cost_to_go(p, t);
         data.rows.push_back(r);
       }
     data.meta["estimator"] = "exact reference (" + exact->method() + ")";
-  } else {
-#ifdef PIRL_HAVE_DATASET_CSV
-    data = io::read_dataset_csv(data_arg);
-#else
-    throw InputError("--data: reading dataset CSV files needs io/dataset_csv (not built); use mc or exact");
-#endif
   }
 
-  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
   auto res = training::train(dom, data, cfg.train, ctx, {dir.path(), resume, -1});
+  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
   auto truth = [&](const Eigen::VectorXd& xi, double t) { return exact->value(xi, t); };
   auto ev = training::evaluate(res.field, dom, truth, &res.selection, &data);
   models::export_torchscript(res.field, dir.file("model.pt").string());

@@ -92,6 +92,9 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
     parse_grid(std::move(g), cfg);
   }
   {
+    if (!r.has("cost") && cfg.problem.kind == reduction::ProblemKind::safety)
+      throw_input("cost", "required key is missing: a safety problem needs a barrier, e.g. "
+                          "{\"type\": \"min_affine\", \"C\": [[-1, 0]], \"d\": [4]}");
     auto c = r.object("cost");
     parse_cost(c, cfg);
     c.finish();

@@ -1,5 +1,6 @@
 // Parsers for the system, features, cost and reduction sections.
 #include <cmath>
+#include <filesystem>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -55,9 +56,9 @@ static MatrixSpec parse_matrix_spec(ObjectReader r, int n) {
   } else {
     m.form = MatrixSpec::Form::banded_blocks;
     auto b = r.object("banded");
-    m.blocks = int(b.integer_in("blocks", 1, 1, 1 << 30));
-    m.block_size = int(b.integer_in("block_size", n / std::max(1, m.blocks), 1, 1 << 30));
-    if (m.blocks * m.block_size != n)
+    m.blocks = int(b.integer_in("blocks", 1, 1, n));
+    m.block_size = int(b.integer_in("block_size", n / m.blocks, 1, n));
+    if ((long long)m.blocks * m.block_size != n)
       throw_input(b.path_of("block_size"), "blocks x block_size = " + std::to_string(m.blocks) + " x " +
                                                std::to_string(m.block_size) + " must equal system.dim = " +
                                                std::to_string(n));
@@ -170,6 +171,12 @@ void parse_features(ObjectReader& r, ExperimentConfig& cfg) {
   } else {
     f.kind = FeatureSpec::Kind::torchscript;
     f.path = r.string("path");
+    // A relative path is relative to the config file's folder.
+    std::filesystem::path fp(f.path);
+    if (fp.is_relative() && !cfg.source.empty()) fp = std::filesystem::path(cfg.source).parent_path() / fp;
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(fp, ec))
+      throw_input(r.path_of("path"), "cannot open file \"" + f.path + "\" (looked for " + fp.string() + ")");
     f.k = int(r.integer_in("k", 1, 1, 64));
   }
 }
@@ -195,6 +202,11 @@ void parse_cost(ObjectReader& r, ExperimentConfig& cfg) {
         throw_input(r.path_of("weights"), "weights must be >= 0 (a cost bounded below)");
   } else {
     c.kind = CostSpec::Kind::min_affine;
+    if (!r.has("C") && r.typo_free("C"))
+      throw_input(r.path_of("C"), std::string("required key is missing") +
+                                      (safety ? ": a safety problem needs a barrier r(xi) = min_j (C_j xi + d_j), "
+                                                "safe where r >= 0; give cost.C (one row per piece) and cost.d"
+                                              : ""));
     c.C = r.matrix("C", std::nullopt, k);
     c.d = r.vector("d", int(c.C.rows()));
   }

@@ -1,7 +1,10 @@
 #include "io/json_reader.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <fstream>
+#include <limits>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -75,10 +78,55 @@ std::string ObjectReader::path_of(const std::string& key) const {
   return path_.empty() ? key : path_ + "." + key;
 }
 
-bool ObjectReader::has(const std::string& key) const { return node_.contains(key); }
+bool ObjectReader::has(const std::string& key) const {
+  asked_.insert(key);
+  return node_.contains(key);
+}
+
+namespace {
+
+// Levenshtein distance with adjacent transpositions (optimal string alignment).
+size_t edit_distance(const std::string& a, const std::string& b) {
+  std::vector<std::vector<size_t>> d(a.size() + 1, std::vector<size_t>(b.size() + 1));
+  for (size_t i = 0; i <= a.size(); ++i) d[i][0] = i;
+  for (size_t j = 0; j <= b.size(); ++j) d[0][j] = j;
+  for (size_t i = 1; i <= a.size(); ++i)
+    for (size_t j = 1; j <= b.size(); ++j) {
+      const size_t cost = a[i - 1] == b[j - 1] ? 0 : 1;
+      d[i][j] = std::min({d[i - 1][j] + 1, d[i][j - 1] + 1, d[i - 1][j - 1] + cost});
+      if (i > 1 && j > 1 && a[i - 1] == b[j - 2] && a[i - 2] == b[j - 1]) d[i][j] = std::min(d[i][j], d[i - 2][j - 2] + 1);
+    }
+  return d[a.size()][b.size()];
+}
+
+std::string lower(std::string s) {
+  for (auto& c : s) c = char(std::tolower(static_cast<unsigned char>(c)));
+  return s;
+}
+
+// True when `typed` looks like a slip for `meant`.
+bool looks_like(const std::string& typed, const std::string& meant) {
+  if (typed.size() > 64 || meant.size() > 64) return false;
+  if (lower(typed) == lower(meant)) return true;
+  return edit_distance(typed, meant) <= (meant.size() <= 2 ? 1u : 2u);
+}
+
+}  // namespace
+
+std::string ObjectReader::typo_of(const std::string& key) const {
+  for (auto it = node_.begin(); it != node_.end(); ++it)
+    if (!used_.count(it.key()) && !asked_.count(it.key()) && looks_like(it.key(), key)) return it.key();
+  return {};
+}
 
 const json& ObjectReader::raw(const std::string& key) {
-  if (!has(key)) throw_input(path_of(key), "required key is missing");
+  if (!has(key)) {
+    // A required key that is missing next to a look-alike is a typo of it:
+    // name the key the user wrote, not the one the parser wanted.
+    const std::string typo = typo_of(key);
+    if (!typo.empty()) throw_input(path_of(typo), "unknown key (did you mean \"" + key + "\"?)");
+    throw_input(path_of(key), "required key is missing");
+  }
   used_.insert(key);
   return node_.at(key);
 }
@@ -136,21 +184,49 @@ double ObjectReader::nonnegative(const std::string& key, double def) {
   return d;
 }
 
-long long ObjectReader::integer(const std::string& key) {
+long long ObjectReader::integer_value(const std::string& key, long long lo, long long hi, bool range) {
   const json& v = raw(key);
-  if (!v.is_number_integer()) {
-    if (v.is_number_float()) {
-      double d = v.get<double>();
-      if (std::isfinite(d) && d == std::floor(d) && std::abs(d) < 9e15) {
-        record(key, (long long)d);
-        return (long long)d;
-      }
+  auto fail = [&]() {
+    std::ostringstream s;
+    s << "expected an integer";
+    if (range) s << " in [" << lo << ", " << hi << "]";
+    s << ", got " << type_name(v) << " " << show(v);
+    throw_input(path_of(key), s.str());
+  };
+  auto out_of_range = [&]() {
+    std::ostringstream s;
+    s << "expected an integer in [" << lo << ", " << hi << "], got " << show(v);
+    throw_input(path_of(key), s.str());
+  };
+  long long i = 0;
+  if (v.is_number_unsigned()) {
+    // Beyond long long (e.g. 2^64 - 1): reject instead of wrapping to -1.
+    const auto u = v.get<unsigned long long>();
+    if (u > (unsigned long long)std::numeric_limits<long long>::max()) out_of_range();
+    i = (long long)u;
+  } else if (v.is_number_integer()) {
+    i = v.get<long long>();
+  } else if (v.is_number_float()) {
+    const double d = v.get<double>();
+    if (!std::isfinite(d) || d != std::floor(d)) fail();
+    if (std::abs(d) >= 9e15) {  // integral, but beyond exactly representable integers
+      if (range) out_of_range();
+      fail();
     }
-    throw_input(path_of(key), std::string("expected an integer, got ") + type_name(v) + " " + show(v));
+    i = (long long)d;
+  } else {
+    fail();
   }
-  long long i = v.get<long long>();
+  if (i < lo || i > hi) {
+    if (!range) fail();
+    out_of_range();
+  }
   record(key, i);
   return i;
+}
+
+long long ObjectReader::integer(const std::string& key) {
+  return integer_value(key, std::numeric_limits<long long>::min(), std::numeric_limits<long long>::max(), false);
 }
 
 long long ObjectReader::integer(const std::string& key, long long def) {
@@ -162,13 +238,16 @@ long long ObjectReader::integer(const std::string& key, long long def) {
 }
 
 long long ObjectReader::integer_in(const std::string& key, long long def, long long lo, long long hi) {
-  long long i = integer(key, def);
-  if (i < lo || i > hi) {
-    std::ostringstream s;
-    s << "expected an integer in [" << lo << ", " << hi << "], got " << i;
-    throw_input(path_of(key), s.str());
+  if (!has(key)) {
+    if (def < lo || def > hi) {
+      std::ostringstream s;
+      s << "required key is missing (an integer in [" << lo << ", " << hi << "])";
+      throw_input(path_of(key), s.str());
+    }
+    record(key, def);
+    return def;
   }
-  return i;
+  return integer_value(key, lo, hi, true);
 }
 
 bool ObjectReader::boolean(const std::string& key, bool def) {
@@ -273,26 +352,94 @@ void ObjectReader::finish() {
   for (auto it = node_.begin(); it != node_.end(); ++it)
     if (!used_.count(it.key())) unknown.push_back(it.key());
   if (unknown.empty()) return;
-  std::vector<std::string> known(used_.begin(), used_.end());
-  throw_input(path_of(unknown.front()),
-              "unknown key" + std::string(known.empty() ? "" : " (known here: " + join(known) + ")"));
+  std::vector<std::string> known;
+  for (const auto& k : asked_)
+    if (!node_.contains(k) || used_.count(k)) known.push_back(k);
+  const std::string& bad = unknown.front();
+  std::string hint;
+  for (const auto& k : known)
+    if (looks_like(bad, k)) {
+      hint = "did you mean \"" + k + "\"?";
+      break;
+    }
+  std::string detail = hint;
+  if (!known.empty()) detail += (hint.empty() ? "" : " ") + std::string("known here: ") + join(known);
+  throw_input(path_of(bad), "unknown key" + (detail.empty() ? std::string() : " (" + detail + ")"));
 }
+
+namespace {
+
+std::pair<int, int> line_col(const std::string& text, size_t off) {
+  off = std::min(off, text.size());
+  int line = 1, col = 1;
+  for (size_t i = 0; i < off; ++i) {
+    if (text[i] == '\n') {
+      ++line;
+      col = 1;
+    } else {
+      ++col;
+    }
+  }
+  return {line, col};
+}
+
+// Tracks the JSON path during parsing, to name duplicate keys.
+class DuplicateKeyCheck {
+ public:
+  bool operator()(int /*depth*/, json::parse_event_t event, json& parsed) {
+    switch (event) {
+      case json::parse_event_t::object_start: frames_.push_back({true, {}, {}, 0}); break;
+      case json::parse_event_t::array_start: frames_.push_back({false, {}, {}, 0}); break;
+      case json::parse_event_t::key: {
+        Frame& f = frames_.back();
+        f.key = parsed.get<std::string>();
+        if (!f.keys.insert(f.key).second) throw InputError(path() + ": duplicate key (the second value would "
+                                                                        "silently replace the first)");
+        break;
+      }
+      case json::parse_event_t::object_end:
+      case json::parse_event_t::array_end:
+        if (!frames_.empty()) frames_.pop_back();
+        bump();
+        break;
+      case json::parse_event_t::value: bump(); break;
+    }
+    return true;
+  }
+
+ private:
+  struct Frame {
+    bool object;
+    std::set<std::string> keys;
+    std::string key;
+    long index;
+  };
+  void bump() {
+    if (!frames_.empty() && !frames_.back().object) ++frames_.back().index;
+  }
+  std::string path() const {
+    std::string p;
+    for (const auto& f : frames_) {
+      if (f.object)
+        p += (p.empty() ? "" : ".") + f.key;
+      else
+        p += "[" + std::to_string(f.index) + "]";
+    }
+    return p;
+  }
+  std::vector<Frame> frames_;
+};
+
+}  // namespace
 
 json parse_json_text(const std::string& text, const std::string& source) {
   try {
-    return json::parse(text);
+    return json::parse(text, DuplicateKeyCheck());
+  } catch (const InputError& e) {
+    throw InputError(source + ": " + e.what());
   } catch (const json::parse_error& e) {
     // Translate the byte offset into line and column.
-    size_t off = std::min(e.byte > 0 ? e.byte - 1 : 0, text.size());
-    int line = 1, col = 1;
-    for (size_t i = 0; i < off; ++i) {
-      if (text[i] == '\n') {
-        ++line;
-        col = 1;
-      } else {
-        ++col;
-      }
-    }
+    auto [line, col] = line_col(text, e.byte > 0 ? e.byte - 1 : 0);
     std::string what = e.what();
     auto p = what.find("syntax error");
     std::ostringstream s;
@@ -300,10 +447,21 @@ json parse_json_text(const std::string& text, const std::string& source) {
       << (p == std::string::npos ? what : what.substr(p)) << ")";
     throw InputError(s.str());
   } catch (const json::exception& e) {
-    // e.g. a number that overflows a double (1e999).
+    // e.g. a number that overflows a double (1e999): the message quotes the
+    // literal, which locates it.
     std::string what = e.what();
     auto p = what.find(']');
-    throw InputError(source + ": invalid JSON (" + (p == std::string::npos ? what : what.substr(p + 2)) + ")");
+    std::string detail = p == std::string::npos ? what : what.substr(p + 2);
+    std::string where = source;
+    auto q0 = what.find('\''), q1 = what.rfind('\'');
+    if (q0 != std::string::npos && q1 > q0 + 1) {
+      auto at = text.find(what.substr(q0 + 1, q1 - q0 - 1));
+      if (at != std::string::npos) {
+        auto [line, col] = line_col(text, at);
+        where += ":" + std::to_string(line) + ":" + std::to_string(col);
+      }
+    }
+    throw InputError(where + ": invalid JSON (" + detail + ")");
   }
 }
 

@@ -57,16 +57,29 @@ class ObjectReader {
   Eigen::MatrixXd matrix(const std::string& key, std::optional<int> rows = std::nullopt,
                          std::optional<int> cols = std::nullopt);
 
+  // True unless a present, unread key looks like a typo of `key` (then raw()
+  // reports that key instead of a missing one).
+  bool typo_free(const std::string& key) const { return typo_of(key).empty(); }
   // Records a derived value in the resolved tree without reading it.
   void record(const std::string& key, const json& value);
   // Throws on any key that was present but not read.
   void finish();
 
  private:
+  // The key's integer value, which must lie in [lo, hi]; `range` says whether
+  // the message should quote the range.
+  long long integer_value(const std::string& key, long long lo, long long hi, bool range);
+  // A present, unread key that looks like a typo of `key` (edit distance <= 2
+  // or a case difference); empty if none.
+  std::string typo_of(const std::string& key) const;
+
   const json& node_;
   std::string path_;
   json* resolved_;
   std::set<std::string> used_;
+  // Every key the parser asked about, present or not: the vocabulary that
+  // unknown-key messages suggest from.
+  mutable std::set<std::string> asked_;
 };
 
 // Compact one-line rendering of a JSON value for messages (truncated).
@@ -78,7 +91,8 @@ Eigen::MatrixXd as_matrix(const json& v, const std::string& path, std::optional<
                           std::optional<int> cols);
 
 // Parses a whole JSON document from text; syntax errors name the file, line
-// and column.
+// and column. Duplicate keys in an object are errors (naming the JSON path):
+// a second "paths" silently replacing the first is how a typo costs a night.
 json parse_json_text(const std::string& text, const std::string& source);
 json read_json_file(const std::string& path);
 

@@ -159,8 +159,8 @@ DataSelection select_training_rows(const Domain& dom, const sampling::Dataset& d
   for (size_t r = 0; r < data.rows.size(); ++r) {
     const auto& row = data.rows[r];
     if (int(row.xi.size()) != dom.k())
-      throw InputError("dataset row " + std::to_string(r) + ": expected " + std::to_string(dom.k()) +
-                       " features, got " + std::to_string(row.xi.size()));
+      throw InputError(data.where(r) + ": expected " + std::to_string(dom.k()) + " features, got " +
+                       std::to_string(row.xi.size()));
     bool face = on_lateral_face(dom, row.xi);
     bool in_t = row.t >= s.interior_lo - kTimeTol && row.t <= s.interior_hi + kTimeTol;
     if (in_t && o.exclude_test)
@@ -264,8 +264,17 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   if ((sum.data_loss == "relative" || sum.output == "value_exp") && sum.data_loss != "log_weighted")
     for (size_t r : sel.rows)
       if (!(data.rows[r].value > 0))
-        throw InputError("dataset row " + std::to_string(r) + ": value " + std::to_string(data.rows[r].value) +
-                         " must be > 0 for train.data_loss = relative / output = value_exp");
+        throw InputError(data.where(r) + ": value phi = " + sci(data.rows[r].value) +
+                         " must be > 0 for train.data_loss = relative / train.output = value_exp" +
+                         (data.rows[r].log_value < -700
+                              ? " (phi = exp(-V) underflows for V = " + sci(-data.rows[r].log_value) +
+                                    "; train.data_loss = \"log_weighted\" fits V instead)"
+                              : std::string()));
+  if (sum.data_loss == "log_weighted")
+    for (size_t r : sel.rows)
+      if (!std::isfinite(data.rows[r].log_value) || !std::isfinite(data.rows[r].stderr_log))
+        throw InputError(data.where(r) + ": V = -log phi is not finite (phi = " + sci(data.rows[r].value) +
+                         "), which train.data_loss = \"log_weighted\" fits");
   models::PinnField field(field_options(dom, o, ctx.seed));
   const models::JetFunction jet_fn = models::jet_function(o.derivatives, field->net()->options(), k, ctx.log);
   field->to(dt);
@@ -321,7 +330,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     for (int64_t i = 0; i < nd; ++i)
       if ((yd[size_t(i)] != 0 && std::abs(yd[size_t(i)]) < 1e-30) || wd[size_t(i)] > 1e30) {
         std::ostringstream m;
-        m << "dataset row " << sel.rows[size_t(i)] << " (t = " << td[size_t(i)] << "): value " << yd[size_t(i)]
+        m << data.where(sel.rows[size_t(i)]) << " (t = " << td[size_t(i)] << "): value " << yd[size_t(i)]
           << " is below what a float32 " << sum.data_loss
           << " data loss can represent; use train.data_loss = log_weighted (fits V = -log phi) or "
              "train.dtype = float64";

@@ -73,7 +73,7 @@ TEST(Config, TypeErrorsAndNonFiniteNumbers) {
   EXPECT_EQ(error_of(j), "problem.T: expected a number, got a string \"long\"");
   j = base_3d();
   j["system"]["dim"] = 2.5;
-  EXPECT_EQ(error_of(j), "system.dim: expected an integer, got a number 2.5");
+  EXPECT_EQ(error_of(j), "system.dim: expected an integer in [1, 10000000], got a number 2.5");
   auto dir = test::fresh_dir("overflow");
   std::ofstream(dir / "inf.json") << R"({"problem": {"type": "value", "T": 1e999}})";
   try {

@@ -78,11 +78,13 @@ TEST(SimulateCli, SafetyAndVOutput) {
   auto rv = test::run_pirl({"simulate", test::write_config(dir, "v.json", v), "--out", (dir / "v").string(), "-q"});
   ASSERT_EQ(rv.exit_code, 0) << rv.err;
   auto dv = io::read_dataset_csv(dir / "v" / "dataset.csv");
+  // In memory a V dataset holds φ̄ = exp(−V̄) like every dataset, and V̄ as −log_value.
   for (const auto& row : dv.rows) {
-    EXPECT_TRUE(std::isfinite(row.value));
-    EXPECT_GT(row.value, 0.0);  // V̄ > 0
+    EXPECT_TRUE(std::isfinite(row.log_value));
+    EXPECT_LT(row.log_value, 0.0);  // V̄ > 0
+    EXPECT_EQ(row.value, std::exp(row.log_value));
   }
-  EXPECT_GT(dv.rows[0].value, 300.0);
+  EXPECT_GT(-dv.rows[0].log_value, 300.0);
 }
 
 void expect_input_error(const nlohmann::json& j, const std::string& needle, const std::vector<std::string>& extra = {}) {
