@@ -106,6 +106,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     a.sets = sets;
     a.quiet = parsed.count("quiet") > 0;
     a.force = parsed.count("force") > 0;
+    a.log = &err;
     // Small networks train fastest on one intra-op thread; sampling uses
     // its own workers (--threads).
     at::set_num_threads(1);

@@ -16,6 +16,7 @@ namespace pirl::app {
 int run_reduce(const CommandArgs& a) {
   Stopwatch clock;
   io::ExperimentConfig cfg = a.load();
+  a.check_resources(cfg);
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context();
 

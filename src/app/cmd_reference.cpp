@@ -24,6 +24,7 @@ namespace pirl::app {
 int run_reference(const CommandArgs& a) {
   Stopwatch clock;
   io::ExperimentConfig cfg = a.load();
+  a.check_resources(cfg);
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context();
 

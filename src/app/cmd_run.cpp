@@ -332,6 +332,11 @@ nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& 
 
 int run_pipeline(const CommandArgs& a) {
   io::Experiment ex = a.load_experiment();
+  // Every run of a sweep must fit: check them all before the first starts.
+  if (ex.is_sweep())
+    for (const auto& p : ex.points) a.check_resources(p.config);
+  else
+    a.check_resources(ex.base);
   io::RunDir dir = a.run_dir(ex.base);
   if (ex.is_sweep()) return run_sweep(a, ex, dir);
   run_experiment(a, ex.base, dir);

@@ -132,6 +132,11 @@ int run_sample_complexity(const CommandArgs& a) {
 int run_simulate(const CommandArgs& a) {
   Stopwatch clock;
   io::ExperimentConfig cfg = a.load();
+  {
+    io::ResourceOptions ro;
+    ro.sample_complexity = a.parsed && a.parsed->count("sample-complexity");
+    a.check_resources(cfg, ro);
+  }
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context();
   const auto& opt = cfg.simulate;

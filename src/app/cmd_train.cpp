@@ -68,6 +68,12 @@ int run_train(const CommandArgs& a) {
     expect.T = cfg.problem.T;
     data = io::read_dataset_csv(data_arg, expect);
   }
+  {
+    io::ResourceOptions ro;
+    ro.train_data = data_arg;
+    ro.data_rows = from_file ? int64_t(data.rows.size()) : -1;
+    a.check_resources(cfg, ro);
+  }
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context();
 

@@ -1,6 +1,9 @@
 #include "app/commands.hpp"
 
+#include <cstdlib>
 #include <iostream>
+
+#include "core/error.hpp"
 
 namespace pirl::app {
 
@@ -9,6 +12,7 @@ RunContext CommandArgs::context() const {
   ctx.threads = threads;
   ctx.seed = seed;
   ctx.progress = !quiet;
+  if (log) ctx.log = log;
   return ctx;
 }
 
@@ -17,10 +21,32 @@ io::Experiment CommandArgs::load_experiment() const { return io::load_experiment
 io::ExperimentConfig CommandArgs::load() const {
   io::Experiment ex = load_experiment();
   if (ex.is_sweep() && !quiet)
-    std::cerr << "pirl " << command << ": note: the config's sweep (" << ex.points.size()
+    (log ? *log : std::cerr) << "pirl " << command << ": note: the config's sweep (" << ex.points.size()
               << " points) is ignored; `pirl run` expands sweeps, or pin a point with --set\n";
   return ex.base;
 }
+
+void CommandArgs::check_resources(const io::ExperimentConfig& cfg, io::ResourceOptions opt) const {
+  opt.command = command;
+  opt.threads = threads;
+  const io::ResourceEstimate e = io::estimate_resources(cfg, opt);
+  double available = io::available_memory_bytes();
+  // Test hook, also a way to budget below a shared machine's free memory.
+  if (const char* s = std::getenv("PIRL_MEM_AVAILABLE")) {
+    char* end = nullptr;
+    const double v = std::strtod(s, &end);
+    if (end == s || *end != '\0' || !(v >= 0)) throw InputError("PIRL_MEM_AVAILABLE: expected a byte count, got '" + std::string(s) + "'");
+    available = v;
+  }
+  io::check_resources(e, available, force);
+  std::ostream& out = log ? *log : std::cerr;
+  if (force && available >= 0 && e.bytes() > available)
+    out << "pirl " << command << ": warning: --force: " << io::describe(e) << ", with "
+              << io::format_bytes(available) << " available\n";
+  else if (!quiet && e.seconds() > 60)
+    out << "pirl " << command << ": estimate: " << io::describe(e) << "\n";
+}
+
 
 io::RunDir CommandArgs::run_dir(const io::ExperimentConfig& cfg) const {
   if (out_given) return io::RunDir(out);

@@ -12,6 +12,7 @@
 #include "core/context.hpp"
 #include "io/config.hpp"
 #include "io/variants.hpp"
+#include "io/resources.hpp"
 #include "io/run_dir.hpp"
 
 namespace pirl::app {
@@ -27,12 +28,17 @@ struct CommandArgs {
   bool quiet = false;
   bool force = false;
   const cxxopts::ParseResult* parsed = nullptr;  // command-specific flags
+  std::ostream* log = nullptr;                   // notices and progress (the CLI's error stream)
 
   RunContext context() const;
   io::ExperimentConfig load() const;  // config + overrides, validated (a sweep is dropped, with a notice)
   io::Experiment load_experiment() const;  // config + overrides + sweep points, all validated
   // The run directory for `cfg` (creates it).
   io::RunDir run_dir(const io::ExperimentConfig& cfg) const;
+  // Estimates memory and time from the config (io/resources.hpp) and throws
+  // InputError when the memory exceeds MemAvailable, unless --force; prints
+  // the estimate when it is over a minute.
+  void check_resources(const io::ExperimentConfig& cfg, io::ResourceOptions opt = {}) const;
 };
 
 struct Command {

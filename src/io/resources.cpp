@@ -1,0 +1,374 @@
+#include "io/resources.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <iomanip>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "core/progress.hpp"
+
+namespace pirl::io {
+
+namespace {
+
+// Throughputs on one core of the project's machines (README, "Performance"):
+// the full-dimensional sampler draws ~1.4e8 normals/s per core; the reduced
+// sampler's per-lane work per step is of the same order per feature.
+constexpr double kNormalsPerS = 1.4e8;
+// One PINN training step costs ~4e-10 s per unit of N × Σ(in·out) × (2 + 2k)
+// with autograd derivatives (5.5 ms for 1100 points, 3 × 32 tanh, k = 2);
+// the fused jet is ~3.5x faster.
+constexpr double kTrainUnitS = 4e-10;
+constexpr double kJetSpeedup = 3.5;
+// A finite-difference node update (tridiagonal / ADI sweeps).
+constexpr double kFdNodeS = 2e-8;
+
+}  // namespace
+
+const double kMaxSeconds = 30.0 * 86400.0;
+
+namespace {
+
+std::string num(double v) {
+  char b[32];
+  if (v >= 1e6)
+    std::snprintf(b, sizeof b, "%.3g", v);
+  else
+    std::snprintf(b, sizeof b, "%.0f", v);
+  return b;
+}
+
+double grid_points(const ExperimentConfig& cfg) {
+  double g = 1.0;
+  for (const auto& ax : cfg.grid.xi) g *= double(ax.size());
+  return g;
+}
+
+double level_count(const ExperimentConfig& cfg) {
+  double l = 0.0;
+  for (const auto& ax : cfg.grid.xi) l += double(ax.size());
+  return l;
+}
+
+// Euler steps of the longest horizon.
+double euler_steps(const ExperimentConfig& cfg) {
+  const bool value = cfg.problem.kind == reduction::ProblemKind::value;
+  double h = 0.0;
+  for (double t : cfg.grid.t) h = std::max(h, value ? cfg.problem.T - t : t);
+  return std::max(1.0, std::round(h / cfg.simulate.dt_sim));
+}
+
+double nnz_A(const ExperimentConfig& cfg) {
+  const auto& d = cfg.system.drift;
+  const double n = cfg.system.dim;
+  if (d.kind != systems::DriftSpec::Kind::linear) return n;
+  switch (d.A.form) {
+    case systems::MatrixSpec::Form::dense: return double((d.A.dense.array() != 0.0).count());
+    case systems::MatrixSpec::Form::sparse: return double(d.A.triplets.size());
+    case systems::MatrixSpec::Form::banded_blocks: return n * double(d.A.bands.size() + 1);
+  }
+  return n;
+}
+
+int noise_dim(const ExperimentConfig& cfg) {
+  return cfg.system.sigma.kind == systems::DiffusionSpec::Kind::dense ? int(cfg.system.sigma.dense.cols())
+                                                                       : cfg.system.dim;
+}
+
+bool linear_features(const ExperimentConfig& cfg) {
+  return cfg.features.kind == systems::FeatureSpec::Kind::linear ||
+         cfg.features.kind == systems::FeatureSpec::Kind::sum;
+}
+
+void add_system(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
+  const double n = cfg.system.dim;
+  const auto& d = cfg.system.drift;
+  if (d.kind == systems::DriftSpec::Kind::linear && d.A.form == systems::MatrixSpec::Form::dense)
+    // The parsed JSON (~16 B per number) plus the Eigen copy.
+    items.push_back({"dense drift matrix", num(n) + " x " + num(n), n * n * 24.0, n * n * 2e-9, false,
+                     {"system.drift.A (a \"sparse\" or \"banded\" form stores only the nonzeros)", "system.dim"}});
+  if (cfg.system.sigma.kind == systems::DiffusionSpec::Kind::dense) {
+    const double m = double(cfg.system.sigma.dense.cols());
+    items.push_back({"dense sigma", num(n) + " x " + num(m), n * m * 24.0, 0.0, false, {"system.sigma", "system.dim"}});
+  }
+  if (cfg.system.nominal.K.size() > 0)
+    // σK is formed densely (n × n) for the closed loop.
+    items.push_back({"nominal closed loop sigma K", num(n) + " x " + num(n), n * n * 8.0 * 2, n * n * double(noise_dim(cfg)) * 1e-9,
+                     false, {"system.nominal.K", "system.dim"}});
+}
+
+void add_reduction(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
+  const double n = cfg.system.dim, S = cfg.reduction.samples_per_level, L = level_count(cfg);
+  const double m = noise_dim(cfg);
+  const bool closed = linear_features(cfg) && cfg.reduction.method != reduction::ReductionOptions::Method::autograd;
+  ResourceItem it;
+  it.what = "reduction level-set samples";
+  it.keys = {"reduction.samples_per_level", "system.dim"};
+  if (closed) {
+    it.detail = num(S) + " states x n = " + num(n) + " per level, " + num(L) + " levels";
+    it.bytes = S * n * 8.0 * 2;
+    it.seconds = L * S * (n + nnz_A(cfg)) * 4e-9;
+  } else {
+    // Autograd keeps the graph of the projection and the Hessian-vector
+    // products, and σ as a dense n × m matrix.
+    it.what = "reduction level-set samples (autograd)";
+    it.detail = num(S) + " states x n = " + num(n) + " x m = " + num(m);
+    it.bytes = S * n * 8.0 * 24 + n * m * 8.0;
+    it.seconds = L * S * n * (m + cfg.reduction.projection_iters) * 5e-9;
+    it.keys.push_back("reduction.method");
+  }
+  items.push_back(it);
+}
+
+void add_dataset(const ExperimentConfig& cfg, double rows, const std::string& why, std::vector<ResourceItem>& items,
+                 std::vector<std::string> keys) {
+  const double k = cfg.k();
+  // Rows in memory (a vector per row) plus the CSV text written from them.
+  items.push_back({"dataset rows" + why, num(rows) + " rows of k = " + num(k) + " features",
+                   rows * ((k + 10) * 8.0 + 24.0 * (k + 5)), rows * 5e-7, false, std::move(keys)});
+}
+
+void add_sampling(const ExperimentConfig& cfg, sampling::SimulateOptions::Mode mode, double paths,
+                  const ResourceOptions& opt, std::vector<ResourceItem>& items) {
+  const double G = cfg.simulate.states.empty() || mode == sampling::SimulateOptions::Mode::reduced
+                       ? grid_points(cfg)
+                       : double(cfg.simulate.states.size());
+  const double H = double(cfg.grid.t.size()), steps = euler_steps(cfg), n = cfg.system.dim, k = cfg.k();
+  const double blocks = std::ceil(paths / double(cfg.simulate.block));
+  const double tasks = G * std::min(blocks, 16.0);
+  ResourceItem mc;
+  mc.parallel = true;
+  mc.keys = {"simulate.paths", "simulate.dt_sim", "grid.xi"};
+  if (mode == sampling::SimulateOptions::Mode::reduced) {
+    mc.what = "Monte Carlo (reduced)";
+    mc.detail = num(G) + " start points x " + num(paths) + " paths x " + num(steps) + " steps x k = " + num(k);
+    mc.bytes = tasks * H * 32.0 + double(opt.threads) * k * 16 * 8 * 20;
+    mc.seconds = G * paths * steps * k * 1.5 / kNormalsPerS;
+  } else {
+    mc.what = "Monte Carlo (full-dimensional)";
+    mc.detail = num(G) + " start points x " + num(paths) + " paths x " + num(steps) + " steps x n = " + num(n);
+    // Lifted start states, the block moments, and two n x 16 path states per thread.
+    mc.bytes = G * n * 8.0 + tasks * H * 32.0 + double(opt.threads) * (2 * n + k + 64) * 16 * 8.0;
+    mc.seconds = G * paths * steps * (n + 0.25 * nnz_A(cfg)) / kNormalsPerS;
+    mc.keys.push_back("system.dim");
+  }
+  items.push_back(mc);
+}
+
+void add_reference(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
+  const bool value = cfg.problem.kind == reduction::ProblemKind::value;
+  const bool quadratic = cfg.cost.kind == systems::CostSpec::Kind::quadratic;
+  const auto& ro = cfg.reference;
+  // "auto" picks Riccati for linear-quadratic value problems (cheap); the
+  // rest is finite differences.
+  const bool riccati = ro.method == "riccati" || (ro.method == "auto" && value && quadratic);
+  if (riccati) return;
+  bool coupled = !ro.fd_split || (value && !quadratic);
+  if (!value)
+    for (int j = 0; j < cfg.cost.C.rows(); ++j) coupled |= (cfg.cost.C.row(j).array() != 0.0).count() > 1;
+  const double N = ro.fd_points, T = cfg.problem.T, steps = std::ceil(T / ro.fd_dt) + ro.fd_rannacher_steps;
+  const double snaps = double(cfg.grid.t.size() + cfg.evaluate.test_t.size() + 2);
+  ResourceItem it;
+  it.keys = {"reference.fd_points", "reference.fd_dt"};
+  if (coupled && cfg.k() == 2) {
+    it.what = "finite-difference reference (2-D)";
+    it.detail = num(N) + " x " + num(N) + " nodes, " + num(snaps) + " snapshots, " + num(steps) + " steps";
+    it.bytes = N * N * 8.0 * (16 + snaps);
+    it.seconds = steps * N * N * kFdNodeS * 2;
+    it.keys.push_back("reference.fd_split");
+  } else {
+    it.what = "finite-difference reference (1-D per feature)";
+    it.detail = num(cfg.k()) + " x " + num(N) + " nodes, " + num(steps) + " steps";
+    it.bytes = double(cfg.k()) * N * 8.0 * (12 + snaps);
+    it.seconds = double(cfg.k()) * steps * N * kFdNodeS;
+  }
+  items.push_back(it);
+}
+
+void add_training(const ExperimentConfig& cfg, double data_rows, std::vector<ResourceItem>& items) {
+  const auto& o = cfg.train;
+  const double k = cfg.k();
+  const double N = double(o.collocation) + (o.anchors ? data_rows : 0.0);
+  double macs = 0.0, width = 0.0, in = k + 1;
+  for (int64_t h : o.hidden) {
+    macs += in * double(h);
+    width += double(h);
+    in = double(h);
+  }
+  macs += in;
+  const double q = 2 + 2 * k;  // u, u_t, u_x (k), u_xx (k)
+  const double bytes_per = o.dtype == "float64" ? 8.0 : 4.0;
+  ResourceItem it;
+  it.what = "PINN training tensors";
+  it.detail = num(N) + " points (collocation + anchors) x " + num(width) + " hidden units x " + num(q) +
+              " derivative components";
+  // Forward values of every layer for every derivative component, kept for
+  // the backward pass (and for the second derivatives), ~10 copies.
+  it.bytes = N * width * q * bytes_per * 10 + data_rows * (k + 4) * 8.0 * 3;
+  const double per_step = N * macs * q * kTrainUnitS / (o.derivatives == "autograd" ? 1.0 : kJetSpeedup);
+  it.seconds = per_step * (double(o.adam_steps) + 1.5 * double(o.lbfgs_steps));
+  it.keys = {"train.collocation", "train.hidden", "train.adam_steps", "train.lbfgs_steps"};
+  if (o.anchors && data_rows > o.collocation) it.keys.push_back("train.anchors");
+  items.push_back(it);
+  // Evaluation on the grid (every grid time and test slice).
+  const double G = grid_points(cfg), times = double(cfg.grid.t.size() + cfg.evaluate.test_t.size());
+  items.push_back({"evaluation on the grid", num(G) + " points x " + num(times) + " times",
+                   G * (k + 2) * 8.0 * 4 + G * 8.0 * 3, G * times * macs * 2e-9, false, {"grid.xi"}});
+}
+
+}  // namespace
+
+double ResourceEstimate::bytes() const {
+  double b = 0.0;
+  for (const auto& i : items) b += i.bytes;
+  return b;
+}
+
+double ResourceEstimate::seconds() const {
+  double s = 0.0;
+  for (const auto& i : items) s += i.parallel ? i.seconds / double(std::max(1, threads)) : i.seconds;
+  return s;
+}
+
+ResourceEstimate estimate_resources(const ExperimentConfig& cfg, const ResourceOptions& opt) {
+  ResourceEstimate e;
+  e.threads = opt.threads;
+  auto& items = e.items;
+  const std::string& c = opt.command;
+  const double G = grid_points(cfg), H = double(cfg.grid.t.size());
+  add_system(cfg, items);
+  add_reduction(cfg, items);
+  if (c == "reference" || c == "train" || c == "run") {
+    add_reference(cfg, items);
+    if (c == "reference" || c == "run")
+      add_dataset(cfg, G * H, " (reference.csv)", items, {"grid.xi", "grid.t"});
+  }
+  if (c == "simulate" || c == "run") {
+    if (c == "simulate" && opt.sample_complexity) {
+      const auto& sc = cfg.simulate.sample_complexity;
+      double most = 0;
+      for (int64_t p : sc.paths) most = std::max(most, double(p));
+      for (const auto& m : sc.modes)
+        for (int64_t p : sc.paths)
+          add_sampling(cfg, m == "full" ? sampling::SimulateOptions::Mode::full : sampling::SimulateOptions::Mode::reduced,
+                       double(p), opt, items);
+      for (auto& it : items)
+        if (it.what.rfind("Monte Carlo", 0) == 0) it.keys = {"simulate.sample_complexity.paths", "simulate.dt_sim", "grid.xi"};
+      (void)most;
+    } else {
+      add_sampling(cfg, cfg.simulate.mode, double(cfg.simulate.paths), opt, items);
+      const double rows = cfg.simulate.mode == sampling::SimulateOptions::Mode::full && !cfg.simulate.states.empty()
+                              ? double(cfg.simulate.states.size()) * H
+                              : G * H;
+      add_dataset(cfg, rows, "", items, {"grid.xi", "grid.t"});
+    }
+  }
+  if (c == "train" || c == "run" || c == "bench") {
+    double rows = G * H;
+    if (c == "train" && opt.train_data == "mc") {
+      add_sampling(cfg, sampling::SimulateOptions::Mode::reduced, double(cfg.simulate.paths), opt, items);
+    } else if (c == "train" && opt.train_data != "exact" && opt.data_rows >= 0) {
+      rows = double(opt.data_rows);
+    }
+    if (c == "train") add_dataset(cfg, rows, " (training data)", items, {"grid.xi", "grid.t"});
+    add_training(cfg, rows, items);
+  }
+  return e;
+}
+
+double parse_mem_available(const std::string& meminfo) {
+  std::istringstream in(meminfo);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("MemAvailable:", 0) != 0) continue;
+    std::istringstream f(line.substr(13));
+    double v = -1;
+    std::string unit;
+    if (!(f >> v) || v < 0) return -1;
+    f >> unit;
+    if (unit == "kB" || unit == "KB") return v * 1024.0;
+    if (unit == "MB") return v * 1024.0 * 1024.0;
+    if (unit.empty() || unit == "B") return v;
+    return -1;
+  }
+  return -1;
+}
+
+double available_memory_bytes() {
+  std::ifstream in("/proc/meminfo");
+  if (!in) return -1;
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_mem_available(ss.str());
+}
+
+std::string format_bytes(double b) {
+  const char* units[] = {"B", "KiB", "MiB", "GiB", "TiB", "PiB", "EiB"};
+  int u = 0;
+  while (b >= 1024.0 && u < 6) {
+    b /= 1024.0;
+    ++u;
+  }
+  char buf[32];
+  if (b >= 1e4)  // beyond EiB
+    std::snprintf(buf, sizeof buf, "%.3g %s", b, units[u]);
+  else
+    std::snprintf(buf, sizeof buf, u == 0 ? "%.0f %s" : "%.1f %s", b, units[u]);
+  return buf;
+}
+
+std::string describe(const ResourceEstimate& e) {
+  std::string s = "about " + format_bytes(e.bytes()) + " of memory and " + format_duration(e.seconds());
+  if (e.threads > 1) s += " (" + std::to_string(e.threads) + " threads)";
+  // The largest time item, which is what to change when it is too long.
+  const ResourceItem* slow = nullptr;
+  for (const auto& i : e.items)
+    if (!slow || i.seconds > slow->seconds) slow = &i;
+  if (slow && slow->seconds > 0) {
+    s += "; most of the time: " + slow->what + " (" + slow->detail + ")";
+  }
+  return s;
+}
+
+void check_resources(const ResourceEstimate& e, double available, bool force) {
+  if (force) return;
+  const double need = e.bytes();
+  if (available >= 0 && need > available) {
+    std::vector<const ResourceItem*> by_size;
+    for (const auto& i : e.items) by_size.push_back(&i);
+    std::sort(by_size.begin(), by_size.end(), [](auto* a, auto* b) { return a->bytes > b->bytes; });
+    std::ostringstream s;
+    s << "this run needs about " << format_bytes(need) << " of memory, more than the " << format_bytes(available)
+      << " this machine has available (MemAvailable in /proc/meminfo). The largest parts:";
+    double covered = 0.0;
+    for (size_t i = 0; i < by_size.size() && i < 3; ++i) {
+      const auto& it = *by_size[i];
+      s << (i ? ";" : "") << " " << it.what << " " << format_bytes(it.bytes) << " (" << it.detail << "; change ";
+      for (size_t j = 0; j < it.keys.size(); ++j) s << (j ? ", " : "") << it.keys[j];
+      s << ")";
+      covered += it.bytes;
+      if (covered >= 0.9 * need) break;
+    }
+    s << ". Run with --force to start anyway.";
+    throw InputError("resources: " + s.str());
+  }
+  const double secs = e.seconds();
+  if (secs > kMaxSeconds) {
+    const ResourceItem* slow = nullptr;
+    for (const auto& i : e.items)
+      if (!slow || i.seconds > slow->seconds) slow = &i;
+    std::ostringstream s;
+    s << "this run would take about " << format_duration(secs) << " (" << std::setprecision(3) << secs / 86400.0
+      << " days), beyond the " << kMaxSeconds / 86400.0 << "-day limit; most of it: " << slow->what << " ("
+      << slow->detail << "; change ";
+    for (size_t j = 0; j < slow->keys.size(); ++j) s << (j ? ", " : "") << slow->keys[j];
+    s << "). Run with --force to start anyway.";
+    throw InputError("resources: " + s.str());
+  }
+}
+
+
+}  // namespace pirl::io

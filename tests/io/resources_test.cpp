@@ -1,0 +1,159 @@
+// Resource limits: the estimator's figures follow the config, and a run that
+// cannot fit (or would take months) is refused before it starts, with exit 2
+// and the keys to change, unless --force.
+#include <cstdlib>
+
+#include <gtest/gtest.h>
+
+#include "app/bad_input_corpus.hpp"
+#include "core/error.hpp"
+#include "io/config.hpp"
+#include "io/resources.hpp"
+#include "support/test_support.hpp"
+
+namespace pirl {
+namespace {
+
+io::ExperimentConfig config(const std::vector<std::string>& sets = {}) {
+  return io::load_config(test::source_path("tests/data/bad_configs/train_ok.json"), sets);
+}
+
+const io::ResourceItem* item(const io::ResourceEstimate& e, const std::string& prefix) {
+  for (const auto& i : e.items)
+    if (i.what.rfind(prefix, 0) == 0) return &i;
+  return nullptr;
+}
+
+void parses_mem_available() {
+  EXPECT_DOUBLE_EQ(io::parse_mem_available("MemTotal:       24000000 kB\nMemFree:  100 kB\nMemAvailable:   "
+                                           "22000000 kB\n"),
+                   22000000.0 * 1024);
+  EXPECT_LT(io::parse_mem_available("MemTotal: 100 kB\n"), 0);
+  EXPECT_LT(io::parse_mem_available("MemAvailable: lots\n"), 0);
+  EXPECT_GT(io::available_memory_bytes(), 0);  // this machine has /proc/meminfo
+}
+
+void estimates_follow_the_config() {
+  io::ResourceOptions sim;
+  sim.command = "simulate";
+  auto base = io::estimate_resources(config(), sim);
+  auto more_paths = io::estimate_resources(config({"simulate.paths=128"}), sim);
+  const auto* mc = item(base, "Monte Carlo (reduced)");
+  ASSERT_NE(mc, nullptr);
+  EXPECT_NEAR(item(more_paths, "Monte Carlo")->seconds, 2 * mc->seconds, 1e-9 * mc->seconds);
+  EXPECT_TRUE(mc->parallel);
+  // Two threads halve the parallel part.
+  sim.threads = 2;
+  EXPECT_LT(io::estimate_resources(config({"simulate.paths=100000"}), sim).seconds(),
+            0.6 * io::estimate_resources(config({"simulate.paths=100000"}), {"simulate", 1}).seconds());
+
+  // Full-dimensional: the lifted states and per-thread path state scale with n.
+  io::ResourceOptions full{"simulate", 1};
+  auto f1 = io::estimate_resources(config({"simulate.mode=full"}), full);
+  EXPECT_NE(item(f1, "Monte Carlo (full-dimensional)"), nullptr);
+
+  // A dense drift matrix costs n^2; the reduction's samples cost S x n.
+  auto dense = io::estimate_resources(config(), {"reduce", 1});
+  ASSERT_NE(item(dense, "dense drift matrix"), nullptr);
+  EXPECT_DOUBLE_EQ(item(dense, "dense drift matrix")->bytes, 3.0 * 3.0 * 24.0);
+  auto s2 = io::estimate_resources(config({"reduction.samples_per_level=128"}), {"reduce", 1});
+  EXPECT_DOUBLE_EQ(item(s2, "reduction")->bytes, 2 * item(dense, "reduction")->bytes);
+
+  // Training tensors grow with the collocation points, training time with steps.
+  io::ResourceOptions tr{"train", 1, "exact"};
+  auto t1 = io::estimate_resources(config({"train.collocation=1000", "train.anchors=false"}), tr);
+  auto t2 = io::estimate_resources(config({"train.collocation=2000", "train.anchors=false"}), tr);
+  EXPECT_NEAR(item(t2, "PINN")->bytes, 2 * item(t1, "PINN")->bytes,
+              0.01 * item(t1, "PINN")->bytes);
+  auto t3 = io::estimate_resources(config({"train.collocation=1000", "train.anchors=false", "train.adam_steps=20"}), tr);
+  EXPECT_NEAR(item(t3, "PINN")->seconds, 2 * item(t1, "PINN")->seconds, 1e-9);
+
+  // A coupled safety problem's 2-D finite-difference grid is fd_points^2.
+  auto safety = io::load_config(test::source_path("experiments/safety_3d.json"),
+                                {"cost.C=[[-1,-1]]", "cost.d=[4]", "reference.fd_points=1001"});
+  auto fd = io::estimate_resources(safety, {"reference", 1});
+  ASSERT_NE(item(fd, "finite-difference reference (2-D)"), nullptr);
+  EXPECT_GT(item(fd, "finite-difference reference (2-D)")->bytes, 1001.0 * 1001 * 8 * 16);
+}
+
+void refuses_what_does_not_fit() {
+  // 1e6 x 1e6 start points: the dataset alone is petabytes.
+  auto huge = config({"grid.xi.0.step=1e-6", "grid.xi.0.max=2.1", "grid.xi.0.min=1.1", "grid.xi.1.step=1e-6",
+                      "grid.xi.1.max=2.1", "grid.xi.1.min=1.1"});
+  auto e = io::estimate_resources(huge, {"simulate", 1});
+  EXPECT_GT(e.bytes(), 1e15);
+  try {
+    io::check_resources(e, 16e9, false);
+    ADD_FAILURE() << "no refusal";
+  } catch (const InputError& err) {
+    const std::string m = err.what();
+    EXPECT_NE(m.find("resources: this run needs about"), std::string::npos) << m;
+    EXPECT_NE(m.find("14.9 GiB"), std::string::npos) << m;
+    EXPECT_NE(m.find("grid.xi"), std::string::npos) << m;
+    EXPECT_NE(m.find("--force"), std::string::npos) << m;
+  }
+  EXPECT_NO_THROW(io::check_resources(e, 16e9, true));
+  // Absurd path counts: memory is fine, the time is not.
+  auto slow = io::estimate_resources(config({"simulate.paths=1000000000000"}), {"simulate", 1});
+  EXPECT_LT(slow.bytes(), 1e9);
+  EXPECT_GT(slow.seconds(), io::kMaxSeconds);
+  try {
+    io::check_resources(slow, 16e9, false);
+    ADD_FAILURE() << "no refusal";
+  } catch (const InputError& err) {
+    const std::string m = err.what();
+    EXPECT_NE(m.find("days"), std::string::npos) << m;
+    EXPECT_NE(m.find("simulate.paths"), std::string::npos) << m;
+  }
+  EXPECT_NO_THROW(io::check_resources(slow, 16e9, true));
+  // An ordinary run passes.
+  EXPECT_NO_THROW(io::check_resources(io::estimate_resources(config(), {"run", 1}), 16e9, false));
+}
+
+// One ctest process for the library-level checks.
+TEST(Resources, EstimatorAndRefusal) {
+  {
+    SCOPED_TRACE("MemAvailable");
+    parses_mem_available();
+  }
+  {
+    SCOPED_TRACE("estimates follow the config");
+    estimates_follow_the_config();
+  }
+  {
+    SCOPED_TRACE("refusal");
+    refuses_what_does_not_fit();
+  }
+}
+
+// The CLI refuses before doing anything: exit 2, the keys, no run directory
+// content; through the binary it takes no longer than start-up.
+TEST(Resources, CliRefusesQuicklyAndForceOverrides) {
+  auto dir = test::fresh_dir("cli");
+  auto cfg = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  cfg["simulate"]["paths"] = 1000000000000LL;
+  auto path = test::write_config(dir, "absurd.json", cfg);
+  auto out = dir / "out";
+  auto r = test::run_pirl({"simulate", path, "--out", out.string(), "-q"});
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("simulate.paths"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("--force"), std::string::npos) << r.err;
+  EXPECT_TRUE(test::corpus::files_under(out).empty());
+
+  // Memory: a tiny run refused against a budget of 1 kB, then forced.
+  ASSERT_EQ(::setenv("PIRL_MEM_AVAILABLE", "1000", 1), 0);
+  auto small = test::source_path("tests/data/bad_configs/train_ok.json");
+  auto refused = test::run_pirl_in_process({"reduce", small, "--out", (dir / "refused").string(), "-q"});
+  auto forced = test::run_pirl_in_process({"reduce", small, "--out", (dir / "forced").string(), "-q", "--force"});
+  ::unsetenv("PIRL_MEM_AVAILABLE");
+  EXPECT_EQ(refused.exit_code, 2) << refused.err;
+  EXPECT_NE(refused.err.find("more than the 1000 B this machine has available"), std::string::npos) << refused.err;
+  EXPECT_NE(refused.err.find("reduction.samples_per_level"), std::string::npos) << refused.err;
+  EXPECT_TRUE(test::corpus::files_under(dir / "refused").empty());
+  EXPECT_EQ(forced.exit_code, 0) << forced.err;
+  EXPECT_NE(forced.err.find("warning: --force"), std::string::npos) << forced.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "forced" / "metrics.json"));
+}
+
+}  // namespace
+}  // namespace pirl
