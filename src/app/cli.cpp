@@ -111,6 +111,9 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     // its own workers (--threads).
     at::set_num_threads(1);
     return cmd->run(a);
+  } catch (const pirl::Interrupted& e) {
+    err << "pirl " << name << ": " << e.what() << "\n";
+    return 128 + e.signal();
   } catch (const pirl::InputError& e) {
     err << "pirl " << name << ": error: " << e.what() << "\n";
     return 2;

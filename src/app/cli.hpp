@@ -8,7 +8,8 @@
 namespace pirl::app {
 
 // argv[0] is the program name, argv[1] the command. Error messages go to `err`;
-// returns the exit code: 0 success, 1 runtime failure, 2 invalid input.
+// returns the exit code: 0 success, 1 runtime failure, 2 invalid input,
+// 128 + signal when interrupted (130 SIGINT, 143 SIGTERM).
 int run_cli(int argc, char** argv, std::ostream& err);
 
 }  // namespace pirl::app

@@ -160,7 +160,21 @@ nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& 
       << cfg.train.lbfgs_steps << " L-BFGS steps\n";
   training::TrainControl control;
   control.dir = dir.path();
-  auto res = training::train(dom, data, cfg.train, ctx, control);
+  training::TrainResult res;
+  try {
+    res = training::train(dom, data, cfg.train, ctx, control);
+  } catch (const Interrupted& e) {
+    CommandArgs t = a;
+    t.command = "train";
+    t.out = dir.path();
+    t.out_given = true;
+    std::string point;
+    if (cfg.resolved.contains("sweep_point"))
+      point = " (this is sweep point " + cfg.resolved["sweep_point"].get<std::string>() +
+              ": add its assignments as --set key=value)";
+    throw Interrupted(e.signal(), std::string(e.what()) + "\n`pirl run` does not resume; to continue the training: " +
+                                      t.command_line({"--data", dir.file("dataset.csv").string(), "--resume"}) + point);
+  }
   models::export_torchscript(res.field, dir.file("model.pt").string());
   stages["train_s"] = clock.seconds();
 

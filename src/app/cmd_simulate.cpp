@@ -2,11 +2,14 @@
 #include <sys/resource.h>
 
 #include <cmath>
+#include <cstring>
 #include <cstdio>
 #include <iostream>
 
 #include "app/commands.hpp"
+#include "core/checked_file.hpp"
 #include "core/error.hpp"
+#include "core/interrupt.hpp"
 #include "core/timer.hpp"
 #include "io/dataset_csv.hpp"
 #include "io/problem.hpp"
@@ -27,12 +30,51 @@ double process_cpu_s() {
          1e-6 * double(u.ru_stime.tv_usec);
 }
 
+// The sampler state of an interrupted run, in a checked file
+// (core/checked_file): "PIRLSIM1", the run's fingerprint (its resolved config
+// and seed: a resume must be the same run), units, horizons, the done flags,
+// then the units' moments.
+std::string sampler_state_payload(const sampling::SamplerState& st, uint64_t fingerprint) {
+  std::string p = "PIRLSIM1";
+  auto put = [&](const void* v, size_t n) { p.append(static_cast<const char*>(v), n); };
+  const int64_t units = st.units;
+  const int32_t horizons = st.horizons;
+  put(&fingerprint, 8);
+  put(&units, 8);
+  put(&horizons, 4);
+  put(st.done.data(), st.done.size());
+  put(st.moments.data(), st.moments.size() * sizeof(double));
+  return p;
+}
+
+sampling::SamplerState sampler_state_from(const std::string& p, uint64_t fingerprint, const std::string& file) {
+  sampling::SamplerState st;
+  if (p.size() < 28 || p.compare(0, 8, "PIRLSIM1") != 0) throw InputError(file + ": not a pirl simulate checkpoint");
+  uint64_t fp = 0;
+  int64_t units = 0;
+  int32_t horizons = 0;
+  std::memcpy(&fp, p.data() + 8, 8);
+  std::memcpy(&units, p.data() + 16, 8);
+  std::memcpy(&horizons, p.data() + 24, 4);
+  if (fp != fingerprint)
+    throw InputError("--resume: " + file + " belongs to a different run (config, --set or --seed changed)");
+  if (units < 0 || horizons < 0 || units > (int64_t(1) << 40) ||
+      p.size() != 28 + size_t(units) + size_t(units) * size_t(horizons) * 4 * sizeof(double))
+    throw InputError(file + ": inconsistent sizes");
+  st.units = units;
+  st.horizons = horizons;
+  st.done.assign(p.begin() + 28, p.begin() + 28 + units);
+  st.moments.resize(size_t(units) * size_t(horizons) * 4);
+  std::memcpy(st.moments.data(), p.data() + 28 + units, st.moments.size() * sizeof(double));
+  return st;
+}
+
 }  // namespace
 
 // One Monte Carlo dataset for the config's grid (or explicit start states).
 sampling::Dataset simulate_config(const io::ExperimentConfig& cfg, const io::Problem& problem,
                                   const sampling::SimulateOptions& opt, const RunContext& ctx,
-                                  sampling::SamplerSummary* summary) {
+                                  sampling::SamplerSummary* summary, const sampling::SamplerControl& control = {}) {
   auto xi = sampling::tensor_grid(cfg.grid.xi);
   if (opt.mode == sampling::SimulateOptions::Mode::full) {
     std::vector<Eigen::VectorXd> x0 = opt.states;
@@ -41,11 +83,11 @@ sampling::Dataset simulate_config(const io::ExperimentConfig& cfg, const io::Pro
       x0 = sampling::lift_starts(*problem.features, xi, opt.lift, opt.lift_state);
     }
     return sampling::simulate_full(problem.sde, *problem.features, problem.cost, cfg.problem.kind, cfg.problem.T,
-                                   x0, cfg.grid.t, opt, ctx, summary);
+                                   x0, cfg.grid.t, opt, ctx, summary, control);
   }
   sampling::check_feature_range(*problem.features, xi, "grid.xi");
   return sampling::simulate_reduced(problem.model(), cfg.problem.kind, cfg.problem.T, xi, cfg.grid.t, opt, ctx,
-                                    summary);
+                                    summary, control);
 }
 
 // --sample-complexity: the paper's percentage error (mean |MC − exact| /
@@ -151,10 +193,44 @@ int run_simulate(const CommandArgs& a) {
   // that the sampler's normals/s per core can be read against it.
   const double rng_raw = sampling::measure_normal_throughput(size_t(1) << 24);
 
+  // Interruption and resume: an interrupted run saves its finished work units
+  // (simulate.checkpoint) and the statistics so far (dataset.partial.csv).
+  const auto ckpt = dir.file("simulate.checkpoint");
+  const uint64_t fingerprint = [&] {
+    const std::string id = cfg.resolved.dump() + "|seed=" + std::to_string(ctx.seed);
+    return fnv1a64(id.data(), id.size());
+  }();
+  sampling::SamplerState resume_state, state;
+  sampling::SamplerControl control;
+  control.state = &state;
+  if (a.parsed && a.parsed->count("resume")) {
+    std::string why;
+    auto payload = read_checked_file(ckpt, &why);
+    if (!payload) throw InputError("--resume: " + ckpt.string() + ": " + why + " (nothing to resume; run without --resume)");
+    resume_state = sampler_state_from(*payload, fingerprint, ckpt.string());
+    control.resume = &resume_state;
+  }
+
   sampling::SamplerSummary s;
   const double cpu0 = process_cpu_s();
-  sampling::Dataset d = simulate_config(cfg, problem, opt, ctx, &s);
+  sampling::Dataset d = simulate_config(cfg, problem, opt, ctx, &s, control);
   const double cpu_s = process_cpu_s() - cpu0;
+  if (s.interrupted) {
+    const int sig = ctx.interrupted();
+    write_checked_file(ckpt, sampler_state_payload(state, fingerprint));
+    d.meta["partial"] = {{"units_done", s.units_done}, {"units", s.units}};
+    io::write_dataset_csv(dir.file("dataset.partial.csv"), d);
+    throw Interrupted(sig, "simulate: interrupted by " + signal_name(sig) + " after " + std::to_string(s.units_done) +
+                               " of " + std::to_string(s.units) + " work units; partial statistics (" +
+                               std::to_string(d.rows.size()) + " rows, n_paths per row): " +
+                               dir.file("dataset.partial.csv").string() + "; state: " + ckpt.string() +
+                               "\nresume with: " + a.command_line({"--resume"}));
+  }
+  {  // A completed run supersedes what an interrupted one left.
+    std::error_code ec;
+    for (const char* f : {"simulate.checkpoint", "dataset.partial.csv", "dataset.partial.meta.json"})
+      std::filesystem::remove(dir.file(f), ec);
+  }
   for (size_t i = 0; i < d.rows.size(); ++i) {
     const auto& r = d.rows[i];
     if (!std::isfinite(r.value) || !std::isfinite(r.stderr_value) || !std::isfinite(r.log_value) ||

@@ -74,6 +74,11 @@ int run_train(const CommandArgs& a) {
     ro.data_rows = from_file ? int64_t(data.rows.size()) : -1;
     a.check_resources(cfg, ro);
   }
+  const auto out_path = a.run_dir_path(cfg);
+  if (resume && !std::filesystem::exists(out_path / "checkpoint.pt") &&
+      !std::filesystem::exists(out_path / "checkpoint.prev.pt"))
+    throw InputError("--resume: no checkpoint at " + (out_path / "checkpoint.pt").string() +
+                     " (nor checkpoint.prev.pt): nothing to resume; run without --resume");
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context();
 
@@ -115,7 +120,15 @@ int run_train(const CommandArgs& a) {
     data.meta["estimator"] = "exact reference (" + exact->method() + ")";
   }
 
-  auto res = training::train(dom, data, cfg.train, ctx, {dir.path(), resume, -1});
+  training::TrainResult res;
+  try {
+    res = training::train(dom, data, cfg.train, ctx, {dir.path(), resume, -1});
+  } catch (const Interrupted& e) {
+    std::vector<std::string> extra;
+    if (data_arg != "mc") extra = {"--data", data_arg};
+    extra.push_back("--resume");
+    throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line(extra));
+  }
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
   auto truth = [&](const Eigen::VectorXd& xi, double t) { return exact->value(xi, t); };
   auto ev = training::evaluate(res.field, dom, truth, &res.selection, &data);

@@ -4,6 +4,7 @@
 #include <iostream>
 
 #include "core/error.hpp"
+#include "core/interrupt.hpp"
 
 namespace pirl::app {
 
@@ -12,6 +13,7 @@ RunContext CommandArgs::context() const {
   ctx.threads = threads;
   ctx.seed = seed;
   ctx.progress = !quiet;
+  ctx.interrupt = &interrupt_flag();
   if (log) ctx.log = log;
   return ctx;
 }
@@ -24,6 +26,26 @@ io::ExperimentConfig CommandArgs::load() const {
     (log ? *log : std::cerr) << "pirl " << command << ": note: the config's sweep (" << ex.points.size()
               << " points) is ignored; `pirl run` expands sweeps, or pin a point with --set\n";
   return ex.base;
+}
+
+std::filesystem::path CommandArgs::run_dir_path(const io::ExperimentConfig& cfg) const {
+  return out_given ? out : std::filesystem::path("runs") / cfg.name / command;
+}
+
+std::string CommandArgs::command_line(const std::vector<std::string>& extra) const {
+  auto q = [](const std::string& s) {
+    if (s.find_first_of(" \t'\"$\\;&|<>()*?[]{}") == std::string::npos && !s.empty()) return s;
+    std::string r = "'";
+    for (char c : s) r += c == '\'' ? std::string("'\\''") : std::string(1, c);
+    return r + "'";
+  };
+  std::string s = "pirl " + command + " " + q(config_path);
+  if (out_given) s += " --out " + q(out.string());
+  if (seed != 1) s += " --seed " + std::to_string(seed);
+  if (threads != 1) s += " --threads " + std::to_string(threads);
+  for (const auto& a : sets) s += " --set " + q(a);
+  for (const auto& e : extra) s += " " + q(e);
+  return s;
 }
 
 void CommandArgs::check_resources(const io::ExperimentConfig& cfg, io::ResourceOptions opt) const {
@@ -63,7 +85,8 @@ const std::vector<Command>& all_commands() {
       {"simulate", "Monte Carlo dataset (full-dimensional or reduced): value phi/V or safety F with standard errors",
        true,
        [](cxxopts::Options& o) {
-         o.add_options()("sample-complexity", "error vs number of paths against the exact reference");
+         o.add_options()("sample-complexity", "error vs number of paths against the exact reference")(
+             "resume", "continue an interrupted run from <out>/simulate.checkpoint (ends bit-identical)");
        },
        run_simulate},
       {"reference", "exact values: Riccati (linear-quadratic) or finite differences on the config's grid", true, {},

@@ -35,6 +35,11 @@ struct CommandArgs {
   io::Experiment load_experiment() const;  // config + overrides + sweep points, all validated
   // The run directory for `cfg` (creates it).
   io::RunDir run_dir(const io::ExperimentConfig& cfg) const;
+  // Its path, without creating it.
+  std::filesystem::path run_dir_path(const io::ExperimentConfig& cfg) const;
+  // This command line (config, --out, --seed, --threads, --set) plus `extra`,
+  // shell-quoted: what to run to resume.
+  std::string command_line(const std::vector<std::string>& extra = {}) const;
   // Estimates memory and time from the config (io/resources.hpp) and throws
   // InputError when the memory exceeds MemAvailable, unless --force; prints
   // the estimate when it is over a minute.

@@ -2,5 +2,11 @@
 #include <iostream>
 
 #include "app/cli.hpp"
+#include "core/interrupt.hpp"
 
-int main(int argc, char** argv) { return pirl::app::run_cli(argc, argv, std::cerr); }
+int main(int argc, char** argv) {
+  // SIGINT / SIGTERM end long commands cleanly (checkpoint or partial
+  // statistics, exit 130 / 143) instead of killing them mid-write.
+  pirl::install_interrupt_handlers();
+  return pirl::app::run_cli(argc, argv, std::cerr);
+}

@@ -1,6 +1,7 @@
 // The run context handed to every algorithm: threads, seed, logging.
 // Algorithms never build one themselves and there is no global state.
 #pragma once
+#include <atomic>
 #include <cstdint>
 #include <iostream>
 #include <string>
@@ -13,6 +14,12 @@ struct RunContext {
   std::ostream* log = &std::cerr;  // progress and notices
   bool progress = true;          // show progress lines
   std::string device = "cpu";    // tensor device for training ("cpu")
+  // Set by the CLI to its SIGINT/SIGTERM flag (core/interrupt.hpp): nonzero
+  // asks long loops to stop at the next unit of work. Null: never interrupted.
+  const std::atomic<int>* interrupt = nullptr;
+
+  // The signal that asked to stop, or 0.
+  int interrupted() const { return interrupt ? interrupt->load(std::memory_order_relaxed) : 0; }
 };
 
 }  // namespace pirl

@@ -19,6 +19,17 @@ class RuntimeFailure : public std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
+// A run stopped by SIGINT / SIGTERM after saving what it had (a checkpoint,
+// partial statistics). The CLI exits with 128 + signal (130, 143).
+class Interrupted : public std::runtime_error {
+ public:
+  Interrupted(int signal, const std::string& what) : std::runtime_error(what), signal_(signal) {}
+  int signal() const { return signal_; }
+
+ private:
+  int signal_;
+};
+
 // Format "path: message" (or just message when path is empty).
 [[noreturn]] void throw_input(const std::string& path, const std::string& message);
 

@@ -108,9 +108,10 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
   summary.model.cost = cost;
   summary.features.resize(size_t(k));
 
-  const Eigen::MatrixXd sigma = sde.sigma().matrix();  // n×m (diagonal kinds: n×n)
-  const int m = int(sigma.cols());
-  at::Tensor sigma_t = to_tensor(sigma);
+  // σ as a dense n×m matrix only for the autograd path: for diagonal kinds it
+  // is n×n, 800 MB at n = 10,000, and the closed form never needs it.
+  const int m = sde.noise_dim();
+  at::Tensor sigma_t = closed ? at::Tensor() : to_tensor(sde.sigma().matrix());
 
   // Centre of each feature's grid, used for the features not being probed.
   Eigen::VectorXd centre(k);
@@ -223,6 +224,18 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
         }
       }
 
+      // A non-finite coefficient poisons everything downstream: stop here,
+      // naming the feature, the level and the sampled state.
+      for (int s = 0; s < S; ++s)
+        if (!std::isfinite(sc.a[size_t(s)]) || !std::isfinite(sc.drift[size_t(s)])) {
+          std::ostringstream msg;
+          msg << "reduction: non-finite " << (!std::isfinite(sc.a[size_t(s)]) ? "a" : "a*b") << " = "
+              << (!std::isfinite(sc.a[size_t(s)]) ? sc.a[size_t(s)] : sc.drift[size_t(s)]) << " for feature "
+              << i + 1 << " on the level set xi_" << i + 1 << " = " << level << " (sampled state " << s << " of " << S
+              << ", " << summary.method << "): the system's drift or sigma overflows there; check system and grid.xi["
+              << i << "]";
+          throw RuntimeFailure(msg.str());
+        }
       st.a_min = *std::min_element(sc.a.begin(), sc.a.end());
       st.a_max = *std::max_element(sc.a.begin(), sc.a.end());
       st.drift_min = *std::min_element(sc.drift.begin(), sc.drift.end());

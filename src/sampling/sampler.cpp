@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/interrupt.hpp"
 #include "core/parallel_for.hpp"
 #include "core/progress.hpp"
 #include "core/timer.hpp"
@@ -173,6 +174,32 @@ class CostLanes {
   Eigen::MatrixXd C_;
 };
 
+// ---------------------------------------------------------------- numerical guard
+
+// True when all n values are finite: x * 0 is 0 for finite x and NaN for
+// ±inf or NaN, so one vectorisable sum tests them all.
+PIRL_INLINE bool all_finite(const double* x, int n) {
+  double z = 0.0;
+  for (int i = 0; i < n; ++i) z += x[i] * 0.0;
+  return z == 0.0;
+}
+
+// Thrown inside a kernel at the first non-finite value; run_plan adds the
+// start point and block and turns it into a RuntimeFailure.
+struct NonFinite {
+  int step = 0;
+  std::string what;  // "xi_2 = inf", "path cost S = inf"
+};
+
+[[noreturn]] void throw_non_finite(int step, const double* x, int rows, const char* name) {
+  for (int r = 0; r < rows; ++r)
+    for (int l = 0; l < kLanes; ++l)
+      if (!std::isfinite(x[r * kLanes + l]))
+        throw NonFinite{step, std::string(name) + (rows > 1 || name[0] == 'x' ? "_" + std::to_string(r + 1) : "") +
+                                  " = " + show_num(x[r * kLanes + l]) + " (lane " + std::to_string(l) + ")"};
+  throw NonFinite{step, std::string(name) + " is not finite"};
+}
+
 // ---------------------------------------------------------------- path functionals
 
 // Turns feature paths into the recorded values: log-weights −S (value) or
@@ -194,6 +221,7 @@ class Functional {
 
   // ξ₀ (k×kLanes); writes the horizon-0 slot if there is one.
   void start(const double* xi, double* rec) {
+    if (!all_finite(xi, cost_.k() * kLanes)) throw_non_finite(0, xi, cost_.k(), "xi");
     if (problem_ == ProblemKind::value) {
       cost_.running(xi, r_prev_);
       for (int l = 0; l < kLanes; ++l) s_[l] = 0.0;
@@ -210,6 +238,7 @@ class Functional {
   // ξ after `step` Euler steps. `nu_now` (J×kLanes, may be null) overrides
   // the bridge variance per lane (state-dependent α of a reduced model).
   void advance(int step, const double* xi, double* rec, const double* nu_now = nullptr) {
+    if (!all_finite(xi, cost_.k() * kLanes)) throw_non_finite(step, xi, cost_.k(), "xi");
     if (problem_ == ProblemKind::value) {
       double r[kLanes];
       cost_.running(xi, r);
@@ -249,6 +278,7 @@ class Functional {
       double rt[kLanes];
       cost_.terminal(xi, rt);
       for (int l = 0; l < kLanes; ++l) out[l] = -(s_[l] + rt[l]);
+      if (!all_finite(out, kLanes)) throw_non_finite(step, out, 1, "-S (minus the path cost)");
     } else {
       for (int l = 0; l < kLanes; ++l) out[l] = w_[l];
     }
@@ -281,7 +311,8 @@ struct Plan {
 using LaneKernel = std::function<void(int64_t, NormalStream&, double*, std::vector<double>&)>;
 
 std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const RunContext& ctx,
-                              const std::string& label, SamplerSummary& sum) {
+                              const std::string& label, SamplerSummary& sum, const SamplerControl& control,
+                              const double dt) {
   Stopwatch clock;
   const bool log_space = plan.problem == ProblemKind::value;
   const int64_t nb = (plan.paths + plan.block - 1) / plan.block;
@@ -289,30 +320,59 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
   const int64_t tasks = plan.starts * cps;
   const int H = plan.horizons;
   std::vector<Moments> chunk(size_t(tasks * H));
-  std::atomic<int64_t> normals{0}, done{0};
+  std::vector<uint8_t> done(size_t(tasks), 0);
+  if (const SamplerState* r = control.resume) {
+    if (r->units != tasks || r->horizons != H || r->done.size() != size_t(tasks) ||
+        r->moments.size() != size_t(tasks * H) * 4)
+      throw InputError("--resume: the saved sampler state (" + std::to_string(r->units) + " units x " +
+                       std::to_string(r->horizons) + " horizons) does not fit this run (" + std::to_string(tasks) +
+                       " x " + std::to_string(H) + ")");
+    for (int64_t t = 0; t < tasks; ++t) {
+      if (!r->done[size_t(t)]) continue;
+      done[size_t(t)] = 1;
+      for (int h = 0; h < H; ++h) {
+        const double* m = r->moments.data() + size_t(t * H + h) * 4;
+        chunk[size_t(t * H + h)] = {m[0], m[1], m[2], int64_t(m[3])};
+      }
+    }
+  }
+  std::atomic<int64_t> normals{0}, done_paths{0};
   std::mutex progress_mutex;
   Progress progress(label, plan.starts * plan.paths, "paths", *ctx.log, 1.0, ctx.progress);
 
   parallel_for(tasks, ctx.threads, [&](int64_t task) {
+    if (done[size_t(task)]) return;  // finished before a resume
     const int64_t s = task / cps, c = task % cps;
     const int64_t b0 = c * nb / cps, b1 = (c + 1) * nb / cps;
     std::vector<double> rec(size_t(H) * kLanes), scratch;
+    std::vector<Moments> mine(static_cast<size_t>(H));
     int64_t task_paths = 0, task_normals = 0;
     for (int64_t b = b0; b < b1; ++b) {
+      if (ctx.interrupted()) return;  // the unit is dropped whole; a resume redoes it
       NormalStream rng(ctx.seed, (uint64_t(s) << 32) | uint64_t(b));
       const int64_t in_block = std::min(plan.block, plan.paths - b * plan.block);
       for (int64_t sub = 0; sub < in_block; sub += kLanes) {
         const int valid = int(std::min<int64_t>(kLanes, in_block - sub));
-        kernel(s, rng, rec.data(), scratch);
+        try {
+          kernel(s, rng, rec.data(), scratch);
+        } catch (const NonFinite& e) {
+          std::ostringstream m;
+          m << "simulate: non-finite value at Euler step " << e.step << " (time " << show_num(e.step * dt)
+            << " into the path, dt_sim = " << show_num(dt) << ") of start point " << s << ", path block " << b
+            << ", paths " << b * plan.block + sub << ".." << b * plan.block + sub + kLanes - 1 << ": " << e.what
+            << ". The SDE (or its cost) overflows: reduce simulate.dt_sim, or check system.drift and cost";
+          throw RuntimeFailure(m.str());
+        }
         for (int h = 0; h < H; ++h)
-          merge(chunk[size_t(task * H + h)], block_moments(rec.data() + h * kLanes, valid, log_space),
-                log_space);
+          merge(mine[size_t(h)], block_moments(rec.data() + h * kLanes, valid, log_space), log_space);
       }
       task_paths += in_block;
       task_normals += int64_t(rng.drawn());
     }
+    for (int h = 0; h < H; ++h) chunk[size_t(task * H + h)] = mine[size_t(h)];
+    done[size_t(task)] = 1;
     normals += task_normals;
-    const int64_t d = done += task_paths;
+    const int64_t d = done_paths += task_paths;
     if (ctx.progress) {
       std::lock_guard<std::mutex> lock(progress_mutex);
       char buf[64];
@@ -321,10 +381,27 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
     }
   });
 
+  int64_t units_done = 0;
+  for (auto d : done) units_done += d;
   std::vector<Moments> out(size_t(plan.starts * H));
   for (int64_t s = 0; s < plan.starts; ++s)
-    for (int64_t c = 0; c < cps; ++c)
+    for (int64_t c = 0; c < cps; ++c) {
+      if (!done[size_t(s * cps + c)]) continue;
       for (int h = 0; h < H; ++h) merge(out[size_t(s * H + h)], chunk[size_t((s * cps + c) * H + h)], log_space);
+    }
+  if (control.state) {
+    SamplerState& st = *control.state;
+    st.units = tasks;
+    st.horizons = H;
+    st.done = done;
+    st.moments.assign(size_t(tasks * H) * 4, 0.0);
+    for (int64_t t = 0; t < tasks; ++t)
+      for (int h = 0; h < H; ++h) {
+        const Moments& m = chunk[size_t(t * H + h)];
+        double* o = st.moments.data() + size_t(t * H + h) * 4;
+        o[0] = m.shift, o[1] = m.mean, o[2] = m.m2, o[3] = double(m.n);
+      }
+  }
 
   sum.wall_s = clock.seconds();
   sum.starts = plan.starts;
@@ -336,9 +413,12 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
   sum.horizons = H;
   sum.threads = ctx.threads;
   sum.seed = ctx.seed;
-  sum.paths_per_s = double(sum.paths) / std::max(1e-12, sum.wall_s);
+  sum.units = tasks;
+  sum.units_done = units_done;
+  sum.interrupted = units_done < tasks ? std::max(1, ctx.interrupted()) : 0;
+  sum.paths_per_s = double(done_paths.load()) / std::max(1e-12, sum.wall_s);
   sum.normals_per_s = double(sum.normals) / std::max(1e-12, sum.wall_s);
-  if (ctx.progress) {
+  if (ctx.progress && !sum.interrupted) {
     char buf[64];
     std::snprintf(buf, sizeof buf, "%.3g normals/s", sum.normals_per_s);
     progress.finish(buf);
@@ -399,6 +479,7 @@ Dataset make_dataset(ProblemKind problem, int k, const std::vector<Eigen::Vector
   d.rows.reserve(xi0.size() * H);
   for (size_t s = 0; s < xi0.size(); ++s)
     for (size_t j = 0; j < H; ++j) {
+      if (m[s * H + j].n < 2) continue;  // an interrupted run: this start point has not run (enough) yet
       DataRow row;
       row.xi.assign(xi0[s].data(), xi0[s].data() + xi0[s].size());
       row.t = t_grid[j];
@@ -492,7 +573,8 @@ std::vector<double> horizons_for(ProblemKind problem, double T, const std::vecto
 
 Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind problem, double T,
                          const std::vector<Eigen::VectorXd>& xi_starts, const std::vector<double>& t_grid,
-                         const SimulateOptions& opt, const RunContext& ctx, SamplerSummary* summary) {
+                         const SimulateOptions& opt, const RunContext& ctx, SamplerSummary* summary,
+                         const SamplerControl& control) {
   const int k = model.k();
   if (k < 1) throw_input("features", "the reduced model has no features");
   for (size_t s = 0; s < xi_starts.size(); ++s)
@@ -561,7 +643,11 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
   sum.sampler = "reduced";
   sum.estimator = estimator_name(problem, opt);
   sum.dt_sim = dt;
-  auto m = run_plan(plan, kernel, ctx, "simulate reduced", sum);
+  auto m = run_plan(plan, kernel, ctx, "simulate reduced", sum, control, dt);
+  if (sum.interrupted && !control.state)
+    throw Interrupted(ctx.interrupted(), "simulate (reduced): interrupted by " + signal_name(ctx.interrupted()) + " after " +
+                                             std::to_string(sum.units_done) + " of " + std::to_string(sum.units) +
+                                             " work units; nothing was saved");
   Dataset out = make_dataset(problem, k, xi_starts, t_grid, horizons_for(problem, T, t_grid), m, opt, sum);
   if (summary) *summary = sum;
   return out;
@@ -570,7 +656,7 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
 Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& features, const systems::FeatureCost& fcost,
                       ProblemKind problem, double T, const std::vector<Eigen::VectorXd>& x_starts,
                       const std::vector<double>& t_grid, const SimulateOptions& opt, const RunContext& ctx,
-                      SamplerSummary* summary) {
+                      SamplerSummary* summary, const SamplerControl& control) {
   const int n = sde.dim(), k = features.output_dim();
   if (features.input_dim() != n)
     throw_input("features", "the features take " + std::to_string(features.input_dim()) +
@@ -706,7 +792,11 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
   sum.sampler = "full";
   sum.estimator = estimator_name(problem, opt);
   sum.dt_sim = dt;
-  auto mo = run_plan(plan, kernel, ctx, "simulate full", sum);
+  auto mo = run_plan(plan, kernel, ctx, "simulate full", sum, control, dt);
+  if (sum.interrupted && !control.state)
+    throw Interrupted(ctx.interrupted(), "simulate (full): interrupted by " + signal_name(ctx.interrupted()) + " after " +
+                                             std::to_string(sum.units_done) + " of " + std::to_string(sum.units) +
+                                             " work units; nothing was saved");
   Dataset out = make_dataset(problem, k, xi0, t_grid, horizons_for(problem, T, t_grid), mo, opt, sum);
   if (summary) *summary = sum;
   return out;

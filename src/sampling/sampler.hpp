@@ -46,6 +46,25 @@ struct SamplerSummary {
   double wall_s = 0.0;
   double paths_per_s = 0.0;
   double normals_per_s = 0.0;
+  int interrupted = 0;     // the signal that stopped the run early (0: it completed)
+  int64_t units = 0;       // work units (start point, chunk of blocks) of the run
+  int64_t units_done = 0;  // of which complete (resumed ones included)
+};
+
+// The work units of a run that finished, with their statistics: what an
+// interrupted run saves and a resumed run starts from. A unit's statistics are
+// merged in a fixed order, so a resumed run ends bit-identical to an
+// uninterrupted one.
+struct SamplerState {
+  int64_t units = 0;
+  int horizons = 0;
+  std::vector<uint8_t> done;    // per unit
+  std::vector<double> moments;  // per unit and horizon: shift, mean, m2, n
+};
+
+struct SamplerControl {
+  const SamplerState* resume = nullptr;  // units already done (must match this run's plan)
+  SamplerState* state = nullptr;         // receives the units' state (complete or interrupted)
 };
 
 // The horizon of each grid time: T − t (value) or t (safety).
@@ -56,14 +75,23 @@ std::vector<double> horizons_for(reduction::ProblemKind problem, double T, const
 Dataset simulate_reduced(const reduction::ReducedModel& model, reduction::ProblemKind problem, double T,
                          const std::vector<Eigen::VectorXd>& xi_starts, const std::vector<double>& t_grid,
                          const SimulateOptions& options, const RunContext& ctx,
-                         SamplerSummary* summary = nullptr);
+                         SamplerSummary* summary = nullptr, const SamplerControl& control = {});
 
+// When ctx.interrupted() becomes nonzero the samplers stop at the next block
+// of paths. With control.state set, they return: the summary's `interrupted`
+// holds the signal, the dataset's rows hold the paths finished so far (rows
+// with fewer than 2 paths are left out) and control.state the finished
+// units. Without it they throw Interrupted. A state or path that becomes
+// non-finite throws RuntimeFailure naming the step, start point, block and
+// feature where it first happened.
+//
 // Full n-dimensional SDE from explicit start states; the rows' ξ is p(x₀).
 // `sde` must already contain the nominal feedback for safety problems
 // (Sde::from_options(…, include_nominal = true)).
 Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& features,
                       const systems::FeatureCost& cost, reduction::ProblemKind problem, double T,
                       const std::vector<Eigen::VectorXd>& x_starts, const std::vector<double>& t_grid,
-                      const SimulateOptions& options, const RunContext& ctx, SamplerSummary* summary = nullptr);
+                      const SimulateOptions& options, const RunContext& ctx, SamplerSummary* summary = nullptr,
+                      const SamplerControl& control = {});
 
 }  // namespace pirl::sampling

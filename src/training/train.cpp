@@ -6,7 +6,9 @@
 #include <sstream>
 
 #include "core/atomic_file.hpp"
+#include "core/checked_file.hpp"
 #include "core/error.hpp"
+#include "core/interrupt.hpp"
 #include "core/progress.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
@@ -367,6 +369,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
 
   struct Terms {
     double loss = 0, pde = 0, data = 0;
+    torch::Tensor R, u, ud;  // residuals, field values and data predictions of the last evaluation
   } last;
   auto loss_fn = [&]() -> torch::Tensor {
     auto j = field->jet(XP, tP, jet_fn);
@@ -374,6 +377,9 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     auto Lp = R.pow(2).mean();
     torch::Tensor ud = log_space ? (o.anchors ? j.g.narrow(0, nc, nd) : field->neg_log(Xd_t, td_t))
                                  : (o.anchors ? j.u.narrow(0, nc, nd) : field->forward(Xd_t, td_t));
+    last.R = R.detach();
+    last.u = j.u.detach();
+    last.ud = ud.detach();
     torch::Tensor Ld;
     if (sum.data_loss == "relative")
       Ld = ((ud - yd_t) * inv_y).pow(2).mean();
@@ -403,8 +409,15 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   torch::optim::LBFGS lbfgs(field->parameters(), lbfgs_opts);
 
   const auto ckpt_path = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.pt";
+  const auto prev_path = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.prev.pt";
+  // A checkpoint is one self-verifying file (size + checksum, core/checked_file)
+  // holding a LibTorch archive; the one before it is kept as checkpoint.prev.pt.
+  int64_t saved_step = -1;
   auto save_checkpoint = [&]() {
-    if (ckpt_path.empty()) return;
+    // Saving twice at one step would turn the previous checkpoint into a copy
+    // of the latest (the state does not change between the two saves).
+    if (ckpt_path.empty() || step == saved_step) return;
+    saved_step = step;
     torch::serialize::OutputArchive a, am, aa, al;
     field->save(am);
     adam.save(aa);
@@ -427,37 +440,63 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     a.write("step", torch::tensor({step}, torch::kInt64));
     a.write("history", history_tensor(hist));
     a.write("seed", torch::tensor({int64_t(ctx.seed)}, torch::kInt64));
-    auto tmp = temp_name_for(ckpt_path);
-    a.save_to(tmp.string());
-    commit_file(tmp, ckpt_path);
+    std::string payload;
+    a.save_to([&](const void* buf, size_t n) -> size_t {
+      payload.append(static_cast<const char*>(buf), n);
+      return n;
+    });
+    write_checked_file(ckpt_path, payload, prev_path);
     write_history_csv(hist, control.dir / "loss_history.csv");
   };
 
   if (control.resume) {
-    if (ckpt_path.empty() || !std::filesystem::exists(ckpt_path))
-      throw InputError("--resume: no checkpoint at " + (ckpt_path.empty() ? std::string("(no run directory)")
-                                                                           : ckpt_path.string()));
-    try {
-      torch::serialize::InputArchive a, am, aa, al;
-      a.load_from(ckpt_path.string());
-      a.read("model", am);
-      field->load(am);
-      a.read("adam", aa);
-      adam.load(aa);
-      a.read("lbfgs", al);
-      lbfgs.load(al);
+    if (ckpt_path.empty()) throw InputError("--resume: no run directory to resume from");
+    // The latest checkpoint, or the previous one when the latest is damaged
+    // (a kill while it was written, a bad disk): never a corrupt one.
+    std::vector<std::string> problems;
+    bool loaded = false;
+    for (const auto& path : {ckpt_path, prev_path}) {
+      std::string why;
+      auto payload = read_checked_file(path, &why);
+      if (!payload) {
+        problems.push_back(path.filename().string() + ": " + why);
+        continue;
+      }
       torch::Tensor st, h, sd;
-      a.read("step", st);
-      a.read("history", h);
-      a.read("seed", sd);
-      step = st.item<int64_t>();
-      hist = history_from(h);
+      try {
+        torch::serialize::InputArchive a, am, aa, al;
+        a.load_from(payload->data(), payload->size());
+        a.read("model", am);
+        field->load(am);
+        a.read("adam", aa);
+        adam.load(aa);
+        a.read("lbfgs", al);
+        lbfgs.load(al);
+        a.read("step", st);
+        a.read("history", h);
+        a.read("seed", sd);
+      } catch (const c10::Error& e) {
+        std::string w = e.what_without_backtrace();
+        problems.push_back(path.filename().string() + ": does not match this configuration (" +
+                           w.substr(0, w.find('\n')) + ")");
+        continue;
+      }
       if (uint64_t(sd.item<int64_t>()) != ctx.seed)
-        throw InputError("--resume: the checkpoint was written with seed " + std::to_string(sd.item<int64_t>()) +
+        throw InputError("--resume: " + path.string() + " was written with seed " + std::to_string(sd.item<int64_t>()) +
                          ", this run uses --seed " + std::to_string(ctx.seed));
-    } catch (const c10::Error& e) {
-      throw InputError("--resume: " + ckpt_path.string() + " does not match this configuration: " +
-                       e.what_without_backtrace());
+      step = st.item<int64_t>();
+      saved_step = step;
+      hist = history_from(h);
+      if (!problems.empty())
+        *ctx.log << "train: note: " << problems.front() << "; resuming from " << path.filename().string()
+                 << " (step " << step << ")\n";
+      loaded = true;
+      break;
+    }
+    if (!loaded) {
+      std::string all;
+      for (const auto& p : problems) all += (all.empty() ? "" : "; ") + p;
+      throw InputError("--resume: no valid checkpoint in " + control.dir.string() + " (" + all + ")");
     }
     sum.resumed_from = step;
   }
@@ -465,11 +504,82 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
 
   Progress progress("train", total, "steps", *ctx.log, 1.0, ctx.progress);
   const int64_t start_step = step;
-  auto check_finite = [&](int64_t s) {
-    if (!std::isfinite(last.loss))
-      throw RuntimeFailure("train: non-finite loss at step " + std::to_string(s) + " (pde " + sci(last.pde) +
-                           ", data " + sci(last.data) + ")" +
-                           (ckpt_path.empty() ? std::string() : "; last good checkpoint: " + ckpt_path.string()));
+  // Where a non-finite loss comes from: the term, the first point whose
+  // residual or prediction is not finite, and what at that point is not.
+  auto point_of = [&](int64_t i) {
+    std::ostringstream m;
+    m.precision(6);
+    auto X = XP[i].to(torch::kFloat64);
+    m << "(xi = [";
+    for (int j = 0; j < k; ++j) m << (j ? ", " : "") << X[j].item<double>();
+    m << "], t = " << tP[i][0].item<double>() << ")";
+    return m.str();
+  };
+  auto first_bad = [](const torch::Tensor& t) -> int64_t {
+    auto bad = torch::logical_not(torch::isfinite(t.to(torch::kFloat64))).reshape({-1}).nonzero();
+    return bad.numel() ? bad[0][0].item<int64_t>() : -1;
+  };
+  auto diagnose = [&](int64_t s, const char* phase) {
+    std::ostringstream m;
+    m << "train: non-finite loss at " << phase << " step " << s << " (loss " << sci(last.loss) << " = " << o.w_pde
+      << " * pde " << sci(last.pde) << " + " << o.w_data << " * data " << sci(last.data) << ")";
+    for (const auto& np : field->named_parameters())
+      if (first_bad(np.value()) >= 0) {
+        m << ": parameter " << np.key() << " is not finite: the previous update diverged (train.lr too large?)";
+        return m.str();
+      }
+    if (!std::isfinite(last.pde) && last.R.defined()) {
+      const int64_t i = first_bad(last.R);
+      if (i >= 0) {
+        m << ": the PDE residual is " << sci(last.R.reshape({-1})[i].item<double>()) << " at "
+          << (i < nc ? "collocation point " + std::to_string(i) : data.where(sel.rows[size_t(i - nc)]) + " (anchor)")
+          << " " << point_of(i);
+        const double u = last.u.reshape({-1})[i].item<double>();
+        if (!std::isfinite(u)) m << "; the network's value there is " << sci(u);
+        for (auto [name, c] : {std::pair<const char*, torch::Tensor>{"alpha", cP.alpha}, {"alpha*beta", cP.drift},
+                               {"r", cP.r}})
+          if (c.defined() && c.numel() > i && !std::isfinite(c.reshape({-1})[i].item<double>()))
+            m << "; the coefficient " << name << "(xi) there is " << sci(c.reshape({-1})[i].item<double>());
+      } else {
+        m << ": every PDE residual is finite but the mean of their squares overflows (the residual is too large for "
+          << o.dtype << ")";
+      }
+    } else if (!std::isfinite(last.data) && last.ud.defined()) {
+      const int64_t i = first_bad(last.ud - yd_t);
+      if (i >= 0)
+        m << ": the data term is not finite at " << data.where(sel.rows[size_t(i)]) << " (prediction "
+          << sci(last.ud.reshape({-1})[i].item<double>()) << ", data " << sci(yd[size_t(i)]) << ")";
+      else
+        m << ": every data error is finite but their mean overflows";
+    } else {
+      m << ": both terms are finite; their weighted sum overflows (train.w_pde, train.w_data)";
+    }
+    m << (ckpt_path.empty() ? std::string() : "; last good checkpoint: " + ckpt_path.string());
+    return m.str();
+  };
+  auto check_finite = [&](int64_t s, const char* phase) {
+    if (!std::isfinite(last.loss)) throw RuntimeFailure(diagnose(s, phase));
+  };
+  // A finite loss can still have a non-finite gradient (e.g. an infinite
+  // derivative); stop before it reaches the parameters and the checkpoint.
+  auto check_gradients = [&](int64_t s, const char* phase) {
+    for (const auto& np : field->named_parameters()) {
+      const auto& g = np.value().grad();
+      if (g.defined() && !std::isfinite(g.sum().item<double>()) && first_bad(g) >= 0)
+        throw RuntimeFailure("train: non-finite gradient at " + std::string(phase) + " step " + std::to_string(s) +
+                             " for parameter " + np.key() + " (loss " + sci(last.loss) + ", pde " + sci(last.pde) +
+                             ", data " + sci(last.data) + ")" +
+                             (ckpt_path.empty() ? std::string() : "; last good checkpoint: " + ckpt_path.string()));
+    }
+  };
+  auto interrupt_now = [&](const char* phase) {
+    if (const int sig = ctx.interrupted()) {
+      save_checkpoint();
+      throw Interrupted(sig, "train: interrupted by " + signal_name(sig) + " during " + phase + " at step " +
+                                 std::to_string(step) + " of " + std::to_string(total) + "; " +
+                                 (ckpt_path.empty() ? std::string("nothing saved (no run directory)")
+                                                    : "checkpoint saved: " + ckpt_path.string()));
+    }
   };
   auto stop_now = [&]() { return control.stop_after >= 0 && step >= control.stop_after; };
   auto record = [&](int phase, double lr) {
@@ -488,13 +598,15 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     for (auto& g : adam.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
     adam.zero_grad();
     auto L = loss_fn();
-    check_finite(step);
+    check_finite(step, "Adam");
     L.backward();
+    check_gradients(step, "Adam");
     adam.step();
     if (step % o.log_every == 0) record(0, lr);
     ++step;
     show(lr);
     if (o.checkpoint_every > 0 && step % o.checkpoint_every == 0) save_checkpoint();
+    interrupt_now("Adam");
     if (stop_now()) {
       sum.termination = "stopped";
       break;
@@ -514,7 +626,12 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
         L.backward();
         return L;
       });
-      check_finite(step);
+      check_finite(step, "L-BFGS");
+      for (const auto& np : field->named_parameters())
+        if (first_bad(np.value()) >= 0)
+          throw RuntimeFailure("train: L-BFGS chunk ending at step " + std::to_string(step + iters) +
+                               " made parameter " + np.key() + " non-finite" +
+                               (ckpt_path.empty() ? std::string() : "; last good checkpoint: " + ckpt_path.string()));
       step += iters;
       record(1, 1.0);
       show(1.0);
@@ -522,6 +639,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
         save_checkpoint();
         last_ckpt = step;
       }
+      interrupt_now("L-BFGS");
       if (stop_now()) {
         sum.termination = "stopped";
         break;
@@ -532,7 +650,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   // have been a line-search trial point).
   {
     auto L = loss_fn();
-    check_finite(step);
+    check_finite(step, "final");
     (void)L;
   }
   sum.steps_done = step;

@@ -1,5 +1,7 @@
 #include "support/test_support.hpp"
 
+#include <fcntl.h>
+#include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -39,6 +41,7 @@ CliResult run_pirl(const std::vector<std::string>& args) {
   int status = std::system(cmd.c_str());
   CliResult r;
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  if (WIFSIGNALED(status)) r.signal = WTERMSIG(status);
   r.out = read_text(out);
   r.err = read_text(err);
   std::filesystem::remove(out);
@@ -64,6 +67,61 @@ CliResult run_pirl_in_process(const std::vector<std::string>& args) {
   std::cout.rdbuf(old);
   r.out = out.str();
   r.err = err.str();
+  return r;
+}
+
+PirlProcess::PirlProcess(const std::vector<std::string>& args) {
+  static int counter = 0;
+  auto dir = std::filesystem::path(PIRL_TEST_TMP) / "cli";
+  std::filesystem::create_directories(dir);
+  const std::string tag = std::to_string(::getpid()) + "_bg" + std::to_string(counter++);
+  out_ = (dir / ("out_" + tag)).string();
+  err_ = (dir / ("err_" + tag)).string();
+  std::vector<std::string> argv_s = {PIRL_BINARY};
+  argv_s.insert(argv_s.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (auto& a : argv_s) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  pid_ = ::fork();
+  if (pid_ == 0) {
+    const int o = ::open(out_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    const int e = ::open(err_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ::dup2(o, 1);
+    ::dup2(e, 2);
+    ::execv(argv[0], argv.data());
+    ::_exit(127);
+  }
+}
+
+PirlProcess::~PirlProcess() {
+  if (pid_ > 0 && !reaped_) {
+    ::kill(pid_, SIGKILL);
+    ::waitpid(pid_, &status_, 0);
+  }
+  std::filesystem::remove(out_);
+  std::filesystem::remove(err_);
+}
+
+void PirlProcess::signal(int sig) const {
+  if (pid_ > 0 && !reaped_) ::kill(pid_, sig);
+}
+
+bool PirlProcess::running() {
+  if (reaped_) return false;
+  if (::waitpid(pid_, &status_, WNOHANG) == pid_) reaped_ = true;
+  return !reaped_;
+}
+
+CliResult PirlProcess::wait() {
+  if (!reaped_) {
+    ::waitpid(pid_, &status_, 0);
+    reaped_ = true;
+  }
+  CliResult r;
+  if (WIFEXITED(status_)) r.exit_code = WEXITSTATUS(status_);
+  if (WIFSIGNALED(status_)) r.signal = WTERMSIG(status_);
+  r.out = read_text(out_);
+  r.err = read_text(err_);
   return r;
 }
 

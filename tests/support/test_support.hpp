@@ -11,9 +11,31 @@
 namespace pirl::test {
 
 struct CliResult {
-  int exit_code = -1;
-  std::string out;  // stdout
-  std::string err;  // stderr
+  int exit_code = -1;  // -1 when killed by a signal
+  int signal = 0;      // the signal that killed it, if any
+  std::string out;     // stdout
+  std::string err;     // stderr
+};
+
+// The pirl binary running in the background (fork + exec), for tests that
+// send it signals. Output goes to files, read by wait().
+class PirlProcess {
+ public:
+  explicit PirlProcess(const std::vector<std::string>& args);
+  ~PirlProcess();  // kills (SIGKILL) and reaps a process still running
+  PirlProcess(const PirlProcess&) = delete;
+  PirlProcess& operator=(const PirlProcess&) = delete;
+
+  int pid() const { return pid_; }
+  void signal(int sig) const;
+  bool running();  // false once it has exited (it is then reaped)
+  CliResult wait();
+
+ private:
+  int pid_ = -1;
+  bool reaped_ = false;
+  int status_ = 0;
+  std::string out_, err_;
 };
 
 // Runs the pirl binary with `args` (each shell-quoted) and captures its output.

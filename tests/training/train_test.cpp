@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/checked_file.hpp"
 #include "core/error.hpp"
 #include "core/grid.hpp"
 #include "pde/lq_closed_form.hpp"
@@ -253,8 +254,11 @@ TEST(Train, NonFiniteLossFailsAndKeepsCheckpoint) {
   auto dir = test::fresh_dir("nan");
   EXPECT_THROW(training::train(d, ds, o, quiet_ctx(), {dir}), RuntimeFailure);
   ASSERT_TRUE(std::filesystem::exists(dir / "checkpoint.pt"));
+  std::string why;
+  auto payload = read_checked_file(dir / "checkpoint.pt", &why);
+  ASSERT_TRUE(payload) << why;
   torch::serialize::InputArchive a;
-  a.load_from((dir / "checkpoint.pt").string());
+  a.load_from(payload->data(), payload->size());
   torch::Tensor st;
   a.read("step", st);
   EXPECT_GE(st.item<int64_t>(), 1);

@@ -1,0 +1,83 @@
+// SIGINT during `pirl train` and SIGTERM during `pirl simulate`, through the
+// binary: the command saves a checkpoint (train) or partial statistics and its
+// finished work (simulate), exits 130 / 143 saying how to resume, and the
+// resumed run ends bit-identical to an uninterrupted one.
+#include <csignal>
+
+#include <gtest/gtest.h>
+
+#include "app/signal_support.hpp"
+#include "io/dataset_csv.hpp"
+
+namespace pirl {
+namespace {
+
+namespace sig = test::signals;
+
+TEST(Signals, SigintDuringTrainCheckpointsAndResumesBitIdentical) {
+  auto dir = test::fresh_dir("train");
+  auto cfg = test::write_config(dir, "train.json", sig::train_config(1500, 50, 50));
+  // Uninterrupted, in-process (the same code path as the binary).
+  auto full = test::run_pirl_in_process({"train", cfg, "--data", "exact", "--out", (dir / "full").string(), "-q"});
+  ASSERT_EQ(full.exit_code, 0) << full.err;
+
+  const auto out = dir / "interrupted";
+  const std::vector<std::string> args = {"train", cfg, "--data", "exact", "--out", out.string(), "-q"};
+  test::PirlProcess p(args);
+  ASSERT_TRUE(sig::wait_for(out / "checkpoint.pt", 120)) << "no checkpoint appeared";
+  p.signal(SIGINT);
+  auto r = p.wait();
+  ASSERT_EQ(r.exit_code, 130) << "signal " << r.signal << "\n" << r.err;
+  EXPECT_NE(r.err.find("interrupted by SIGINT during Adam at step"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("checkpoint saved: " + (out / "checkpoint.pt").string()), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("resume with: pirl train " + cfg + " --out " + out.string() + " --data exact --resume"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out / "model.pt"));  // no final result from an interrupted run
+
+  auto resumed = test::run_pirl_in_process({"train", cfg, "--data", "exact", "--out", out.string(), "-q", "--resume"});
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  sig::expect_same_model(dir / "full" / "model.pt", out / "model.pt");
+  EXPECT_GT(test::read_json(out / "metrics.json")["train"]["resumed_from"].get<int64_t>(), 0);
+}
+
+TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical) {
+  auto dir = test::fresh_dir("simulate");
+  auto j = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  j["simulate"] = {{"paths", 60000}, {"dt_sim", 0.01}, {"block", 64}};
+  auto cfg = test::write_config(dir, "sim.json", j);
+  auto full = test::run_pirl_in_process({"simulate", cfg, "--out", (dir / "full").string(), "-q"});
+  ASSERT_EQ(full.exit_code, 0) << full.err;
+
+  const auto out = dir / "interrupted";
+  test::PirlProcess p({"simulate", cfg, "--out", out.string(), "-q"});
+  ASSERT_TRUE(sig::wait_for(out, 120)) << "no run directory appeared";
+  std::this_thread::sleep_for(std::chrono::milliseconds(400));
+  p.signal(SIGTERM);
+  auto r = p.wait();
+  ASSERT_EQ(r.exit_code, 143) << "signal " << r.signal << "\n" << r.err;
+  EXPECT_NE(r.err.find("simulate: interrupted by SIGTERM after"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("resume with: pirl simulate " + cfg + " --out " + out.string() + " --resume"),
+            std::string::npos)
+      << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out / "dataset.csv"));
+  ASSERT_TRUE(std::filesystem::exists(out / "simulate.checkpoint"));
+  ASSERT_TRUE(std::filesystem::exists(out / "dataset.partial.csv"));
+  auto meta = test::read_json(out / "dataset.partial.meta.json");
+  EXPECT_LT(meta["partial"]["units_done"].get<int64_t>(), meta["partial"]["units"].get<int64_t>());
+  // Rows of the partial statistics hold whole work units: fewer paths than asked.
+  auto partial = io::read_dataset_csv(out / "dataset.partial.csv");
+  for (const auto& row : partial.rows) EXPECT_LE(row.n_paths, 60000);
+
+  auto resumed = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "-q", "--resume"});
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  EXPECT_EQ(test::read_text(out / "dataset.csv"), test::read_text(dir / "full" / "dataset.csv"));
+  EXPECT_FALSE(std::filesystem::exists(out / "simulate.checkpoint"));
+  EXPECT_FALSE(std::filesystem::exists(out / "dataset.partial.csv"));
+  // A resume of another run is refused.
+  auto other = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "-q", "--resume", "--seed", "9"});
+  EXPECT_EQ(other.exit_code, 2) << other.err;
+}
+
+}  // namespace
+}  // namespace pirl
