@@ -10,6 +10,7 @@ endif()
 set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
 
 option(PIRL_BUILD_TESTS "Build the GoogleTest suite" ON)
+option(PIRL_FUZZ "Build only the libFuzzer targets (clang; use a separate build folder, see .ci/fuzz)" OFF)
 
 find_package(Torch REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
@@ -18,6 +19,11 @@ find_package(cxxopts REQUIRED)
 find_package(Threads REQUIRED)
 
 separate_arguments(pirl_torch_cxx_flags UNIX_COMMAND "${TORCH_CXX_FLAGS}")
+if(PIRL_FUZZ)
+  enable_testing()
+  add_subdirectory(tests/fuzz)
+  return()
+endif()
 
 # Flags shared by every pirl target. Precompiled headers are reused across
 # targets, which requires identical flags, so everything goes through here.
