@@ -202,8 +202,8 @@ void parse_cost(ObjectReader& r, ExperimentConfig& cfg) {
         throw_input(r.path_of("weights"), "weights must be >= 0 (a cost bounded below)");
   } else {
     c.kind = CostSpec::Kind::min_affine;
-    if (!r.has("C") && r.typo_free("C"))
-      throw_input(r.path_of("C"), std::string("required key is missing") +
+    if (!r.has("C"))
+      throw_input(r.path_of("C"), r.missing("C") +
                                       (safety ? ": a safety problem needs a barrier r(xi) = min_j (C_j xi + d_j), "
                                                 "safe where r >= 0; give cost.C (one row per piece) and cost.d"
                                               : ""));

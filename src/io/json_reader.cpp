@@ -108,7 +108,10 @@ std::string lower(std::string s) {
 bool looks_like(const std::string& typed, const std::string& meant) {
   if (typed.size() > 64 || meant.size() > 64) return false;
   if (lower(typed) == lower(meant)) return true;
-  return edit_distance(typed, meant) <= (meant.size() <= 2 ? 1u : 2u);
+  // One- and two-letter keys (W, C, d, k, T, xi) are all a letter or two
+  // apart: only a difference of case counts as a typo there.
+  if (typed.size() <= 2 || meant.size() <= 2) return false;
+  return edit_distance(typed, meant) <= 2;
 }
 
 }  // namespace
@@ -119,14 +122,15 @@ std::string ObjectReader::typo_of(const std::string& key) const {
   return {};
 }
 
+std::string ObjectReader::missing(const std::string& key) const {
+  // A look-alike of the missing key is likely a typo of it; it may also be a
+  // valid key not read yet (max beside a missing min), so it is a hint only.
+  const std::string typo = typo_of(key);
+  return "required key is missing" + (typo.empty() ? std::string() : " (found \"" + typo + "\": a typo?)");
+}
+
 const json& ObjectReader::raw(const std::string& key) {
-  if (!has(key)) {
-    // A required key that is missing next to a look-alike is a typo of it:
-    // name the key the user wrote, not the one the parser wanted.
-    const std::string typo = typo_of(key);
-    if (!typo.empty()) throw_input(path_of(typo), "unknown key (did you mean \"" + key + "\"?)");
-    throw_input(path_of(key), "required key is missing");
-  }
+  if (!has(key)) throw_input(path_of(key), missing(key));
   used_.insert(key);
   return node_.at(key);
 }

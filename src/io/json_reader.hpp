@@ -57,9 +57,8 @@ class ObjectReader {
   Eigen::MatrixXd matrix(const std::string& key, std::optional<int> rows = std::nullopt,
                          std::optional<int> cols = std::nullopt);
 
-  // True unless a present, unread key looks like a typo of `key` (then raw()
-  // reports that key instead of a missing one).
-  bool typo_free(const std::string& key) const { return typo_of(key).empty(); }
+  // "required key is missing", with a present look-alike named as a likely typo.
+  std::string missing(const std::string& key) const;
   // Records a derived value in the resolved tree without reading it.
   void record(const std::string& key, const json& value);
   // Throws on any key that was present but not read.
