@@ -13,7 +13,9 @@
 namespace pirl::io {
 
 std::string show(const json& v) {
-  std::string s = v.dump();
+  // `replace`: a message must not throw (invalid UTF-8 is rejected where it
+  // enters, but a message is no place to find out).
+  std::string s = v.dump(-1, ' ', false, json::error_handler_t::replace);
   if (s.size() > 60) s = s.substr(0, 57) + "...";
   return s;
 }
@@ -484,6 +486,16 @@ void apply_override(json& root, const std::string& assignment) {
   if (eq == std::string::npos || eq == 0)
     throw InputError("--set " + assignment + ": expected key.path=value");
   std::string key = assignment.substr(0, eq), value = assignment.substr(eq + 1);
+  // A value that is not JSON becomes a string; it must be valid UTF-8, or
+  // every later dump (messages, config.resolved.json) would throw.
+  try {
+    (void)json(assignment).dump();
+  } catch (const json::type_error& e) {
+    std::string what = e.what();
+    auto p = what.find("invalid UTF-8");
+    throw InputError("--set " + json(assignment).dump(-1, ' ', true, json::error_handler_t::replace) + ": " +
+                     (p == std::string::npos ? what : what.substr(p)));
+  }
   json parsed;
   try {
     parsed = json::parse(value);
