@@ -145,6 +145,11 @@ int run_control(const CommandArgs& a) {
                 "(feature values, lifted with the minimum-norm lift)");
   const bool model_flag = a.parsed && a.parsed->count("model");
   const std::string model_arg = model_flag ? (*a.parsed)["model"].as<std::string>() : co.model;
+  {
+    io::ExperimentConfig est = cfg;  // a --model file replaces the training
+    est.control.model = model_arg == "train" ? "train" : "file";
+    a.check_resources(est);
+  }
   RunContext ctx = a.context();
   std::ostream& log = *ctx.log;
 

@@ -219,6 +219,44 @@ void add_training(const ExperimentConfig& cfg, double data_rows, std::vector<Res
                    G * (k + 2) * 8.0 * 4 + G * 8.0 * 3, G * times * macs * 2e-9, false, {"grid.xi"}});
 }
 
+// pirl control: the closed loop (every initial state x rollouts x Euler
+// steps of the full n-dimensional SDE, per controller) and the
+// importance-sampling refinement (replications x the largest naive and IS
+// rollout counts per refined state, each to the horizon).
+void add_control(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
+  const auto& co = cfg.control;
+  const double n = cfg.system.dim, S = double(co.initial_states.size() + co.initial_features.size());
+  const double span = co.horizon > 0 ? co.horizon : cfg.problem.T;
+  const double steps = std::max(1.0, std::round(span / co.dt));
+  const double C = double(co.controllers.size());
+  // Per step and rollout: a normal per noise dimension, the drift, and the
+  // controller (the feature map and the value model's gradient, ~ n).
+  const double per_step = noise_dim(cfg) + 0.25 * nnz_A(cfg) + n;
+  ResourceItem loop;
+  loop.what = "closed loop";
+  loop.detail = num(S) + " initial states x " + num(double(co.rollouts)) + " rollouts x " + num(steps) +
+                " steps x n = " + num(n) + " x " + num(C) + " controllers";
+  loop.bytes = S * n * 8.0 + S * double(co.rollouts) * C * 8.0 * 2 + double(co.block) * n * 8.0 * 4 * 16;
+  loop.seconds = S * double(co.rollouts) * steps * per_step * C / kNormalsPerS;
+  loop.parallel = true;
+  loop.keys = {"control.rollouts", "control.dt", "control.horizon", "control.initial_states"};
+  items.push_back(loop);
+  if (!co.refine.enabled) return;
+  double naive = 0, is = 0;
+  for (int64_t v : co.refine.naive_rollouts) naive = std::max(naive, double(v));
+  for (int64_t v : co.refine.is_rollouts) is = std::max(is, double(v));
+  const double R = double(co.refine.replications), Sr = double(co.refine.states.size());
+  ResourceItem ref;
+  ref.what = "importance-sampling refinement";
+  ref.detail = num(Sr) + " states x " + num(R) + " replications x (" + num(naive) + " naive + " + num(is) +
+               " IS rollouts) x " + num(steps) + " steps x n = " + num(n);
+  ref.bytes = Sr * R * (naive + is) * 8.0 * 2 + double(co.refine.block) * n * 8.0 * 4 * 16;
+  ref.seconds = Sr * R * (naive * (noise_dim(cfg) + 0.25 * nnz_A(cfg)) + is * per_step) * steps / kNormalsPerS;
+  ref.parallel = true;
+  ref.keys = {"control.refine.naive_rollouts", "control.refine.is_rollouts", "control.refine.replications"};
+  items.push_back(ref);
+}
+
 }  // namespace
 
 double ResourceEstimate::bytes() const {
@@ -265,6 +303,13 @@ ResourceEstimate estimate_resources(const ExperimentConfig& cfg, const ResourceO
                               : G * H;
       add_dataset(cfg, rows, "", items, {"grid.xi", "grid.t"});
     }
+  }
+  if (c == "control") {
+    if (cfg.control.model == "train") {
+      add_sampling(cfg, sampling::SimulateOptions::Mode::reduced, double(cfg.simulate.paths), opt, items);
+      add_training(cfg, G * H, items);
+    }
+    add_control(cfg, items);
   }
   if (c == "train" || c == "run" || c == "bench") {
     double rows = G * H;

@@ -36,7 +36,7 @@ struct ResourceEstimate {
 
 // What a command does beyond the config.
 struct ResourceOptions {
-  std::string command = "run";   // reduce | simulate | reference | train | run | bench
+  std::string command = "run";   // reduce | simulate | reference | train | run | bench | control
   int threads = 1;
   std::string train_data = "mc";  // train: mc | exact | a CSV file
   int64_t data_rows = -1;         // train with a CSV: its row count

@@ -68,6 +68,30 @@ void estimates_follow_the_config() {
   auto t3 = io::estimate_resources(config({"train.collocation=1000", "train.anchors=false", "train.adam_steps=20"}), tr);
   EXPECT_NEAR(item(t3, "PINN")->seconds, 2 * item(t1, "PINN")->seconds, 1e-9);
 
+  // pirl control: the closed loop scales with rollouts, the refinement with
+  // its replications; a --model file drops the training items.
+  auto ctl = io::load_config(test::source_path("experiments/control_3d.json"));
+  auto c1 = io::estimate_resources(ctl, {"control", 1});
+  ASSERT_NE(item(c1, "closed loop"), nullptr);
+  ASSERT_NE(item(c1, "importance-sampling refinement"), nullptr);
+  EXPECT_EQ(item(c1, "PINN") != nullptr, ctl.control.model == "train");
+  auto ctl2 = io::load_config(test::source_path("experiments/control_3d.json"),
+                              {"control.rollouts=" + std::to_string(2 * ctl.control.rollouts),
+                               "control.refine.replications=" + std::to_string(2 * ctl.control.refine.replications)});
+  auto c2 = io::estimate_resources(ctl2, {"control", 1});
+  EXPECT_NEAR(item(c2, "closed loop")->seconds, 2 * item(c1, "closed loop")->seconds,
+              1e-9 * item(c1, "closed loop")->seconds);
+  EXPECT_NEAR(item(c2, "importance-sampling")->seconds, 2 * item(c1, "importance-sampling")->seconds,
+              1e-9 * item(c1, "importance-sampling")->seconds);
+  auto ctl_file = ctl;
+  ctl_file.control.model = "model.pt";
+  EXPECT_EQ(item(io::estimate_resources(ctl_file, {"control", 1}), "PINN"), nullptr);
+  EXPECT_GT(io::estimate_resources(io::load_config(test::source_path("experiments/control_3d.json"),
+                                                   {"control.rollouts=4000000000", "control.block=1000000"}),
+                                   {"control", 1})
+                .bytes(),
+            1e11);  // the per-rollout costs of every controller
+
   // A coupled safety problem's 2-D finite-difference grid is fd_points^2.
   auto safety = io::load_config(test::source_path("experiments/safety_3d.json"),
                                 {"cost.C=[[-1,-1]]", "cost.d=[4]", "reference.fd_points=1001"});
@@ -139,6 +163,13 @@ TEST(Resources, CliRefusesQuicklyAndForceOverrides) {
   EXPECT_NE(r.err.find("simulate.paths"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("--force"), std::string::npos) << r.err;
   EXPECT_TRUE(test::corpus::files_under(out).empty());
+
+  // pirl control with an absurd rollout count: refused before training.
+  auto ctl = test::run_pirl_in_process({"control", test::source_path("experiments/control_3d.json"), "--set",
+                                        "control.rollouts=4000000000", "--set", "control.block=1000000", "--out", (dir / "control").string(), "-q"});
+  EXPECT_EQ(ctl.exit_code, 2) << ctl.err;
+  EXPECT_NE(ctl.err.find("control.rollouts"), std::string::npos) << ctl.err;
+  EXPECT_TRUE(test::corpus::files_under(dir / "control").empty());
 
   // Memory: a tiny run refused against a budget of 1 kB, then forced.
   ASSERT_EQ(::setenv("PIRL_MEM_AVAILABLE", "1000", 1), 0);
