@@ -73,7 +73,8 @@ pirl_library(NAME pirl_models    DIR models        TORCH DEPS pirl_core)
 pirl_library(NAME pirl_pde       DIR src/pde       TORCH DEPS pirl_reduction pirl_models)
 pirl_library(NAME pirl_training  DIR src/training  TORCH DEPS pirl_pde pirl_sampling pirl_reference)
 pirl_library(NAME pirl_control   DIR src/control   TORCH DEPS pirl_sampling pirl_reference pirl_models)
-pirl_library(NAME pirl_io        DIR src/io        TORCH DEPS pirl_training pirl_control)
+pirl_library(NAME pirl_features  DIR src/features  TORCH DEPS pirl_reduction pirl_models)
+pirl_library(NAME pirl_io        DIR src/io        TORCH DEPS pirl_training pirl_control pirl_features)
 
 # The CLI is a library (run_cli) plus a one-line main, so that tests can run
 # the binary's code path in-process.

@@ -8,7 +8,8 @@ PinnMlpImpl::PinnMlpImpl(const PinnOptions& options) : options_(options) {
   TORCH_CHECK(options_.inputs >= 1, "PinnMlp: inputs must be >= 1");
   int64_t in = options_.inputs;
   std::vector<int64_t> widths = options_.hidden;
-  widths.push_back(1);
+  TORCH_CHECK(options_.outputs >= 1, "PinnMlp: outputs must be >= 1");
+  widths.push_back(options_.outputs);
   for (size_t l = 0; l < widths.size(); ++l) {
     TORCH_CHECK(widths[l] >= 1, "PinnMlp: layer width must be >= 1");
     auto lin = register_module("l" + std::to_string(l), torch::nn::Linear(in, widths[l]));

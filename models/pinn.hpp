@@ -13,6 +13,7 @@ namespace pirl::models {
 
 struct PinnOptions {
   int64_t inputs = 3;                          // d = k features + time
+  int64_t outputs = 1;                         // 1 for the PINN; k for a feature encoder
   std::vector<int64_t> hidden = {32, 32, 32};  // hidden widths (default: the paper's 3 x 32)
   std::string activation = "tanh";             // "tanh" | "sin" | "softplus" | "gelu"
   std::string init = "glorot_uniform";         // "glorot_uniform" | "glorot_normal"

@@ -75,6 +75,8 @@ int run_sample_complexity(const CommandArgs& a);
 int run_suite(const CommandArgs& a);
 void add_suite_options(cxxopts::Options& o);
 int run_control(const CommandArgs& a);
+int run_features(const CommandArgs& a);
+void add_features_options(cxxopts::Options& o);
 void add_control_options(cxxopts::Options& o);
 
 }  // namespace pirl::app

@@ -111,6 +111,7 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
   section("reference", parse_reference);
   section("train", parse_train);
   section("control", parse_control);
+  section("autoencoder", parse_autoencoder);
   {
     static const json empty = json::object();
     json* sub = &resolved["evaluate"];

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "control/options.hpp"
+#include "features/options.hpp"
 #include "io/json_reader.hpp"
 #include "reduction/reduce.hpp"
 #include "reference/options.hpp"
@@ -51,6 +52,7 @@ struct ExperimentConfig {
   training::TrainOptions train;
   EvaluateOptions evaluate;
   control::ControlOptions control;
+  features::FeaturesOptions autoencoder;  // `pirl features`
   nlohmann::json resolved;  // every default filled in
 
   int n() const { return system.dim; }
@@ -72,6 +74,7 @@ void parse_simulate(ObjectReader& r, ExperimentConfig& cfg);
 void parse_reference(ObjectReader& r, ExperimentConfig& cfg);
 void parse_train(ObjectReader& r, ExperimentConfig& cfg);
 void parse_control(ObjectReader& r, ExperimentConfig& cfg);
+void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg);
 
 // Number of features a spec defines.
 int feature_count(const systems::FeatureSpec& f);

@@ -178,6 +178,7 @@ void parse_features(ObjectReader& r, ExperimentConfig& cfg) {
     if (!std::filesystem::is_regular_file(fp, ec))
       throw_input(r.path_of("path"), "cannot open file \"" + f.path + "\" (looked for " + fp.string() + ")");
     f.k = int(r.integer_in("k", 1, 1, 64));
+    f.path = fp.string();  // resolved: the run may start from another folder
   }
 }
 

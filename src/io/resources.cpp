@@ -257,6 +257,37 @@ void add_control(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) 
   items.push_back(ref);
 }
 
+// pirl features: the training states (grid or samples) with their cost and
+// the autoencoder's steps (each with ~n + 4 backward passes through the
+// encoder for the Hessian-vector products of the comparison-theorem loss).
+void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
+  const auto& o = cfg.autoencoder;
+  const double n = cfg.system.dim;
+  double states = double(o.samples);
+  if (o.grid_step > 0) {
+    states = 1.0;
+    for (size_t j = 0; j < o.lower.size(); ++j) states *= std::floor((o.upper[j] - o.lower[j]) / o.grid_step + 1e-9) + 1;
+  }
+  items.push_back({"feature-learning states", num(states) + " states x n = " + num(n),
+                   states * (2 * n + 4) * 8.0, states * n * 2e-8, false,
+                   {"autoencoder.grid_step", "autoencoder.samples", "autoencoder.lower", "autoencoder.upper"}});
+  double macs = 0.0, in = n;
+  for (int64_t h : o.encoder) {
+    macs += in * double(h);
+    in = double(h);
+  }
+  macs += in * double(o.k);
+  const double passes = o.loss == "none" ? 3.0 : o.loss == "tangential" ? 2.0 * (n + 6) : n + 6;
+  ResourceItem it;
+  it.what = "autoencoder training";
+  it.detail = num(double(o.epochs * o.iterations)) + " steps x batch " + num(double(o.batch)) + " x " + num(passes) +
+              " passes";
+  it.bytes = double(o.batch) * (macs / std::max(1.0, n)) * passes * 8.0 * 4;
+  it.seconds = double(o.epochs * o.iterations) * double(o.batch) * macs * passes * 4e-9;
+  it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder"};
+  items.push_back(it);
+}
+
 }  // namespace
 
 double ResourceEstimate::bytes() const {
@@ -304,6 +335,7 @@ ResourceEstimate estimate_resources(const ExperimentConfig& cfg, const ResourceO
       add_dataset(cfg, rows, "", items, {"grid.xi", "grid.t"});
     }
   }
+  if (c == "features") add_features(cfg, items);
   if (c == "control") {
     if (cfg.control.model == "train") {
       add_sampling(cfg, sampling::SimulateOptions::Mode::reduced, double(cfg.simulate.paths), opt, items);

@@ -1,5 +1,7 @@
 #include "reduction/reduce.hpp"
 
+#include "reduction/coefficients.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -110,7 +112,6 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
 
   // σ as a dense n×m matrix only for the autograd path: for diagonal kinds it
   // is n×n, 800 MB at n = 10,000, and the closed form never needs it.
-  const int m = sde.noise_dim();
   at::Tensor sigma_t = closed ? at::Tensor() : to_tensor(sde.sigma().matrix());
 
   // Centre of each feature's grid, used for the features not being probed.
@@ -189,37 +190,21 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
         torch::AutoGradMode on(true);
         at::Tensor Xr = Xt.detach().requires_grad_(true);
         at::Tensor P = features.forward(Xr);
-        at::Tensor Pi = P.select(1, i);
-        st.projection_err = (Pi - level).abs().max().item<double>();
-        at::Tensor G = torch::autograd::grad({Pi.sum()}, {Xr}, {}, /*retain_graph=*/true,
-                                             /*create_graph=*/true)[0];  // S×n
-        at::Tensor Gs = torch::mm(G, sigma_t);                            // S×m
-        at::Tensor a = Gs.pow(2).sum(1);
-        at::Tensor drift = (G * sde.drift_torch(Xr)).sum(1);
-        at::Tensor tr = torch::zeros({S}, torch::kFloat64);
-        for (int c = 0; c < m; ++c) {
-          at::Tensor sc_col = sigma_t.select(1, c);
-          at::Tensor dir = (Gs.select(1, c)).sum();
-          if (!dir.requires_grad()) continue;  // ∇p_i constant: Hessian is zero
-          at::Tensor hv = torch::autograd::grad({dir}, {Xr}, {}, /*retain_graph=*/true,
-                                                /*create_graph=*/false, /*allow_unused=*/true)[0];
-          if (hv.defined()) tr = tr + torch::mv(hv, sc_col);
-        }
-        drift = drift + 0.5 * tr;
-        auto a_acc = a.detach().contiguous();
-        auto d_acc = drift.detach().contiguous();
+        st.projection_err = (P.select(1, i) - level).abs().max().item<double>();
+        const FeatureCoefficients co = feature_coefficients(sde, sigma_t, Xr, P, /*create_graph=*/false, i);
+        auto a_acc = co.a.select(1, i).detach().contiguous();
+        auto d_acc = co.drift.select(1, i).detach().contiguous();
         for (int s = 0; s < S; ++s) {
           sc.a[size_t(s)] = a_acc[s].item<double>();
           sc.drift[size_t(s)] = d_acc[s].item<double>();
         }
         // Cross-diffusion ∇p_iᵀσσᵀ∇p_j at the same states.
+        at::Tensor Gs = torch::mm(co.grad[size_t(i)].detach(), sigma_t);
         for (int j = 0; j < k; ++j) {
           if (j == i) continue;
-          at::Tensor Gj = torch::autograd::grad({P.select(1, j).sum()}, {Xr}, {}, true, false, true)[0];
-          if (!Gj.defined()) continue;
-          at::Tensor Gjs = torch::mm(Gj, sigma_t);
-          at::Tensor num = (Gs.detach() * Gjs).sum(1).abs();
-          at::Tensor den = (a.detach() * Gjs.pow(2).sum(1)).sqrt().clamp_min(1e-300);
+          at::Tensor Gjs = torch::mm(co.grad[size_t(j)].detach(), sigma_t);
+          at::Tensor num = (Gs * Gjs).sum(1).abs();
+          at::Tensor den = (a_acc * Gjs.pow(2).sum(1)).sqrt().clamp_min(1e-300);
           cross_max = std::max(cross_max, (num / den).max().item<double>());
         }
       }

@@ -2,6 +2,7 @@
 
 #include <sstream>
 
+#include <torch/script.h>
 #include <torch/torch.h>
 
 #include "core/error.hpp"
@@ -67,6 +68,92 @@ std::string SquaredNormFeatures::describe() const {
   return s.str();
 }
 
+struct TorchScriptFeatures::Impl {
+  mutable torch::jit::Module module;
+  torch::ScalarType dtype = torch::kFloat32;
+  Eigen::VectorXd start;
+};
+
+TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where)
+    : impl_(std::make_unique<Impl>()), n_(n), k_(k), path_(path) {
+  try {
+    impl_->module = torch::jit::load(path);
+  } catch (const c10::Error& e) {
+    throw InputError(where + ": \"" + path + "\" is not a loadable TorchScript encoder: " + e.what_without_backtrace());
+  }
+  if (!impl_->module.find_method("forward"))
+    throw InputError(where + ": \"" + path + "\" has no forward(x) method");
+  for (const auto& p : impl_->module.parameters()) {
+    impl_->dtype = p.scalar_type();
+    break;
+  }
+  if (impl_->module.hasattr("n") && impl_->module.attr("n").toInt() != n)
+    throw InputError(where + ": \"" + path + "\" encodes n = " + std::to_string(impl_->module.attr("n").toInt()) +
+                     " states, but system.dim = " + std::to_string(n));
+  impl_->start = Eigen::VectorXd::Zero(n);
+  for (const auto& b : impl_->module.named_buffers())
+    if (b.name == "centre" && b.value.numel() == n) {
+      at::Tensor c = b.value.to(torch::kFloat64).contiguous().view({-1});
+      for (int j = 0; j < n; ++j) impl_->start[j] = c[j].item<double>();
+    }
+  at::Tensor probe;
+  try {
+    torch::NoGradGuard g;
+    probe = impl_->module.forward({torch::zeros({2, n}, torch::kFloat64).to(impl_->dtype)}).toTensor();
+  } catch (const std::exception& e) {
+    throw InputError(where + ": \"" + path + "\" fails on a (2x" + std::to_string(n) + ") batch of states: " + e.what());
+  }
+  if (probe.dim() != 2 || probe.size(0) != 2 || probe.size(1) != k)
+    throw InputError(where + ": \"" + path + "\" maps (2x" + std::to_string(n) + ") states to " +
+                     c10::str(probe.sizes()) + ", expected (2x" + std::to_string(k) + "): features.k = " +
+                     std::to_string(k));
+}
+
+TorchScriptFeatures::~TorchScriptFeatures() = default;
+
+at::Tensor TorchScriptFeatures::forward(const at::Tensor& X) const {
+  return impl_->module.forward({X.to(impl_->dtype)}).toTensor().to(X.scalar_type());
+}
+
+Eigen::VectorXd TorchScriptFeatures::value(const Eigen::Ref<const Eigen::VectorXd>& x) const {
+  torch::NoGradGuard g;
+  Eigen::VectorXd xc = x;
+  at::Tensor X = torch::from_blob(xc.data(), {1, n_}, torch::kFloat64).clone();
+  at::Tensor P = forward(X).contiguous();
+  Eigen::VectorXd out(k_);
+  for (int i = 0; i < k_; ++i) out[i] = P[0][i].item<double>();
+  return out;
+}
+
+Eigen::VectorXd TorchScriptFeatures::lift(const Eigen::Ref<const Eigen::VectorXd>& xi) const {
+  Eigen::VectorXd x = impl_->start;
+  for (int it = 0; it < 100; ++it) {
+    torch::AutoGradMode on(true);
+    at::Tensor X = torch::from_blob(x.data(), {1, n_}, torch::kFloat64).clone().requires_grad_(true);
+    at::Tensor P = forward(X);
+    Eigen::VectorXd r(k_);
+    Eigen::MatrixXd J(k_, n_);
+    for (int i = 0; i < k_; ++i) {
+      r[i] = P[0][i].item<double>() - xi[i];
+      at::Tensor g = torch::autograd::grad({P[0][i]}, {X}, {}, /*retain_graph=*/true)[0].contiguous();
+      for (int j = 0; j < n_; ++j) J(i, j) = g[0][j].item<double>();
+    }
+    if (r.norm() <= 1e-10 * (1.0 + xi.norm())) return x;
+    // Minimum-norm step: x -= Jᵀ (J Jᵀ)⁻¹ r.
+    Eigen::MatrixXd JJt = J * J.transpose();
+    x -= J.transpose() * JJt.ldlt().solve(r);
+  }
+  Eigen::VectorXd p = value(x);
+  if (!((p - xi).norm() <= 1e-6 * (1.0 + xi.norm())))
+    throw RuntimeFailure("features: the encoder " + path_ + " does not reach xi (|p(x) - xi| = " +
+                         std::to_string((p - xi).norm()) + " after 100 Gauss-Newton steps); is xi in its range?");
+  return x;
+}
+
+std::string TorchScriptFeatures::describe() const {
+  return "torchscript encoder " + path_ + " (n = " + std::to_string(n_) + ", k = " + std::to_string(k_) + ")";
+}
+
 std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n) {
   switch (spec.kind) {
     case FeatureSpec::Kind::linear: {
@@ -84,7 +171,7 @@ std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n) {
     case FeatureSpec::Kind::squared_norm:
       return std::make_unique<SquaredNormFeatures>(n, spec.ranges);
     case FeatureSpec::Kind::torchscript:
-      throw InputError("features.type: \"torchscript\" encoders are not supported yet");
+      return std::make_unique<TorchScriptFeatures>(spec.path, n, spec.k);
   }
   throw InputError("features.type: unknown kind");
 }

@@ -76,6 +76,30 @@ class SquaredNormFeatures : public FeatureMap {
   std::vector<std::pair<int, int>> ranges_;
 };
 
+// A learned encoder exported as TorchScript (models/autoencoder.hpp, or any
+// module whose forward maps (B×n) states to (B×k) features, differentiably).
+// lift(ξ) solves p(x) = ξ by Gauss–Newton minimum-norm steps from the
+// module's `centre` buffer (the training box centre) or the origin.
+class TorchScriptFeatures : public FeatureMap {
+ public:
+  // Throws InputError naming `where` when the file does not load, has no
+  // forward, or does not map n inputs to k outputs.
+  TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where = "features.path");
+  ~TorchScriptFeatures() override;
+  int input_dim() const override { return n_; }
+  int output_dim() const override { return k_; }
+  Eigen::VectorXd value(const Eigen::Ref<const Eigen::VectorXd>& x) const override;
+  at::Tensor forward(const at::Tensor& X) const override;
+  Eigen::VectorXd lift(const Eigen::Ref<const Eigen::VectorXd>& xi) const override;
+  std::string describe() const override;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+  int n_, k_;
+  std::string path_;
+};
+
 // Builds the map of a validated spec for an n-dimensional system.
 std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n);
 

@@ -92,6 +92,15 @@ void estimates_follow_the_config() {
                 .bytes(),
             1e11);  // the per-rollout costs of every controller
 
+  // pirl features: the states and the autoencoder's steps.
+  auto fe = io::estimate_resources(io::load_config(test::source_path("experiments/features_3d.json")), {"features", 1});
+  auto fe2 = io::estimate_resources(
+      io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.epochs=40"}), {"features", 1});
+  ASSERT_NE(item(fe, "feature-learning states"), nullptr);
+  EXPECT_NEAR(item(fe2, "autoencoder training")->seconds, 2 * item(fe, "autoencoder training")->seconds,
+              1e-9 * item(fe, "autoencoder training")->seconds);
+  EXPECT_GT(item(fe, "feature-learning states")->bytes, 101.0 * 101 * 101 * 3 * 8);
+
   // A coupled safety problem's 2-D finite-difference grid is fd_points^2.
   auto safety = io::load_config(test::source_path("experiments/safety_3d.json"),
                                 {"cost.C=[[-1,-1]]", "cost.d=[4]", "reference.fd_points=1001"});

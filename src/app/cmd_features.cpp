@@ -1,0 +1,311 @@
+// pirl features CONFIG [--resume]: learns features ξ̂ = p_θ(x) with the
+// autoencoder-like network (features/learn.hpp), exports the encoder as
+// TorchScript (encoder.pt, usable as features.type = "torchscript"), and
+// measures what it learned against the config's analytic features: the
+// representation error, the reconstruction error of the cost, and the
+// Assumption-1 spread computed by the reduce machinery on the learned map.
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <iomanip>
+#include <numeric>
+#include <sstream>
+#include <thread>
+
+#include "app/commands.hpp"
+#include "core/error.hpp"
+#include "core/machine.hpp"
+#include "core/rng.hpp"
+#include "core/timer.hpp"
+#include "features/learn.hpp"
+#include "io/plot.hpp"
+#include "io/reduced_model_json.hpp"
+#include "reduction/reduce.hpp"
+#include "systems/cost.hpp"
+#include "systems/features.hpp"
+#include "systems/sde.hpp"
+
+namespace pirl::app {
+
+namespace {
+
+using json = nlohmann::json;
+
+// The training states: the box's grid, or uniform draws (Philox stream 0xFEA7).
+Eigen::MatrixXd box_states(const features::FeaturesOptions& o, int n, uint64_t seed) {
+  if (o.grid_step > 0) {
+    std::vector<int64_t> counts(static_cast<size_t>(n));
+    int64_t total = 1;
+    for (int j = 0; j < n; ++j) {
+      counts[size_t(j)] = int64_t(std::floor((o.upper[size_t(j)] - o.lower[size_t(j)]) / o.grid_step + 1e-9)) + 1;
+      total *= counts[size_t(j)];
+    }
+    Eigen::MatrixXd X(total, n);
+    for (int64_t r = 0; r < total; ++r) {
+      int64_t q = r;
+      for (int j = n - 1; j >= 0; --j) {
+        X(r, j) = o.lower[size_t(j)] + double(q % counts[size_t(j)]) * o.grid_step;
+        q /= counts[size_t(j)];
+      }
+    }
+    return X;
+  }
+  Eigen::MatrixXd X(o.samples, n);
+  RandomStream rng(seed, 0xFEA7u);
+  for (int64_t r = 0; r < o.samples; ++r)
+    for (int j = 0; j < n; ++j) X(r, j) = o.lower[size_t(j)] + (o.upper[size_t(j)] - o.lower[size_t(j)]) * rng.uniform();
+  return X;
+}
+
+std::string fmt(double v, int digits = 4) {
+  std::ostringstream s;
+  s << std::setprecision(digits) << v;
+  return s.str();
+}
+
+}  // namespace
+
+void add_features_options(cxxopts::Options& o) {
+  o.add_options()("resume", "continue from <out>/checkpoint.pt");
+}
+
+int run_features(const CommandArgs& a) {
+  Stopwatch total;
+  io::ExperimentConfig cfg = a.load();
+  const auto& o = cfg.autoencoder;
+  a.check_resources(cfg);
+  const bool resume = a.parsed && a.parsed->count("resume") > 0;
+  RunContext ctx = a.context();
+  std::ostream& log = *ctx.log;
+  const int n = cfg.n();
+  const bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
+  const systems::Sde sde = systems::Sde::from_options(cfg.system, safety);
+  const auto truth = systems::make_features(cfg.features, n);
+  const systems::FeatureCost cost(cfg.cost);
+  if (resume && !std::filesystem::exists(a.run_dir_path(cfg) / "checkpoint.pt") &&
+      !std::filesystem::exists(a.run_dir_path(cfg) / "checkpoint.prev.pt"))
+    throw InputError("--resume: no checkpoint in " + a.run_dir_path(cfg).string() + ": nothing to resume");
+
+  // States, split into training and held-out by a seeded permutation.
+  Eigen::MatrixXd X = box_states(o, n, a.seed);
+  const int64_t N = X.rows();
+  std::vector<int64_t> perm(static_cast<size_t>(N));
+  std::iota(perm.begin(), perm.end(), 0);
+  {
+    RandomStream rng(a.seed, 0x5917u);
+    for (int64_t j = N - 1; j > 0; --j)
+      std::swap(perm[size_t(j)], perm[size_t(std::min<int64_t>(j, int64_t(rng.uniform() * double(j + 1))))]);
+  }
+  const int64_t n_test_all = std::max<int64_t>(2, int64_t(std::round(o.held_out * double(N))));
+  const int64_t n_test = std::min(n_test_all, o.eval_states), n_train = N - n_test_all;
+  if (n_train < 2) throw_input("autoencoder.held_out", "leaves fewer than 2 training states");
+  features::FeaturesData data;
+  data.train.resize(n_train, n);
+  data.c_train.resize(n_train);
+  data.test.resize(n_test, n);
+  data.c_test.resize(n_test);
+  data.xi_test.resize(n_test, truth->output_dim());
+  auto c_of = [&](const Eigen::VectorXd& x) {
+    Eigen::VectorXd xi = truth->value(x);
+    return std::pair<double, Eigen::VectorXd>(cost.running(xi), xi);
+  };
+  for (int64_t r = 0; r < n_train; ++r) {
+    data.train.row(r) = X.row(perm[size_t(n_test_all + r)]);
+    data.c_train[r] = c_of(data.train.row(r).transpose()).first;
+  }
+  for (int64_t r = 0; r < n_test; ++r) {
+    data.test.row(r) = X.row(perm[size_t(r)]);
+    auto [c, xi] = c_of(data.test.row(r).transpose());
+    data.c_test[r] = c;
+    data.xi_test.row(r) = xi.transpose();
+  }
+  X.resize(0, 0);
+  log << "features: " << n_train << " training and " << n_test << " held-out states in " << n
+      << " dimensions; encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
+      << json(o.decoder).dump() << ", loss " << o.loss << "\n";
+
+  io::RunDir dir = a.run_dir(cfg);
+  features::FeaturesTrainResult res;
+  try {
+    res = features::train_features(sde, o, data, ctx, {dir.path(), resume, 100});
+  } catch (const Interrupted& e) {
+    throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line({"--resume"}));
+  }
+  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
+
+  // The encoder, written under a temporary name and renamed.
+  const auto enc_path = dir.file("encoder.pt");
+  const auto tmp = dir.file(".encoder.pt.tmp");
+  models::export_encoder_torchscript(res.model, tmp.string());
+  std::filesystem::rename(tmp, enc_path);
+
+  // What was learned, on the held-out states.
+  Stopwatch eval_clock;
+  const Eigen::MatrixXd L = features::encode(res.model, data.test);
+  const Eigen::VectorXd rhat = features::decode(res.model, L);
+  const auto rep = features::representation_error(L, data.xi_test);
+  const double rec = features::reconstruction_error_pct(rhat, data.c_test);
+
+  // Assumption 1 on the learned map, by the reduce machinery, through the
+  // exported TorchScript file (the same object a config would load).
+  systems::TorchScriptFeatures learned(enc_path.string(), n, int(o.k), "encoder.pt");
+  std::vector<std::vector<double>> levels(size_t(o.k));
+  for (int i = 0; i < o.k; ++i) {
+    std::vector<double> v(L.col(i).data(), L.col(i).data() + L.rows());
+    std::sort(v.begin(), v.end());
+    for (int64_t l = 0; l < o.reduce_levels; ++l) {
+      const double q = 0.1 + 0.8 * double(l) / double(o.reduce_levels - 1);
+      levels[size_t(i)].push_back(v[size_t(std::min<double>(double(v.size() - 1), q * double(v.size() - 1)))]);
+    }
+  }
+  reduction::ReductionOptions ro = cfg.reduction;
+  ro.method = reduction::ReductionOptions::Method::autograd;
+  double half = 0.0;
+  for (int j = 0; j < n; ++j) half += 0.5 * (o.upper[size_t(j)] - o.lower[size_t(j)]) / n;
+  ro.sample_scale = o.reduce_scale * half;
+  systems::CostSpec placeholder;  // the learned cost is the decoder; reduce only carries it along
+  placeholder.kind = systems::CostSpec::Kind::quadratic;
+  placeholder.weights = Eigen::VectorXd::Zero(o.k);
+  const auto red = reduction::reduce(sde, learned, systems::FeatureCost(placeholder), cfg.problem.kind, levels, ro, ctx);
+  double spread = 0.0;
+  for (const auto& f : red.features) spread = std::max({spread, f.spread_a, f.spread_drift});
+  const double eval_s = eval_clock.seconds();
+
+  json metrics;
+  metrics["representation_err_pct"] = rep.pct;
+  metrics["representation_err_pct_per_feature"] = rep.per_feature_pct;
+  metrics["feature_mse"] = rep.mse;
+  metrics["reconstruction_err_pct"] = rec;
+  metrics["assumption1_spread"] = spread;
+  metrics["assumption1"] = {{"spread_a", json::array()}, {"spread_drift", json::array()},
+                            {"cross_diffusion", red.model.cross_diffusion}, {"tolerance", ro.tolerance},
+                            {"exact", red.model.exact}};
+  for (const auto& f : red.features) {
+    metrics["assumption1"]["spread_a"].push_back(f.spread_a);
+    metrics["assumption1"]["spread_drift"].push_back(f.spread_drift);
+  }
+  metrics["train_s"] = res.train_s;
+  metrics["steps"] = res.steps;
+  metrics["steps_per_s"] = res.train_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / res.train_s : 0.0;
+  if (res.resumed_from >= 0) metrics["resumed_from"] = res.resumed_from;
+  if (!res.history.empty()) {
+    metrics["final_loss"] = {{"total", res.history.back()[1]}, {"rc", res.history.back()[2]}, {"ct", res.history.back()[3]}};
+  }
+  metrics["states"] = {{"train", n_train}, {"held_out", n_test}, {"n", n}};
+  metrics["loss"] = o.loss;
+  metrics["eval_s"] = eval_s;
+  metrics["wall_s"] = total.seconds();
+
+  json reduced = io::to_json(red.model);
+  reduced["cost"] = "the decoder of encoder.pt (its decode method), r(xi) learned from c(x)";
+  dir.write_json("reduced_model.json", reduced);
+
+  // loss_history.csv and a sample of the held-out states.
+  {
+    std::ostringstream s;
+    s << "step,loss,rc,ct\n" << std::setprecision(10);
+    for (const auto& h : res.history) s << int64_t(h[0]) << "," << h[1] << "," << h[2] << "," << h[3] << "\n";
+    dir.write_text("loss_history.csv", s.str());
+  }
+  const int64_t shown = std::min<int64_t>(n_test, 2000);
+  {
+    std::ostringstream s;
+    s << std::setprecision(10);
+    for (int j = 0; j < n; ++j) s << "x_" << j + 1 << ",";
+    for (int i = 0; i < data.xi_test.cols(); ++i) s << "xi_" << i + 1 << ",";
+    for (int i = 0; i < o.k; ++i) s << "xi_hat_" << i + 1 << ",";
+    s << "c,r_hat\n";
+    for (int64_t r = 0; r < shown; ++r) {
+      for (int j = 0; j < n; ++j) s << data.test(r, j) << ",";
+      for (int i = 0; i < data.xi_test.cols(); ++i) s << data.xi_test(r, i) << ",";
+      for (int i = 0; i < o.k; ++i) s << L(r, i) << ",";
+      s << data.c_test[r] << "," << rhat[r] << "\n";
+    }
+    dir.write_text("features.csv", s.str());
+  }
+
+  // Plots: each analytic feature against its best affine reconstruction from
+  // ξ̂; r̂ against c; the losses.
+  {
+    Eigen::MatrixXd D(n_test, o.k + 1);
+    D.leftCols(o.k) = L;
+    D.col(o.k).setOnes();
+    Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(D);
+    io::PlotSpec p;
+    p.title = cfg.name + ": analytic features vs the best affine map of the learned ones (held-out states)";
+    p.xlabel = "analytic xi_i";
+    p.ylabel = "affine map of learned xi_hat";
+    for (int i = 0; i < data.xi_test.cols(); ++i) {
+      Eigen::VectorXd fit = D * qr.solve(Eigen::VectorXd(data.xi_test.col(i)));
+      io::Series s;
+      s.title = "xi_" + std::to_string(i + 1) + " (" + fmt(rep.per_feature_pct[size_t(i)], 3) + "%)";
+      s.style = "points pt 7 ps 0.4";
+      for (int64_t r = 0; r < shown; ++r) {
+        s.x.push_back(data.xi_test(r, i));
+        s.y.push_back(fit[r]);
+      }
+      p.series.push_back(s);
+    }
+    io::render_png(p, dir.file("features_scatter.png"));
+    io::PlotSpec q;
+    q.title = cfg.name + ": reconstructed cost r_hat(xi_hat) vs c(x) (" + fmt(rec, 3) + "%)";
+    q.xlabel = "c(x)";
+    q.ylabel = "r_hat(p_theta(x))";
+    io::Series s;
+    s.title = "held-out states";
+    s.style = "points pt 7 ps 0.4";
+    for (int64_t r = 0; r < shown; ++r) {
+      s.x.push_back(data.c_test[r]);
+      s.y.push_back(rhat[r]);
+    }
+    q.series.push_back(s);
+    io::render_png(q, dir.file("reconstruction.png"));
+    io::PlotSpec h;
+    h.title = cfg.name + ": autoencoder losses";
+    h.xlabel = "step";
+    h.ylabel = "loss";
+    h.logy = true;
+    const char* names[] = {"total", "L_RC", "L_CT"};
+    for (int c = 0; c < 3; ++c) {
+      io::Series t;
+      t.title = names[c];
+      for (const auto& e : res.history)
+        if (e[size_t(c + 1)] > 0) {
+          t.x.push_back(e[0]);
+          t.y.push_back(e[size_t(c + 1)]);
+        }
+      if (!t.x.empty()) h.series.push_back(t);
+    }
+    io::render_png(h, dir.file("loss.png"));
+  }
+
+  {
+    std::ostringstream r;
+    r << "# " << cfg.name << ": learned features\n\n"
+      << "Machine: " << cpu_model_name() << ", " << std::thread::hardware_concurrency() << " cores. Date: " << today_utc() << ".\n\n"
+      << "- System: " << sde.describe() << "; analytic features: " << truth->describe() << "\n"
+      << "- Autoencoder: encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
+      << json(o.decoder).dump() << ", " << o.activation << "; loss w_RC = " << o.w_rc << ", w_CT = " << o.w_ct
+      << " (" << o.loss << ")\n"
+      << "- States: " << n_train << " training, " << n_test << " held-out; " << res.steps << " Adam steps of batch "
+      << o.batch << " in " << fmt(res.train_s, 3) << " s\n\n"
+      << "| measure | value |\n|---|---|\n"
+      << "| representation error (best affine map of learned to analytic features) | " << fmt(rep.pct) << "% |\n"
+      << "| reconstruction error of c(x) | " << fmt(rec) << "% |\n"
+      << "| Assumption-1 spread on the learned features (reduce machinery) | " << fmt(spread, 3) << " |\n"
+      << "| cross-diffusion of the learned features | " << fmt(red.model.cross_diffusion, 3) << " |\n\n"
+      << "![features](features_scatter.png)\n\n![reconstruction](reconstruction.png)\n\n![loss](loss.png)\n\n"
+      << "`encoder.pt` is the feature map: `torch.jit.load(\"encoder.pt\")(x)` gives xi_hat, `.decode(xi)` the "
+         "cost; a config uses it as `\"features\": {\"type\": \"torchscript\", \"path\": \"encoder.pt\", \"k\": "
+      << o.k << "}`.\n";
+    dir.write_text("report.md", r.str());
+  }
+  dir.write_json("metrics.json", metrics);
+  std::cout << "representation error " << fmt(rep.pct) << "%, reconstruction error " << fmt(rec)
+            << "%, Assumption-1 spread " << fmt(spread, 3) << " (train " << fmt(res.train_s, 3) << " s)\nwrote "
+            << dir.path().string() << "/{encoder.pt,metrics.json,report.md,...}\n";
+  return 0;
+}
+
+}  // namespace pirl::app

@@ -1,0 +1,325 @@
+#include "features/learn.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <numeric>
+#include <sstream>
+
+#include "core/checked_file.hpp"
+#include "core/error.hpp"
+#include "core/interrupt.hpp"
+#include "core/progress.hpp"
+#include "core/rng.hpp"
+#include "core/timer.hpp"
+#include "reduction/coefficients.hpp"
+
+namespace pirl::features {
+
+namespace {
+
+at::Tensor to_tensor(const Eigen::MatrixXd& m, torch::ScalarType dtype) {
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> r = m;
+  return torch::from_blob(r.data(), {r.rows(), r.cols()}, torch::kFloat64).clone().to(dtype);
+}
+
+Eigen::MatrixXd to_eigen(const at::Tensor& t) {
+  at::Tensor c = t.detach().to(torch::kFloat64).contiguous();
+  Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> m(
+      c.data_ptr<double>(), c.size(0), c.size(1));
+  return Eigen::MatrixXd(m);
+}
+
+// Normalisers are part of the graph (not detached): the loss is then exactly
+// invariant to p_i -> s·p_i, and its gradient has no component along s.
+at::Tensor drift_scale(const at::Tensor& d) { return d.pow(2).mean() + 1e-12; }
+
+// Mean over feature pairs of the squared cross-diffusion cosine
+// (∇p_iᵀσσᵀ∇p_j)² / (a_i a_j): zero when the features are independent 1-D
+// processes, as the reduction (and its exactness check) requires.
+at::Tensor cross_term(const reduction::FeatureCoefficients& co, const at::Tensor& sigma) {
+  const size_t k = co.grad.size();
+  at::Tensor total = torch::zeros({}, sigma.options());
+  if (k < 2) return total;
+  std::vector<at::Tensor> gs;
+  for (const auto& g : co.grad) gs.push_back(torch::mm(g, sigma));
+  int pairs = 0;
+  for (size_t i = 0; i < k; ++i)
+    for (size_t j = i + 1; j < k; ++j, ++pairs)
+      total = total + ((gs[i] * gs[j]).sum(1).pow(2) /
+                       (gs[i].pow(2).sum(1) * gs[j].pow(2).sum(1)).clamp_min(1e-30)).mean();
+  return total / double(pairs);
+}
+
+}  // namespace
+
+PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction) {
+  PreimageBins b;
+  at::Tensor Pd = P.detach().to(torch::kFloat64);
+  for (int64_t i = 0; i < P.size(1); ++i) {
+    at::Tensor v = Pd.select(1, i);
+    // Appendix: ε_j = (1/5) · mean |ξ_{b+1} − ξ_b| over the batch, in batch
+    // order (M ≈ 15 groups for N = 1000 states).
+    double gap = v.size(0) > 1 ? (v.slice(0, 1) - v.slice(0, 0, -1)).abs().mean().item<double>() : 0.0;
+    b.eps.push_back(std::max(eps_fraction * gap, 1e-300));
+    b.origin.push_back(v.min().item<double>());
+  }
+  return b;
+}
+
+at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                            const at::Tensor& P, const PreimageBins& bins, double w_cross) {
+  const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
+  const int64_t k = P.size(1);
+  at::Tensor total = torch::zeros({}, X.options());
+  for (int64_t i = 0; i < k; ++i) {
+    at::Tensor id = ((P.select(1, i).detach().to(torch::kFloat64) - bins.origin[size_t(i)]) / bins.eps[size_t(i)])
+                        .floor()
+                        .to(torch::kLong);
+    id = id - id.min();  // bins left of the stored origin (ξ̂ moved since the refresh)
+    const int64_t G = id.max().item<int64_t>() + 1;
+    at::Tensor cnt = torch::zeros({G}, X.options()).index_add_(0, id, torch::ones_like(P.select(1, i)));
+    at::Tensor multi = cnt > 1.5;  // a group of one has no variation to measure
+    const int64_t groups = multi.sum().item<int64_t>();
+    if (groups == 0) continue;
+    // Variation within each group after removing the group's linear trend in
+    // p_i: a group is a slab of width ε, not a level set, and across the slab
+    // a_i and a_ib_i may change with the level (a_ib_i = λξ does) without
+    // violating Assumption 1. Without the trend the loss has an O(ε²) floor.
+    const at::Tensor p = P.select(1, i).detach();
+    auto gmean = [&](const at::Tensor& v) {
+      return (torch::zeros({G}, X.options()).index_add_(0, id, v) / cnt.clamp_min(1)).index_select(0, id);
+    };
+    const at::Tensor pc = p - gmean(p);
+    const at::Tensor pvar = gmean(pc * pc);
+    auto within = [&](const at::Tensor& v) {
+      at::Tensor dev = v - gmean(v);
+      at::Tensor slope = gmean(dev * pc) / pvar.clamp_min(1e-30);
+      at::Tensor res = dev - slope * pc;
+      at::Tensor var = torch::zeros({G}, X.options()).index_add_(0, id, res.pow(2)) / cnt.clamp_min(1);
+      return (var * multi).sum() / double(groups);
+    };
+    at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
+    total = total + within(a) / a.mean().pow(2) + within(d) / drift_scale(d);
+  }
+  total = total / double(k);
+  return w_cross > 0 ? total + w_cross * cross_term(co, sigma) : total;
+}
+
+at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                              const at::Tensor& P, double length, double w_cross) {
+  const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
+  const int64_t k = P.size(1);
+  at::Tensor total = torch::zeros({}, X.options());
+  for (int64_t i = 0; i < k; ++i) {
+    const at::Tensor& G = co.grad[size_t(i)];
+    at::Tensor ghat = G / G.norm(2, 1, true).clamp_min(1e-30);
+    auto perp2 = [&](const at::Tensor& v) {
+      if (!v.requires_grad()) return torch::zeros({}, X.options());  // constant: no variation at all
+      at::Tensor g = torch::autograd::grad({v.sum()}, {X}, {}, /*retain_graph=*/true, /*create_graph=*/true,
+                                           /*allow_unused=*/true)[0];
+      if (!g.defined()) return torch::zeros({}, X.options());
+      at::Tensor perp = g - (g * ghat).sum(1, true) * ghat;
+      return perp.pow(2).sum(1).mean() * (length * length);
+    };
+    at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
+    total = total + perp2(a) / a.mean().pow(2) + perp2(d) / drift_scale(d);
+  }
+  total = total / double(k);
+  return w_cross > 0 ? total + w_cross * cross_term(co, sigma) : total;
+}
+
+Representation representation_error(const Eigen::MatrixXd& L, const Eigen::MatrixXd& R) {
+  const Eigen::Index N = L.rows();
+  if (N != R.rows() || N < L.cols() + 2) throw std::invalid_argument("representation_error: too few states");
+  // Standardised columns and a constant: the affine map, well conditioned.
+  Eigen::MatrixXd D(N, L.cols() + 1);
+  for (Eigen::Index j = 0; j < L.cols(); ++j) {
+    Eigen::VectorXd c = L.col(j).array() - L.col(j).mean();
+    double s = std::sqrt(c.squaredNorm() / double(N));
+    D.col(j) = s > 0 ? Eigen::VectorXd(c / s) : c;
+  }
+  D.col(L.cols()).setOnes();
+  Eigen::ColPivHouseholderQR<Eigen::MatrixXd> qr(D);
+  Representation out;
+  double sum = 0.0;
+  for (Eigen::Index j = 0; j < R.cols(); ++j) {
+    Eigen::VectorXd y = R.col(j);
+    Eigen::VectorXd resid = y - D * qr.solve(y);
+    const double mse = resid.squaredNorm() / double(N);
+    const double var = (y.array() - y.mean()).square().sum() / double(N);
+    const double rel = var > 0 ? std::sqrt(mse / var) : 0.0;
+    out.per_feature_pct.push_back(100.0 * rel);
+    out.mse.push_back(mse);
+    sum += rel * rel;
+  }
+  out.pct = 100.0 * std::sqrt(sum / double(R.cols()));
+  return out;
+}
+
+double reconstruction_error_pct(const Eigen::VectorXd& p, const Eigen::VectorXd& c) {
+  const double nc = c.norm();
+  return nc > 0 ? 100.0 * (p - c).norm() / nc : 100.0 * (p - c).norm();
+}
+
+Eigen::MatrixXd encode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& X) {
+  torch::NoGradGuard g;
+  const auto dtype = model->parameters().front().scalar_type();
+  return to_eigen(model->encode(to_tensor(X, dtype)));
+}
+
+Eigen::VectorXd decode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& XI) {
+  torch::NoGradGuard g;
+  const auto dtype = model->parameters().front().scalar_type();
+  return to_eigen(model->decode(to_tensor(XI, dtype))).col(0);
+}
+
+namespace {
+
+std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& opt, int64_t step,
+                       const std::vector<std::array<double, 4>>& history) {
+  torch::serialize::OutputArchive ar;
+  model->save(ar);
+  torch::serialize::OutputArchive oa;
+  opt.save(oa);
+  ar.write("optimizer", oa);
+  ar.write("step", torch::tensor(step, torch::kLong));
+  std::vector<double> flat;
+  for (const auto& h : history) flat.insert(flat.end(), h.begin(), h.end());
+  ar.write("history", torch::tensor(flat, torch::kFloat64));
+  std::ostringstream s;
+  ar.save_to(s);
+  return s.str();
+}
+
+int64_t load_state(const std::string& bytes, models::FeatureAutoencoder& model, torch::optim::Adam& opt,
+                   std::vector<std::array<double, 4>>& history) {
+  torch::serialize::InputArchive ar;
+  std::istringstream s(bytes);
+  ar.load_from(s);
+  model->load(ar);
+  torch::serialize::InputArchive oa;
+  ar.read("optimizer", oa);
+  opt.load(oa);
+  at::Tensor step, h;
+  ar.read("step", step);
+  ar.read("history", h);
+  history.clear();
+  auto hc = h.contiguous();
+  for (int64_t i = 0; i + 3 < hc.numel(); i += 4)
+    history.push_back({hc[i].item<double>(), hc[i + 1].item<double>(), hc[i + 2].item<double>(),
+                       hc[i + 3].item<double>()});
+  return step.item<int64_t>();
+}
+
+}  // namespace
+
+FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
+                                   const RunContext& ctx, const FeaturesTrainControl& control) {
+  const int n = sde.dim();
+  const auto dtype = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
+  torch::manual_seed(ctx.seed);
+  models::AutoencoderOptions ao;
+  ao.n = n;
+  ao.k = o.k;
+  ao.encoder = o.encoder;
+  ao.decoder = o.decoder;
+  ao.activation = o.activation;
+  ao.lower = o.lower;
+  ao.upper = o.upper;
+  FeaturesTrainResult res;
+  res.model = models::FeatureAutoencoder(ao);
+  res.model->to(dtype);
+  torch::optim::Adam opt(res.model->parameters(), torch::optim::AdamOptions(o.lr));
+
+  const at::Tensor sigma = to_tensor(sde.sigma().matrix(), dtype);
+  double length = 0.0;
+  for (size_t j = 0; j < o.lower.size(); ++j) length += std::pow(0.5 * (o.upper[j] - o.lower[j]), 2);
+  length = std::sqrt(length / double(o.lower.size()));
+  const at::Tensor Xall = to_tensor(data.train, dtype);
+  const at::Tensor Call = to_tensor(data.c_train, dtype);
+  const int64_t N = Xall.size(0), B = std::min<int64_t>(o.batch, N);
+  const int64_t per_epoch = std::min<int64_t>(o.iterations, std::max<int64_t>(1, N / B));
+  const int64_t total = o.epochs * per_epoch;
+
+  const std::filesystem::path ckpt = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.pt";
+  const std::filesystem::path prev = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.prev.pt";
+  int64_t start = 0;
+  if (control.resume) {
+    std::string why;
+    auto bytes = read_checked_file(ckpt, &why);
+    if (!bytes) {
+      *ctx.log << "features: " << ckpt.string() << " is unusable (" << why << "); trying " << prev.string() << "\n";
+      bytes = read_checked_file(prev, &why);
+    }
+    if (!bytes) throw InputError("--resume: no usable checkpoint in " + control.dir.string() + " (" + why + ")");
+    start = load_state(*bytes, res.model, opt, res.history);
+    res.resumed_from = start;
+  }
+  auto checkpoint = [&](int64_t step) {
+    if (!ckpt.empty()) write_checked_file(ckpt, save_state(res.model, opt, step, res.history), prev);
+  };
+
+  Progress progress("features", total, "steps", *ctx.log, 1.0, ctx.progress);
+  Stopwatch clock;
+  PreimageBins bins;
+  std::vector<int64_t> perm;
+  int64_t perm_epoch = -1;
+  for (int64_t step = start; step < total; ++step) {
+    const int64_t epoch = step / per_epoch, it = step % per_epoch;
+    if (epoch != perm_epoch) {  // a seeded permutation per epoch (Fisher–Yates on Philox)
+      perm.resize(size_t(N));
+      std::iota(perm.begin(), perm.end(), 0);
+      RandomStream rng(ctx.seed, 0x5EA7u + uint64_t(epoch));
+      for (int64_t j = N - 1; j > 0; --j)
+        std::swap(perm[size_t(j)], perm[size_t(std::min<int64_t>(j, int64_t(rng.uniform() * double(j + 1))))]);
+      perm_epoch = epoch;
+    }
+    at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone();
+    at::Tensor X = Xall.index_select(0, idx).requires_grad_(true);
+    at::Tensor c = Call.index_select(0, idx);
+    // Geometric learning-rate decay lr -> lr_final.
+    const double lr = o.lr * std::pow(o.lr_final / o.lr, total > 1 ? double(step) / double(total - 1) : 0.0);
+    for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+
+    opt.zero_grad();
+    at::Tensor P = res.model->encode(X);
+    at::Tensor rc = (res.model->decode(P) - c).pow(2).mean();
+    at::Tensor ct = torch::zeros({}, X.options());
+    if (o.loss == "preimage") {
+      if (bins.empty() || step % o.refresh == 0) bins = preimage_bins(P, o.eps_fraction);
+      ct = ct_loss_preimage(sde, sigma, X, P, bins, o.w_cross);
+    } else if (o.loss == "tangential") {
+      ct = ct_loss_tangential(sde, sigma, X, P, length, o.w_cross);
+    }
+    const double ramp = o.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o.ct_warmup * double(total))) : 1.0;
+    at::Tensor loss = o.w_rc * rc + ramp * o.w_ct * ct;
+    const double lv = loss.item<double>(), rv = rc.item<double>(), cv = ct.item<double>();
+    if (!std::isfinite(lv)) {
+      std::ostringstream m;
+      m << "features: non-finite loss at step " << step + 1 << " (L_RC = " << rv << ", L_CT = " << cv
+        << "); lower autoencoder.lr or use float64";
+      throw RuntimeFailure(m.str());
+    }
+    loss.backward();
+    opt.step();
+    res.history.push_back({double(step + 1), lv, rv, cv});
+    if (control.checkpoint_every > 0 && (step + 1) % control.checkpoint_every == 0) checkpoint(step + 1);
+    if (const int sig = ctx.interrupted()) {
+      checkpoint(step + 1);
+      throw Interrupted(sig, "features: interrupted by " + signal_name(sig) + " at step " + std::to_string(step + 1) +
+                                 (ckpt.empty() ? std::string() : "; checkpoint written, rerun with --resume to continue"));
+    }
+    std::ostringstream extra;
+    extra.precision(3);
+    extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
+    progress.update(step + 1, extra.str());
+  }
+  progress.finish();
+  res.steps = total;
+  res.train_s = clock.seconds();
+  if (!ckpt.empty()) checkpoint(total);
+  return res;
+}
+
+}  // namespace pirl::features

@@ -1,0 +1,93 @@
+// Feature learning: the autoencoder-like network (models/autoencoder.hpp)
+// trained on w_RC·L_RC + w_CT·L_CT, and the measures of what it learned.
+//
+//   L_RC = mean (g(p(x)) − c(x))²
+//   L_CT = (1/k) Σ_i  [preimage]   mean over groups G of Var_G(a_i)/ā_i² + Var_G(a_ib_i)/mean((a_ib_i)²)
+//                                  (variances about the group's linear trend in p_i)
+//                     [tangential] mean |P⊥∇a_i|² ℓ²/ā_i² + mean |P⊥∇(a_ib_i)|² ℓ²/mean((a_ib_i)²)
+// with a_i, a_ib_i from reduction/coefficients.hpp (the definitions `pirl
+// reduce` uses), P⊥ = I − ĝĝᵀ the projection orthogonal to ĝ = ∇p_i/|∇p_i|,
+// and ℓ the box's mean half-width. With w_cross > 0 both add
+// w_cross · mean_{i<j} (∇p_iᵀσσᵀ∇p_j)²/(a_i a_j): the features must also be
+// independent 1-D processes for the reduction to be exact (no cross-diffusion). Both terms are invariant to rescaling a
+// feature, so the loss cannot be lowered by shrinking p_i; both are zero
+// exactly when a_i and a_i b_i are constant on the level sets of p_i
+// (Assumption 1).
+#pragma once
+#include <array>
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Dense>
+#include <torch/torch.h>
+
+#include "core/context.hpp"
+#include "features/options.hpp"
+#include "models/autoencoder.hpp"
+#include "systems/sde.hpp"
+
+namespace pirl::features {
+
+// Preimage groups of one batch: per feature, the threshold ε and the origin
+// of the bins of width ε (refreshed every d batches, reused in between).
+struct PreimageBins {
+  std::vector<double> eps, origin;
+  bool empty() const { return eps.empty(); }
+};
+// Recomputes the bins from the batch's feature values P (B×k).
+PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction);
+
+// L_CT for features P = p(X) of states X (which require grad); sigma is σ as
+// a dense n×m tensor of X's dtype; length = ℓ. Differentiable.
+at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                            const at::Tensor& P, const PreimageBins& bins, double w_cross = 0.0);
+at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                              const at::Tensor& P, double length, double w_cross = 0.0);
+
+// Relative RMS residual (%) of the best affine least-squares map from the
+// learned features L (N×k̂) to the reference features R (N×k), per reference
+// feature (residual RMS / standard deviation of that feature), and their RMS
+// over features. Invariant to any invertible affine map of L.
+struct Representation {
+  double pct = 0.0;
+  std::vector<double> per_feature_pct;
+  std::vector<double> mse;  // mean squared residual per reference feature (the paper's MSE(ξ, ξ̂))
+};
+Representation representation_error(const Eigen::MatrixXd& learned, const Eigen::MatrixXd& reference);
+
+// 100 · ‖r̂ − c‖ / ‖c‖.
+double reconstruction_error_pct(const Eigen::VectorXd& predicted, const Eigen::VectorXd& truth);
+
+struct FeaturesData {
+  Eigen::MatrixXd train, test;   // states, one per row
+  Eigen::VectorXd c_train, c_test;
+  Eigen::MatrixXd xi_test;       // reference features of the test states (for the metrics)
+};
+
+struct FeaturesTrainResult {
+  models::FeatureAutoencoder model{nullptr};
+  std::vector<std::array<double, 4>> history;  // step, loss, L_RC, L_CT
+  double train_s = 0.0;
+  int64_t steps = 0;
+  int64_t resumed_from = -1;
+};
+
+struct FeaturesTrainControl {
+  std::filesystem::path dir;   // checkpoint.pt goes here; empty: none
+  bool resume = false;
+  int64_t checkpoint_every = 100;
+};
+
+// Trains the autoencoder on data.train (Algorithm 1): Adam, batches drawn by
+// a seeded permutation per epoch, progress lines with losses, rate and ETA.
+FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
+                                   const RunContext& ctx, const FeaturesTrainControl& control = {});
+
+// ξ̂ and r̂ of states X (rows), in float64.
+Eigen::MatrixXd encode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& X);
+Eigen::VectorXd decode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& XI);
+
+}  // namespace pirl::features

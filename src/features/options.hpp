@@ -1,0 +1,53 @@
+// Options of feature learning (`autoencoder` section of a config): the
+// autoencoder-like network, its loss w_RC·L_RC + w_CT·L_CT, the training
+// states and the schedule (paper, appendix "Representation Learning with
+// Autoencoder-like Neural Networks", Algorithm 1).
+#pragma once
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace pirl::features {
+
+struct FeaturesOptions {
+  int64_t k = 2;                               // features to learn
+  std::vector<int64_t> encoder = {100, 10};    // hidden widths of p_θ (paper's feature-learning run)
+  std::vector<int64_t> decoder = {10, 100};    // hidden widths of g_θ
+  std::string activation = "tanh";
+  // Comparison-theorem loss: "preimage" (paper: group states by feature value
+  // with threshold ε, penalise the variation of a_i and a_i b_i in each
+  // group), "tangential" (penalise the parts of ∇a_i and ∇(a_i b_i)
+  // orthogonal to ∇p_i; no preimage search) or "none".
+  std::string loss = "preimage";
+  double w_rc = 10.0;  // appendix: w_RC = 10, w_CT = 1 for the 3-d test case
+  double w_ct = 1.0;
+  // Fraction of the steps over which w_CT ramps up linearly from 0: the
+  // reconstruction first finds the cost's subspace, then the
+  // comparison-theorem loss straightens the features within it.
+  double ct_warmup = 0.0;
+  // Weight (inside L_CT) of the cross-diffusion penalty between features: the
+  // reduction to independent 1-D processes needs ∇p_iᵀσσᵀ∇p_j = 0. Without it
+  // the features may collapse onto one direction.
+  double w_cross = 1.0;
+  // Training states: the box [lower, upper] (n entries each, or one for all),
+  // as a grid of spacing grid_step (> 0; paper: 0.01) or `samples` uniform draws.
+  std::vector<double> lower, upper;
+  double grid_step = 0.0;
+  int64_t samples = 20000;
+  double held_out = 0.2;        // fraction of the states kept out of training, for the metrics
+  int64_t eval_states = 20000;  // at most this many held-out states are evaluated
+  // Schedule (paper: 5 epochs of 100 iterations, batch 1000, Adam lr 1e-3).
+  int64_t epochs = 5;
+  int64_t iterations = 100;  // batches per epoch
+  int64_t batch = 1000;
+  double lr = 1e-3;
+  double lr_final = 1e-3;    // geometric decay from lr to lr_final over the run
+  int64_t refresh = 1;       // d: preimage groups are recomputed every d batches
+  double eps_fraction = 0.2; // ε = eps_fraction × mean |ξ_{b+1} − ξ_b| over the batch (appendix: 1/5)
+  std::string dtype = "float32";
+  // Assumption-1 check of the learned features by the reduce machinery.
+  int64_t reduce_levels = 9;   // level sets per feature, at quantiles of ξ̂ on held-out states
+  double reduce_scale = 0.25;  // sampling spread on a level set, as a fraction of the box half-width
+};
+
+}  // namespace pirl::features

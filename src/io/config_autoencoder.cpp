@@ -1,0 +1,83 @@
+// Parser for the `autoencoder` section (feature learning, `pirl features`).
+#include <cmath>
+
+#include "core/error.hpp"
+#include "io/config.hpp"
+
+namespace pirl::io {
+
+namespace {
+
+std::vector<int64_t> widths(ObjectReader& r, const std::string& key, const std::vector<int64_t>& def) {
+  auto v = r.integers(key, std::vector<long long>(def.begin(), def.end()));
+  if (v.empty()) throw_input(r.path_of(key), "expected at least one hidden layer width, e.g. [16]");
+  for (size_t i = 0; i < v.size(); ++i)
+    if (v[i] < 1 || v[i] > 4096)
+      throw_input(r.path_of(key) + "[" + std::to_string(i) + "]",
+                  "expected a layer width in [1, 4096], got " + std::to_string(v[i]));
+  return std::vector<int64_t>(v.begin(), v.end());
+}
+
+// n entries, or one entry for every coordinate.
+std::vector<double> bound(ObjectReader& r, const std::string& key, int n, double def) {
+  std::vector<double> v;
+  if (r.has(key) && r.raw(key).is_number()) {
+    v = {as_number(r.raw(key), r.path_of(key))};
+    r.record(key, r.raw(key));
+  } else {
+    v = r.numbers(key, {def});
+  }
+  if (v.size() == 1) v.assign(size_t(n), v[0]);
+  if (int(v.size()) != n)
+    throw_input(r.path_of(key), "expected 1 or system.dim = " + std::to_string(n) + " numbers, got " +
+                                    std::to_string(v.size()));
+  return v;
+}
+
+}  // namespace
+
+void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
+  auto& o = cfg.autoencoder;
+  const int n = cfg.n();
+  o.k = r.integer_in("k", cfg.k(), 1, 64);
+  o.encoder = widths(r, "encoder", o.encoder);
+  o.decoder = widths(r, "decoder", o.decoder);
+  o.activation = r.choice("activation", o.activation, {"tanh", "sin", "softplus", "gelu"});
+  o.loss = r.choice("loss", o.loss, {"preimage", "tangential", "none"});
+  o.w_rc = r.nonnegative("w_rc", o.w_rc);
+  o.w_ct = r.nonnegative("w_ct", o.w_ct);
+  o.w_cross = r.nonnegative("w_cross", o.w_cross);
+  o.ct_warmup = r.nonnegative("ct_warmup", o.ct_warmup);
+  if (o.ct_warmup > 1) throw_input(r.path_of("ct_warmup"), "expected a fraction of the steps in [0, 1], got " + show(o.ct_warmup));
+  if (o.w_rc == 0) throw_input(r.path_of("w_rc"), "w_rc = 0 leaves nothing to identify the features with");
+  o.lower = bound(r, "lower", n, 0.0);
+  o.upper = bound(r, "upper", n, 1.0);
+  for (int j = 0; j < n; ++j)
+    if (!(o.upper[size_t(j)] > o.lower[size_t(j)]))
+      throw_input(r.path_of("upper"), "coordinate " + std::to_string(j) + ": upper = " + show(o.upper[size_t(j)]) + " must exceed lower = " + show(o.lower[size_t(j)]));
+  o.grid_step = r.nonnegative("grid_step", o.grid_step);
+  o.samples = r.integer_in("samples", o.samples, 16, 1LL << 26);
+  if (o.grid_step > 0) {
+    double states = 1.0;
+    for (int j = 0; j < n; ++j) states *= std::floor((o.upper[size_t(j)] - o.lower[size_t(j)]) / o.grid_step + 1e-9) + 1;
+    if (states > double(1LL << 26))
+      throw_input(r.path_of("grid_step"), "the grid has " + show(states) + " states (more than 2^26); raise grid_step "
+                                          "or sample the box with autoencoder.samples (grid_step = 0)");
+    if (states < 16) throw_input(r.path_of("grid_step"), "the grid has fewer than 16 states; lower grid_step");
+  }
+  o.held_out = r.nonnegative("held_out", o.held_out);
+  if (!(o.held_out > 0 && o.held_out < 1)) throw_input(r.path_of("held_out"), "expected a fraction in (0, 1), got " + show(o.held_out));
+  o.eval_states = r.integer_in("eval_states", o.eval_states, 16, 1LL << 26);
+  o.epochs = r.integer_in("epochs", o.epochs, 1, 1LL << 24);
+  o.iterations = r.integer_in("iterations", o.iterations, 1, 1LL << 24);
+  o.batch = r.integer_in("batch", o.batch, 2, 1LL << 22);
+  o.lr = r.positive("lr", o.lr);
+  o.lr_final = r.positive("lr_final", o.lr);
+  o.refresh = r.integer_in("refresh", o.refresh, 1, 1LL << 24);
+  o.eps_fraction = r.positive("eps_fraction", o.eps_fraction);
+  o.dtype = r.choice("dtype", o.dtype, {"float32", "float64"});
+  o.reduce_levels = r.integer_in("reduce_levels", o.reduce_levels, 2, 1000);
+  o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
+}
+
+}  // namespace pirl::io

@@ -1,0 +1,248 @@
+// Feature learning: the shared comparison-theorem coefficients against closed
+// forms, the two L_CT variants on features that satisfy / violate Assumption
+// 1, the representation metric's affine invariance, the TorchScript round
+// trip of the encoder (C++, the feature-map adapter, Python), and the CLI.
+#include <cstdlib>
+#include <fstream>
+#include <sstream>
+
+#include <gtest/gtest.h>
+#include <torch/script.h>
+#include <torch/torch.h>
+
+#include "core/error.hpp"
+#include "features/learn.hpp"
+#include "io/config.hpp"
+#include "models/autoencoder.hpp"
+#include "reduction/coefficients.hpp"
+#include "systems/features.hpp"
+#include "systems/sde.hpp"
+#include "support/test_support.hpp"
+
+namespace pirl {
+namespace {
+
+systems::Sde sde_3d() {
+  auto cfg = io::load_config(test::source_path("experiments/features_3d.json"));
+  return systems::Sde::from_options(cfg.system, false);
+}
+
+at::Tensor box(int64_t B, int64_t n, uint64_t seed) {
+  torch::manual_seed(seed);
+  return torch::rand({B, n}, torch::kFloat64);
+}
+
+at::Tensor sigma_of(const systems::Sde& sde) {
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> s = sde.sigma().matrix();
+  return torch::from_blob(s.data(), {s.rows(), s.cols()}, torch::kFloat64).clone();
+}
+
+// a_i = |σᵀw_i|², a_i b_i = w_iᵀ A x for p = W x; and a nonlinear feature
+// p = x1² with σ = I: a = 4x1², a b = 2x1 (x1 + x3) + 1.
+TEST(FeatureCoefficients, MatchClosedForms) {
+  const auto sde = sde_3d();
+  const at::Tensor sigma = sigma_of(sde);
+  at::Tensor X = box(64, 3, 1).requires_grad_(true);
+  at::Tensor W = torch::tensor({1.0, 1.0, 0.0, 0.0, 0.0, 1.0}, torch::kFloat64).view({2, 3});
+  at::Tensor A = torch::tensor({1.0, 0.0, 1.0, 0.0, 1.0, -1.0, 0.0, 0.0, 1.0}, torch::kFloat64).view({3, 3});
+  auto co = reduction::feature_coefficients(sde, sigma, X, torch::mm(X, W.t()), false);
+  EXPECT_LT((co.a - torch::tensor({2.0, 1.0}, torch::kFloat64)).abs().max().item<double>(), 1e-12);
+  at::Tensor drift = torch::mm(torch::mm(X.detach(), A.t()), W.t());  // (A x)·w_i
+  EXPECT_LT((co.drift - drift).abs().max().item<double>(), 1e-12);
+  // Linear features keep their values on the level sets: x1 + x2 has drift x1 + x2 (eigenvalue 1).
+  EXPECT_LT((co.drift.select(1, 0) - (X.select(1, 0) + X.select(1, 1)).detach()).abs().max().item<double>(), 1e-12);
+
+  at::Tensor x1 = X.select(1, 0);
+  auto nl = reduction::feature_coefficients(sde, sigma, X, (x1 * x1).unsqueeze(1), false);
+  at::Tensor xd = X.detach();
+  EXPECT_LT((nl.a.select(1, 0) - 4 * xd.select(1, 0).pow(2)).abs().max().item<double>(), 1e-12);
+  EXPECT_LT((nl.drift.select(1, 0) - (2 * xd.select(1, 0) * (xd.select(1, 0) + xd.select(1, 2)) + 1)).abs().max().item<double>(),
+            1e-12);
+}
+
+TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
+  const auto sde = sde_3d();
+  const at::Tensor sigma = sigma_of(sde);
+  at::Tensor X = box(1000, 3, 2).requires_grad_(true);
+  auto x = [&](int j) { return X.select(1, j); };
+  const at::Tensor truth = torch::stack({x(0) + x(1), x(2)}, 1);
+  // Scaled and shifted true features are just as good (the loss is scale-invariant).
+  const at::Tensor scaled = torch::stack({3.0 * (x(0) + x(1)) + 1.0, 0.5 * x(2)}, 1);
+  // Violates Assumption 1: a = |∇p|² = 8(x1+x2)² + 4x3² varies on the level sets of p = (x1+x2)² + x3².
+  const at::Tensor radial = torch::stack({(x(0) + x(1)).pow(2) + x(2).pow(2), x(2)}, 1);
+  // Satisfies Assumption 1 per feature (eigen-directions of Aᵀ), but the two are correlated.
+  const at::Tensor mixed = torch::stack({x(0) + x(1) + x(2), x(2)}, 1);
+  for (const auto* P : {&truth, &scaled}) {
+    EXPECT_LT(features::ct_loss_preimage(sde, sigma, X, *P, features::preimage_bins(*P, 0.2), 1.0).item<double>(), 1e-20);
+    EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, *P, 0.5, 1.0).item<double>(), 1e-20);
+  }
+  // A coarse threshold (few, wide groups) does not change that: the trend in p_i is removed per group.
+  EXPECT_LT(features::ct_loss_preimage(sde, sigma, X, truth, features::preimage_bins(truth, 5.0)).item<double>(), 1e-20);
+  const double pre = features::ct_loss_preimage(sde, sigma, X, radial, features::preimage_bins(radial, 0.2)).item<double>();
+  const double tan = features::ct_loss_tangential(sde, sigma, X, radial, 0.5).item<double>();
+  EXPECT_GT(pre, 1e-3);
+  EXPECT_GT(tan, 1e-2);
+  // The cross-diffusion penalty alone flags the correlated pair.
+  EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, mixed, 0.5, 0.0).item<double>(), 1e-20);
+  EXPECT_GT(features::ct_loss_tangential(sde, sigma, X, mixed, 0.5, 1.0).item<double>(), 0.1);
+  // Differentiable: the loss has a gradient with respect to what made P.
+  at::Tensor w = torch::tensor({1.0, 0.0}, torch::kFloat64).requires_grad_(true);
+  at::Tensor P = torch::stack({x(0) + x(1) + w[1] * x(2).pow(2), x(2)}, 1);
+  at::Tensor g = torch::autograd::grad({features::ct_loss_tangential(sde, sigma, X, P, 0.5)}, {w})[0];
+  EXPECT_TRUE(std::isfinite(g[1].item<double>()));
+}
+
+TEST(FeatureMetrics, InvariantToAffineReparametrisation) {
+  torch::manual_seed(3);
+  Eigen::MatrixXd R = Eigen::MatrixXd::Random(500, 2);
+  Eigen::MatrixXd L(500, 2);
+  // Learned = a nonlinear warp of an affine map of the truth: a nonzero error.
+  for (int r = 0; r < 500; ++r) {
+    L(r, 0) = 2 * R(r, 0) - R(r, 1) + 0.1 * std::sin(3 * R(r, 0));
+    L(r, 1) = R(r, 1) + 0.5;
+  }
+  const auto e1 = features::representation_error(L, R);
+  Eigen::Matrix2d M;
+  M << 3, 1, -2, 0.5;
+  Eigen::MatrixXd L2 = (L * M).rowwise() + Eigen::RowVector2d(10, -4);
+  const auto e2 = features::representation_error(L2, R);
+  EXPECT_GT(e1.pct, 0.5);
+  EXPECT_NEAR(e1.pct, e2.pct, 1e-9 * e1.pct);
+  for (int j = 0; j < 2; ++j) EXPECT_NEAR(e1.per_feature_pct[size_t(j)], e2.per_feature_pct[size_t(j)], 1e-9);
+  // An exact affine image of the truth has zero error.
+  Eigen::MatrixXd L3 = (R * M).rowwise() + Eigen::RowVector2d(1, 2);
+  EXPECT_LT(features::representation_error(L3, R).pct, 1e-9);
+  // Reconstruction: relative RMS in %.
+  Eigen::VectorXd c = Eigen::VectorXd::Constant(4, 2.0), p = c;
+  p[0] = 2.2;
+  EXPECT_NEAR(features::reconstruction_error_pct(p, c), 100 * 0.2 / 4.0, 1e-12);
+}
+
+TEST(FeatureEncoder, TorchScriptRoundTrip) {
+  models::AutoencoderOptions o;
+  o.n = 3;
+  o.k = 2;
+  o.encoder = {16, 8};
+  o.decoder = {8};
+  o.lower = {0, 0, 0};
+  o.upper = {1, 2, 1};
+  torch::manual_seed(4);
+  models::FeatureAutoencoder ae(o);
+  ae->to(torch::kFloat64);
+  auto dir = test::fresh_dir("encoder_roundtrip");
+  const std::string path = (dir / "encoder.pt").string();
+  models::export_encoder_torchscript(ae, path);
+  at::Tensor X = box(50, 3, 5);
+  at::Tensor P = ae->encode(X).detach();
+  auto m = torch::jit::load(path);
+  EXPECT_LT((m.forward({X}).toTensor() - P).abs().max().item<double>(), 1e-12);
+  EXPECT_LT((m.get_method("decode")({P}).toTensor() - ae->decode(P).detach()).abs().max().item<double>(), 1e-12);
+  EXPECT_EQ(m.attr("k").toInt(), 2);
+
+  // As a feature map: values, autograd through forward, and the inverse.
+  systems::TorchScriptFeatures f(path, 3, 2);
+  Eigen::VectorXd x0(3);
+  x0 << 0.3, 1.1, 0.6;
+  Eigen::VectorXd p0 = f.value(x0);
+  Eigen::VectorXd lifted = f.lift(p0);
+  EXPECT_LT((f.value(lifted) - p0).norm(), 1e-8);
+  at::Tensor Xr = X.clone().requires_grad_(true);
+  EXPECT_TRUE(f.forward(Xr).requires_grad());
+  EXPECT_THROW(systems::TorchScriptFeatures f4(path, 4, 2), InputError);  // n mismatch
+  EXPECT_THROW(systems::TorchScriptFeatures f3(path, 3, 3), InputError);  // k mismatch
+
+  if (std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") != 0)
+    GTEST_SKIP() << "python3 with torch not available; C++ round trip checked";
+  std::ofstream(dir / "check.py") << "import sys, torch\n"
+                                     "m = torch.jit.load(sys.argv[1])\n"
+                                     "x = torch.tensor([[0.3, 1.1, 0.6]], dtype=torch.float64)\n"
+                                     "print('%.12e %.12e' % tuple(m(x)[0].tolist()))\n";
+  const std::string cmd = "/usr/bin/python3 " + (dir / "check.py").string() + " " + path + " > " +
+                          (dir / "py.txt").string() + " 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << test::read_text(dir / "py.txt");
+  std::ifstream in(dir / "py.txt");
+  double a = 0, b = 0;
+  ASSERT_TRUE(in >> a >> b) << test::read_text(dir / "py.txt");
+  EXPECT_NEAR(a, p0[0], 1e-10);
+  EXPECT_NEAR(b, p0[1], 1e-10);
+}
+
+// pirl features end to end on a tiny config, then the exported encoder as the
+// feature map of pirl reduce (closing the loop), and located input errors.
+TEST(FeaturesCli, TinyRunThenReduceOnTheLearnedEncoder) {
+  auto dir = test::fresh_dir("features_cli");
+  auto cfg = test::read_json(test::source_path("experiments/features_3d.json"));
+  cfg["autoencoder"]["grid_step"] = 0.1;
+  cfg["autoencoder"]["epochs"] = 3;
+  cfg["autoencoder"]["iterations"] = 5;
+  cfg["autoencoder"]["batch"] = 200;
+  cfg["autoencoder"]["encoder"] = {16};
+  cfg["autoencoder"]["decoder"] = {16};
+  auto path = test::write_config(dir, "tiny.json", cfg);
+  auto out = dir / "out";
+  auto r = test::run_pirl({"features", path, "--out", out.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(out / "metrics.json");
+  for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread", "train_s"}) {
+    ASSERT_TRUE(m.contains(key)) << key;
+    EXPECT_TRUE(std::isfinite(m[key].get<double>())) << key;
+  }
+  EXPECT_EQ(m["steps"].get<int64_t>(), 15);
+  for (const char* f : {"encoder.pt", "report.md", "loss_history.csv", "features.csv", "reduced_model.json"})
+    EXPECT_TRUE(std::filesystem::exists(out / f)) << f;
+  // Same seed, same encoder, whatever the thread count.
+  auto r2 = test::run_pirl({"features", path, "--out", (dir / "out2").string(), "-q", "--threads", "2"});
+  ASSERT_EQ(r2.exit_code, 0) << r2.err;
+  EXPECT_EQ(test::read_text(out / "features.csv"), test::read_text(dir / "out2" / "features.csv"));
+
+  // The learned encoder as a config's feature map, on a grid inside the
+  // learned features' range (from features.csv: the xi_hat columns).
+  auto red = cfg;
+  {
+    std::ifstream in(out / "features.csv");
+    std::string line;
+    std::getline(in, line);
+    std::vector<double> lo(2, 1e300), hi(2, -1e300);
+    while (std::getline(in, line)) {
+      std::vector<double> v;
+      std::stringstream ss(line);
+      std::string cell;
+      while (std::getline(ss, cell, ',')) v.push_back(std::stod(cell));
+      for (int i = 0; i < 2; ++i) {
+        lo[size_t(i)] = std::min(lo[size_t(i)], v[5 + size_t(i)]);  // x_1..3, xi_1..2, xi_hat_1..2
+        hi[size_t(i)] = std::max(hi[size_t(i)], v[5 + size_t(i)]);
+      }
+    }
+    for (int i = 0; i < 2; ++i) {
+      const double a = lo[size_t(i)] + 0.3 * (hi[size_t(i)] - lo[size_t(i)]), b = hi[size_t(i)] - 0.3 * (hi[size_t(i)] - lo[size_t(i)]);
+      red["grid"]["xi"][size_t(i)] = {{"values", {a, 0.5 * (a + b), b}}};
+    }
+  }
+  red["features"] = {{"type", "torchscript"}, {"path", (out / "encoder.pt").string()}, {"k", 2}};
+  red.erase("autoencoder");
+  auto rp = test::write_config(dir, "reduce.json", red);
+  auto rr = test::run_pirl({"reduce", rp, "--out", (dir / "reduce").string(), "-q"});
+  ASSERT_EQ(rr.exit_code, 0) << rr.err;
+  auto rm = test::read_json(dir / "reduce" / "metrics.json");
+  EXPECT_EQ(rm["method"], "autograd");
+
+  // Bad input: exit 2, located, nothing written.
+  auto bad = cfg;
+  bad["autoencoder"]["encoder"] = {16, 0};
+  auto bp = test::write_config(dir, "bad.json", bad);
+  auto rb = test::run_pirl_in_process({"features", bp, "--out", (dir / "bad").string(), "-q"});
+  EXPECT_EQ(rb.exit_code, 2);
+  EXPECT_NE(rb.err.find("autoencoder.encoder[1]"), std::string::npos) << rb.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "bad" / "metrics.json"));
+  auto enc = red;
+  enc["features"]["k"] = 3;
+  enc["grid"]["xi"].push_back(enc["grid"]["xi"][0]);
+  enc["cost"]["weights"] = {0.5, 0.5, 0.5};
+  auto ep = test::write_config(dir, "bad_k.json", enc);
+  auto re = test::run_pirl_in_process({"reduce", ep, "--out", (dir / "bad_k").string(), "-q"});
+  EXPECT_EQ(re.exit_code, 2);
+  EXPECT_NE(re.err.find("features.path"), std::string::npos) << re.err;
+}
+
+}  // namespace
+}  // namespace pirl
