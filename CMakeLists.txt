@@ -65,6 +65,11 @@ function(pirl_library)
 endfunction()
 
 pirl_library(NAME pirl_core      DIR src/core)
+# The process group (c10d Gloo) and the local launcher. Light PCH: only
+# process_group.cpp includes the c10d headers; the algorithms see the
+# header-only parallel::Communicator through RunContext.
+pirl_library(NAME pirl_parallel  DIR src/parallel  DEPS pirl_core)
+target_link_libraries(pirl_parallel PUBLIC ${TORCH_LIBRARIES})
 pirl_library(NAME pirl_systems   DIR src/systems   TORCH DEPS pirl_core)
 pirl_library(NAME pirl_reduction DIR src/reduction TORCH DEPS pirl_systems)
 pirl_library(NAME pirl_sampling  DIR src/sampling  DEPS pirl_reduction)
@@ -80,7 +85,7 @@ pirl_library(NAME pirl_io        DIR src/io        TORCH DEPS pirl_training pirl
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/app/*.cpp)
 list(REMOVE_ITEM app_srcs ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 add_library(pirl_app STATIC ${app_srcs})
-target_link_libraries(pirl_app PUBLIC pirl_io cxxopts::cxxopts)
+target_link_libraries(pirl_app PUBLIC pirl_io pirl_parallel cxxopts::cxxopts)
 target_precompile_headers(pirl_app REUSE_FROM pirl_pch_torch)
 add_executable(pirl ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 target_link_libraries(pirl PRIVATE pirl_app)

@@ -42,6 +42,6 @@ function(pirl_tests DIR)
   endforeach()
 endfunction()
 
-foreach(d core systems reduction sampling reference pde training io models control app)
+foreach(d core systems reduction sampling reference pde training io models control app dist)
   pirl_tests(${d})
 endforeach()

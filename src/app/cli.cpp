@@ -8,14 +8,33 @@
 #include "app/cli.hpp"
 #include "app/commands.hpp"
 #include "core/error.hpp"
+#include "parallel/options.hpp"
 
 namespace {
+
+// --device: "cpu", "cuda" or "cuda:i", and only what this LibTorch build and
+// machine have (the Debian build is CPU-only: cuda is an input error, exit 2).
+void check_device(const std::string& d) {
+  if (d == "cpu") return;
+  const bool cuda = d == "cuda" || (d.rfind("cuda:", 0) == 0 && d.size() > 5 &&
+                                    d.find_first_not_of("0123456789", 5) == std::string::npos && d.size() < 10);
+  if (!cuda) throw pirl::InputError("--device: expected cpu, cuda or cuda:<index>, got '" + d + "'");
+  if (!torch::cuda::is_available())
+    throw pirl::InputError("--device " + d +
+                           ": this LibTorch build (or machine) has no CUDA device; it runs on the CPU only: use --device cpu");
+  const long index = d.size() > 5 ? std::stol(d.substr(5)) : 0;
+  if (index >= long(torch::cuda::device_count()))
+    throw pirl::InputError("--device " + d + ": only " + std::to_string(torch::cuda::device_count()) +
+                           " CUDA device(s) (cuda:0..)");
+}
 
 void print_usage(std::ostream& out) {
   out << "pirl " << PIRL_VERSION
       << ": physics-informed value functions and safety probabilities\n\n"
-         "usage: pirl <command> CONFIG.json [--out DIR] [--seed N] [--threads N]\n"
-         "                                  [--set key.path=value]...\n\n"
+         "usage: pirl <command> CONFIG.json [--out DIR] [--seed N] [--threads N] [--device cpu|cuda[:i]]\n"
+         "                                  [--set key.path=value]...\n"
+         "                                  [--rank R --world-size N (--master-addr A --master-port P | --rendezvous FILE)]\n"
+         "       pirl launch -n N -- <command> CONFIG.json ...\n\n"
          "commands:\n";
   for (const auto& c : pirl::app::all_commands()) {
     out << "  " << c.name << std::string(c.name.size() < 10 ? 10 - c.name.size() : 1, ' ') << c.summary
@@ -47,6 +66,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
   const pirl::app::Command* cmd = nullptr;
   for (const auto& c : pirl::app::all_commands())
     if (c.name == name) cmd = &c;
+  if (cmd && !cmd->run) return run_launch(argc, argv, err);
   if (!cmd) {
     err << "pirl: unknown command '" << name << "'\n\n";
     print_usage(err);
@@ -60,10 +80,17 @@ int run_cli(int argc, char** argv, std::ostream& err) {
         ("o,out", "run directory (default runs/<name>/<command>)", cxxopts::value<std::string>())
         ("seed", "base random seed", cxxopts::value<uint64_t>()->default_value("1"))
         ("threads", "worker threads", cxxopts::value<int>()->default_value("1"))
+        ("device", "tensor device for training: cpu, cuda or cuda:<index>", cxxopts::value<std::string>()->default_value("cpu"))
         ("set", "override a config value: key.path=value (repeatable; the value is JSON or a string)",
          cxxopts::value<std::string>())
         ("q,quiet", "no progress lines")
         ("force", "run even if the resource estimate exceeds this machine")
+        ("rank", "this process's rank in a distributed job (env RANK)", cxxopts::value<std::string>())
+        ("world-size", "processes in the job (env WORLD_SIZE; 1 = single process)", cxxopts::value<std::string>())
+        ("master-addr", "rank 0's TCPStore address (env MASTER_ADDR)", cxxopts::value<std::string>())
+        ("master-port", "rank 0's TCPStore port (env MASTER_PORT)", cxxopts::value<std::string>())
+        ("rendezvous", "file rendezvous shared by the ranks, instead of addr/port (env PIRL_RENDEZVOUS)",
+         cxxopts::value<std::string>())
         ("h,help", "show this help")
         ("config", "experiment config (JSON)", cxxopts::value<std::string>());
     if (cmd->add_options) cmd->add_options(options);
@@ -103,10 +130,30 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     a.seed = parsed["seed"].as<uint64_t>();
     a.threads = parsed["threads"].as<int>();
     if (a.threads < 1 || a.threads > 1024) throw pirl::InputError("--threads: expected 1..1024, got " + std::to_string(a.threads));
+    a.device = parsed["device"].as<std::string>();
+    check_device(a.device);
     a.sets = sets;
     a.quiet = parsed.count("quiet") > 0;
     a.force = parsed.count("force") > 0;
     a.log = &err;
+    {  // Distributed runs (torchrun's variables or the flags); a single process creates nothing.
+      parallel::ParallelSettings flags;
+      auto flag = [&](const char* key, std::string& to) {
+        if (parsed.count(key)) to = parsed[key].as<std::string>();
+      };
+      flag("rank", flags.rank);
+      flag("world-size", flags.world_size);
+      flag("master-addr", flags.master_addr);
+      flag("master-port", flags.master_port);
+      flag("rendezvous", flags.rendezvous);
+      const parallel::ParallelOptions po = parallel::resolve(parallel::merge_settings(flags));
+      if (po.distributed()) {
+        if (name != "simulate" && name != "train")
+          throw pirl::InputError("WORLD_SIZE = " + std::to_string(po.world_size) + ": `pirl " + name +
+                                 "` runs in one process; distributed runs support simulate and train");
+        a.comm = parallel::connect(po);
+      }
+    }
     // Small networks train fastest on one intra-op thread; sampling uses
     // its own workers (--threads).
     at::set_num_threads(1);

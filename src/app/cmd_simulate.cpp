@@ -5,6 +5,7 @@
 #include <cstring>
 #include <cstdio>
 #include <iostream>
+#include <optional>
 
 #include "app/commands.hpp"
 #include "core/checked_file.hpp"
@@ -179,23 +180,30 @@ int run_simulate(const CommandArgs& a) {
     ro.sample_complexity = a.parsed && a.parsed->count("sample-complexity");
     a.check_resources(cfg, ro);
   }
-  io::RunDir dir = a.run_dir(cfg);
+  const bool sc = a.parsed && a.parsed->count("sample-complexity");
+  if (sc && a.comm)
+    throw InputError("--sample-complexity runs in one process (WORLD_SIZE = " + std::to_string(a.comm->size()) + ")");
+  // Only rank 0 of a distributed run writes (and creates) the run directory;
+  // the others compute their share of the units and stop after the exchange.
+  const std::filesystem::path dir_path = a.run_dir_path(cfg);
+  std::optional<io::RunDir> dir_holder;
+  if (a.writes()) dir_holder.emplace(a.run_dir(cfg));
   RunContext ctx = a.context();
   const auto& opt = cfg.simulate;
   io::Problem problem = io::build_problem(cfg, ctx);
-  if (opt.mode == sampling::SimulateOptions::Mode::reduced && !problem.model().exact)
+  if (opt.mode == sampling::SimulateOptions::Mode::reduced && !problem.model().exact && a.writes())
     std::cerr << "pirl simulate: note: Assumption 1 does not hold within tolerance; the reduced process is "
                  "an approximation (see pirl reduce)\n";
 
-  if (a.parsed && a.parsed->count("sample-complexity")) return sample_complexity(a, cfg, problem, dir, ctx);
+  if (sc) return sample_complexity(a, cfg, problem, *dir_holder, ctx);
 
   // The generator's own throughput on one core, measured in this run, so
   // that the sampler's normals/s per core can be read against it.
-  const double rng_raw = sampling::measure_normal_throughput(size_t(1) << 24);
+  const double rng_raw = a.writes() ? sampling::measure_normal_throughput(size_t(1) << 24) : 0.0;
 
   // Interruption and resume: an interrupted run saves its finished work units
   // (simulate.checkpoint) and the statistics so far (dataset.partial.csv).
-  const auto ckpt = dir.file("simulate.checkpoint");
+  const auto ckpt = dir_path / "simulate.checkpoint";
   const uint64_t fingerprint = [&] {
     const std::string id = cfg.resolved.dump() + "|seed=" + std::to_string(ctx.seed);
     return fnv1a64(id.data(), id.size());
@@ -215,6 +223,11 @@ int run_simulate(const CommandArgs& a) {
   const double cpu0 = process_cpu_s();
   sampling::Dataset d = simulate_config(cfg, problem, opt, ctx, &s, control);
   const double cpu_s = process_cpu_s() - cpu0;
+  if (!a.writes()) {
+    if (s.interrupted) throw Interrupted(ctx.interrupted(), "simulate: rank " + std::to_string(a.rank()) + " interrupted");
+    return 0;
+  }
+  const io::RunDir& dir = *dir_holder;
   if (s.interrupted) {
     const int sig = ctx.interrupted();
     write_checked_file(ckpt, sampler_state_payload(state, fingerprint));
@@ -245,9 +258,10 @@ int run_simulate(const CommandArgs& a) {
   d.meta["cost"] = problem.cost.describe();
   d.meta["T"] = cfg.problem.T;
   d.meta["threads"] = ctx.threads;
+  if (s.ranks > 1) d.meta["ranks"] = s.ranks;
   io::write_dataset_csv(dir.file("dataset.csv"), d);
 
-  const double per_core = s.normals_per_s / double(std::max(1, ctx.threads));
+  const double per_core = s.normals_per_s / double(std::max(1, ctx.threads * s.ranks));
   nlohmann::json m = {{"paths", s.paths},
                       {"paths_per_start", s.paths_per_start},
                       {"starts", s.starts},
@@ -259,6 +273,7 @@ int run_simulate(const CommandArgs& a) {
                       {"estimator", s.estimator},
                       {"seed", s.seed},
                       {"threads", s.threads},
+                      {"ranks", s.ranks},
                       {"wall_s", s.wall_s},
                       {"cpu_s", cpu_s},
                       {"total_wall_s", clock.seconds()},
@@ -276,6 +291,7 @@ int run_simulate(const CommandArgs& a) {
   std::printf("%s: %s MC, %lld start points x %lld paths, %lld steps of dt_sim = %g, %zu rows\n", cfg.name.c_str(),
               s.sampler.c_str(), (long long)s.starts, (long long)s.paths_per_start, (long long)s.steps, s.dt_sim,
               d.rows.size());
+  if (s.ranks > 1) std::printf("%d ranks x %d threads (cpu is rank 0's)\n", s.ranks, s.threads);
   std::printf("wall %.3f s (cpu %.3f s), %.4g paths/s, %.4g normals/s = %.4g per core (raw generator %.4g "
               "per core, ratio %.2f)\n",
               s.wall_s, cpu_s, s.paths_per_s, s.normals_per_s, per_core, rng_raw, rng_raw > 0 ? per_core / rng_raw : 0.0);

@@ -8,6 +8,7 @@
 // as `pirl run` does; "exact" uses noise-free reference values (for smoke
 // tests and well-posedness studies); anything else is a dataset CSV.
 #include <algorithm>
+#include <optional>
 #include <cstdio>
 #include <iostream>
 
@@ -79,7 +80,9 @@ int run_train(const CommandArgs& a) {
       !std::filesystem::exists(out_path / "checkpoint.prev.pt"))
     throw InputError("--resume: no checkpoint at " + (out_path / "checkpoint.pt").string() +
                      " (nor checkpoint.prev.pt): nothing to resume; run without --resume");
-  io::RunDir dir = a.run_dir(cfg);
+  // Only rank 0 of a distributed run creates and writes the run directory.
+  std::optional<io::RunDir> dir_holder;
+  if (a.writes()) dir_holder.emplace(a.run_dir(cfg));
   RunContext ctx = a.context();
 
   io::Problem problem = io::build_problem(cfg, ctx);
@@ -122,13 +125,15 @@ int run_train(const CommandArgs& a) {
 
   training::TrainResult res;
   try {
-    res = training::train(dom, data, cfg.train, ctx, {dir.path(), resume, -1});
+    res = training::train(dom, data, cfg.train, ctx, {out_path, resume, -1});
   } catch (const Interrupted& e) {
     std::vector<std::string> extra;
     if (data_arg != "mc") extra = {"--data", data_arg};
     extra.push_back("--resume");
     throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line(extra));
   }
+  if (!a.writes()) return 0;
+  const io::RunDir& dir = *dir_holder;
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
   auto truth = [&](const Eigen::VectorXd& xi, double t) { return exact->value(xi, t); };
   auto ev = training::evaluate(res.field, dom, truth, &res.selection, &data);

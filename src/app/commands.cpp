@@ -12,7 +12,9 @@ RunContext CommandArgs::context() const {
   RunContext ctx;
   ctx.threads = threads;
   ctx.seed = seed;
-  ctx.progress = !quiet;
+  ctx.device = device;
+  ctx.progress = !quiet && writes();
+  ctx.comm = comm.get();
   ctx.interrupt = &interrupt_flag();
   if (log) ctx.log = log;
   return ctx;
@@ -39,10 +41,13 @@ std::string CommandArgs::command_line(const std::vector<std::string>& extra) con
     for (char c : s) r += c == '\'' ? std::string("'\\''") : std::string(1, c);
     return r + "'";
   };
-  std::string s = "pirl " + command + " " + q(config_path);
+  // A distributed run resumes as one: the same number of ranks.
+  std::string s = (comm ? "pirl launch -n " + std::to_string(comm->size()) + " -- " : std::string("pirl ")) + command +
+                  " " + q(config_path);
   if (out_given) s += " --out " + q(out.string());
   if (seed != 1) s += " --seed " + std::to_string(seed);
   if (threads != 1) s += " --threads " + std::to_string(threads);
+  if (device != "cpu") s += " --device " + device;
   for (const auto& a : sets) s += " --set " + q(a);
   for (const auto& e : extra) s += " " + q(e);
   return s;
@@ -77,6 +82,8 @@ io::RunDir CommandArgs::run_dir(const io::ExperimentConfig& cfg) const {
 
 const std::vector<Command>& all_commands() {
   static const std::vector<Command> commands = {
+      {"launch", "N local ranks of a distributed job: pirl launch -n N -- <command> ... (e.g. -- simulate C.json)",
+       false, {}, nullptr},
       {"run", "the whole pipeline: reduce, reference, simulate, train, evaluate, plots, report.md", true, {},
        run_pipeline},
       {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},

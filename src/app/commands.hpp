@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -24,11 +25,17 @@ struct CommandArgs {
   bool out_given = false;
   uint64_t seed = 1;
   int threads = 1;
+  std::string device = "cpu";        // --device (validated)
   std::vector<std::string> sets;     // --set key.path=value
   bool quiet = false;
   bool force = false;
   const cxxopts::ParseResult* parsed = nullptr;  // command-specific flags
   std::ostream* log = nullptr;                   // notices and progress (the CLI's error stream)
+  // The process group of a distributed run (RANK/WORLD_SIZE or --rank/--world-size), or null.
+  std::shared_ptr<parallel::Communicator> comm;
+
+  int rank() const { return comm ? comm->rank() : 0; }
+  bool writes() const { return rank() == 0; }  // only rank 0 writes files and prints
 
   RunContext context() const;
   io::ExperimentConfig load() const;  // config + overrides, validated (a sweep is dropped, with a notice)
@@ -75,6 +82,8 @@ int run_sample_complexity(const CommandArgs& a);
 int run_suite(const CommandArgs& a);
 void add_suite_options(cxxopts::Options& o);
 int run_control(const CommandArgs& a);
+// pirl launch -n N -- <command> ...: parses its own arguments (argv[1] is "launch").
+int run_launch(int argc, char** argv, std::ostream& err);
 void add_control_options(cxxopts::Options& o);
 
 }  // namespace pirl::app

@@ -6,6 +6,8 @@
 #include <iostream>
 #include <string>
 
+#include "parallel/communicator.hpp"
+
 namespace pirl {
 
 struct RunContext {
@@ -14,11 +16,19 @@ struct RunContext {
   std::ostream* log = &std::cerr;  // progress and notices
   bool progress = true;          // show progress lines
   std::string device = "cpu";    // tensor device for training ("cpu")
+  // The process group of a distributed run (parallel/), or null: a single
+  // process, which creates nothing and pays nothing for it.
+  parallel::Communicator* comm = nullptr;
   // Set by the CLI to its SIGINT/SIGTERM flag (core/interrupt.hpp): nonzero
   // asks long loops to stop at the next unit of work. Null: never interrupted.
   const std::atomic<int>* interrupt = nullptr;
 
   // The signal that asked to stop, or 0.
+  int rank() const { return comm ? comm->rank() : 0; }
+  int world_size() const { return comm ? comm->size() : 1; }
+  // Only rank 0 writes files and prints results.
+  bool writes() const { return rank() == 0; }
+
   int interrupted() const { return interrupt ? interrupt->load(std::memory_order_relaxed) : 0; }
 };
 

@@ -13,6 +13,7 @@
 #include "core/parallel_for.hpp"
 #include "core/progress.hpp"
 #include "core/timer.hpp"
+#include "parallel/communicator.hpp"
 #include "sampling/normals.hpp"
 #include "sampling/simd.hpp"
 
@@ -305,6 +306,42 @@ struct Plan {
   std::vector<int> slot_at_step;  // grid slot recorded after each step, or −1
 };
 
+// After a distributed run every rank holds the moments of its own units
+// (unit t belongs to rank t mod N). Gathers all of them, and the done flags
+// and counters, onto every rank. A pure copy of the values: the merge order
+// stays that of a single process.
+void exchange_units(parallel::Communicator& comm, std::vector<Moments>& chunk, std::vector<uint8_t>& done, int H,
+                    std::atomic<int64_t>& normals, std::atomic<int64_t>& done_paths) {
+  const int64_t tasks = int64_t(done.size()), world = comm.size(), rank = comm.rank();
+  const size_t per_unit = 1 + size_t(H) * 4;
+  const size_t n = 2 + size_t((tasks + world - 1) / world) * per_unit;
+  std::vector<double> buf(n, 0.0);
+  buf[0] = double(normals.load());
+  buf[1] = double(done_paths.load());
+  for (int64_t t = rank, j = 0; t < tasks; t += world, ++j) {
+    double* o = buf.data() + 2 + size_t(j) * per_unit;
+    o[0] = done[size_t(t)];
+    for (int h = 0; h < H; ++h) {
+      const Moments& m = chunk[size_t(t * H + h)];
+      o[1 + 4 * h] = m.shift, o[2 + 4 * h] = m.mean, o[3 + 4 * h] = m.m2, o[4 + 4 * h] = double(m.n);
+    }
+  }
+  const std::vector<double> all = comm.allgather(buf.data(), n);
+  int64_t nn = 0, np = 0;
+  for (int64_t r = 0; r < world; ++r) {
+    nn += int64_t(all[size_t(r) * n]);
+    np += int64_t(all[size_t(r) * n + 1]);
+  }
+  normals = nn;
+  done_paths = np;
+  for (int64_t t = 0; t < tasks; ++t) {
+    const double* o = all.data() + size_t(t % world) * n + 2 + size_t(t / world) * per_unit;
+    done[size_t(t)] = uint8_t(o[0]);
+    for (int h = 0; h < H; ++h)
+      chunk[size_t(t * H + h)] = {o[1 + 4 * h], o[2 + 4 * h], o[3 + 4 * h], int64_t(o[4 + 4 * h])};
+  }
+}
+
 // (start, rng, rec[horizons × kLanes], scratch) -> simulates kLanes paths.
 // `scratch` belongs to the calling task and is reused across its sub-blocks,
 // so the large full-dimensional state is not reallocated per sub-block.
@@ -340,7 +377,14 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
   std::mutex progress_mutex;
   Progress progress(label, plan.starts * plan.paths, "paths", *ctx.log, 1.0, ctx.progress);
 
-  parallel_for(tasks, ctx.threads, [&](int64_t task) {
+  // A distributed run: rank r runs the units r, r + N, r + 2N, ... (every
+  // unit keeps its own Philox stream), then the ranks exchange their units'
+  // moments and merge all of them in the same fixed order below, so the
+  // dataset is bit-identical to the single-process one.
+  const int64_t world = ctx.world_size(), rank = ctx.rank();
+  const int64_t mine = tasks > rank ? (tasks - rank + world - 1) / world : 0;
+  parallel_for(mine, ctx.threads, [&](int64_t i) {
+    const int64_t task = rank + i * world;
     if (done[size_t(task)]) return;  // finished before a resume
     const int64_t s = task / cps, c = task % cps;
     const int64_t b0 = c * nb / cps, b1 = (c + 1) * nb / cps;
@@ -381,6 +425,7 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
     }
   });
 
+  if (world > 1) exchange_units(*ctx.comm, chunk, done, H, normals, done_paths);
   int64_t units_done = 0;
   for (auto d : done) units_done += d;
   std::vector<Moments> out(size_t(plan.starts * H));
@@ -412,6 +457,7 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
   sum.normals = normals.load();
   sum.horizons = H;
   sum.threads = ctx.threads;
+  sum.ranks = int(world);
   sum.seed = ctx.seed;
   sum.units = tasks;
   sum.units_done = units_done;

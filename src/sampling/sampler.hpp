@@ -43,6 +43,7 @@ struct SamplerSummary {
   double dt_sim = 0.0;
   uint64_t seed = 0;
   int threads = 1;
+  int ranks = 1;          // processes of a distributed run (each with `threads` workers)
   double wall_s = 0.0;
   double paths_per_s = 0.0;
   double normals_per_s = 0.0;

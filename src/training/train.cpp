@@ -1,5 +1,6 @@
 #include "training/train.hpp"
 
+#include <csignal>
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -12,6 +13,7 @@
 #include "core/progress.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
+#include "parallel/communicator.hpp"
 #include "pde/pde.hpp"
 
 namespace pirl::training {
@@ -80,13 +82,14 @@ void collocation(const Domain& dom, const TrainOptions& o, uint64_t seed, int64_
   }
 }
 
-torch::Tensor to_tensor(const Eigen::MatrixXd& m, torch::Dtype dt) {
+// Host data to a tensor of the run's dtype on the run's device.
+torch::Tensor to_tensor(const Eigen::MatrixXd& m, const torch::TensorOptions& to) {
   Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> r = m;
-  return torch::from_blob(r.data(), {r.rows(), r.cols()}, torch::kFloat64).clone().to(dt);
+  return torch::from_blob(r.data(), {r.rows(), r.cols()}, torch::kFloat64).clone().to(to.device(), to.dtype().toScalarType());
 }
 
-torch::Tensor to_tensor(const std::vector<double>& v, torch::Dtype dt) {
-  return torch::tensor(v, torch::kFloat64).view({-1, 1}).to(dt);
+torch::Tensor to_tensor(const std::vector<double>& v, const torch::TensorOptions& to) {
+  return torch::tensor(v, torch::kFloat64).view({-1, 1}).to(to.device(), to.dtype().toScalarType());
 }
 
 double learning_rate(const TrainOptions& o, int64_t step) {
@@ -252,6 +255,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   sum.derivatives = o.derivatives;
   sum.adam_steps = o.adam_steps;
   sum.lbfgs_steps = o.lbfgs_steps;
+  sum.ranks = ctx.world_size();
 
   res.selection = select_training_rows(dom, data, o);
   const auto& sel = res.selection;
@@ -260,7 +264,10 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   sum.n_data_lateral = sel.lateral;
   if (sel.rows.empty()) throw InputError("train: no dataset rows are selected as training data (train.interior_t)");
 
-  const torch::Dtype dt = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
+  const torch::Dtype dtype = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
+  // Every tensor of the run is made with these options: the run's dtype on
+  // the run's device (RunContext::device, validated by the CLI).
+  const torch::TensorOptions dt = torch::TensorOptions().dtype(dtype).device(torch::Device(ctx.device));
   const bool value = dom.model.problem == reduction::ProblemKind::value;
   const auto scale = pde::residual_scale_from_string(sum.residual);
   if ((sum.data_loss == "relative" || sum.output == "value_exp") && sum.data_loss != "log_weighted")
@@ -279,7 +286,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
                          "), which train.data_loss = \"log_weighted\" fits");
   models::PinnField field(field_options(dom, o, ctx.seed));
   const models::JetFunction jet_fn = models::jet_function(o.derivatives, field->net()->options(), k, ctx.log);
-  field->to(dt);
+  field->to(dt.device(), dtype);
   res.field = field;
   for (const auto& p : field->parameters()) sum.parameters += p.numel();
 
@@ -328,7 +335,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     }
     for (auto& w : wd) w = std::sqrt(w * kappa);
   }
-  if (dt == torch::kFloat32 && sum.data_loss == "weighted")
+  if (dtype == torch::kFloat32 && sum.data_loss == "weighted")
     for (int64_t i = 0; i < nd; ++i)
       if ((yd[size_t(i)] != 0 && std::abs(yd[size_t(i)]) < 1e-30) || wd[size_t(i)] > 1e30) {
         std::ostringstream m;
@@ -340,6 +347,25 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
       }
   auto sw_t = to_tensor(wd, dt);
   auto inv_y = 1.0 / yd_t;
+
+  // Data parallelism: rank r of N keeps the contiguous slice
+  // [n·r/N, n·(r+1)/N) of the data rows and of each collocation set, sums its
+  // squared residuals divided by the global counts, and the ranks add their
+  // gradients (and loss terms) before every optimiser step: the sum is the
+  // gradient of the full-batch loss, identical on every rank, so Adam and
+  // L-BFGS (line searches included) take the same steps everywhere.
+  parallel::Communicator* comm = ctx.world_size() > 1 ? ctx.comm : nullptr;
+  const int64_t world = ctx.world_size(), rank = ctx.rank();
+  auto slice_lo = [&](int64_t n) { return n * rank / world; };
+  auto slice_n = [&](int64_t n) { return n * (rank + 1) / world - n * rank / world; };
+  const int64_t d_lo = slice_lo(nd), nd_l = slice_n(nd);
+  if (comm) {
+    Xd_t = Xd_t.narrow(0, d_lo, nd_l);
+    td_t = td_t.narrow(0, d_lo, nd_l);
+    yd_t = yd_t.narrow(0, d_lo, nd_l);
+    sw_t = sw_t.narrow(0, d_lo, nd_l);
+    inv_y = inv_y.narrow(0, d_lo, nd_l);
+  }
   pde::Coefficients c_anchor = pde.coefficients(Xd_t);
 
   // Collocation (plus anchors): points and their coefficients.
@@ -352,7 +378,11 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     Eigen::VectorXd Tc;
     collocation(dom, o, ctx.seed, epoch, Xc, Tc);
     auto Xc_t = to_tensor(Xc, dt);
-    auto tc_t = torch::from_blob(Tc.data(), {Tc.size(), 1}, torch::kFloat64).clone().to(dt);
+    auto tc_t = torch::from_blob(Tc.data(), {Tc.size(), 1}, torch::kFloat64).clone().to(dt.device(), dtype);
+    if (comm) {
+      Xc_t = Xc_t.narrow(0, slice_lo(o.collocation), slice_n(o.collocation));
+      tc_t = tc_t.narrow(0, slice_lo(o.collocation), slice_n(o.collocation));
+    }
     auto cc = pde.coefficients(Xc_t);
     if (o.anchors) {
       XP = torch::cat({Xc_t, Xd_t});
@@ -365,35 +395,68 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     epoch_loaded = epoch;
   };
   sum.n_collocation = o.collocation;
-  const int64_t nc = o.collocation;
+  const int64_t nc = comm ? slice_n(o.collocation) : o.collocation;  // this rank's collocation points
+  const int64_t c_lo = comm ? slice_lo(o.collocation) : 0;
+  // Global point counts: the denominators of the full-batch means.
+  const double np_all = double(o.collocation + (o.anchors ? nd : 0)), nd_all = double(nd);
 
   struct Terms {
     double loss = 0, pde = 0, data = 0;
     torch::Tensor R, u, ud;  // residuals, field values and data predictions of the last evaluation
+    int stop = 0;            // distributed: a signal seen by any rank at this evaluation (all agree)
   } last;
   auto loss_fn = [&]() -> torch::Tensor {
     auto j = field->jet(XP, tP, jet_fn);
     auto R = pde.residual(j, cP, scale);
-    auto Lp = R.pow(2).mean();
-    torch::Tensor ud = log_space ? (o.anchors ? j.g.narrow(0, nc, nd) : field->neg_log(Xd_t, td_t))
-                                 : (o.anchors ? j.u.narrow(0, nc, nd) : field->forward(Xd_t, td_t));
+    auto Lp = comm ? R.pow(2).sum() / np_all : R.pow(2).mean();
+    torch::Tensor ud = log_space ? (o.anchors ? j.g.narrow(0, nc, nd_l) : field->neg_log(Xd_t, td_t))
+                                 : (o.anchors ? j.u.narrow(0, nc, nd_l) : field->forward(Xd_t, td_t));
     last.R = R.detach();
     last.u = j.u.detach();
     last.ud = ud.detach();
     torch::Tensor Ld;
+    auto reduce_mean = [&](const torch::Tensor& e2) { return comm ? e2.sum() / nd_all : e2.mean(); };
     if (sum.data_loss == "relative")
-      Ld = ((ud - yd_t) * inv_y).pow(2).mean();
+      Ld = reduce_mean(((ud - yd_t) * inv_y).pow(2));
     else if (sum.data_loss == "weighted" || log_space)
-      Ld = (sw_t * (ud - yd_t)).pow(2).mean();
+      Ld = reduce_mean((sw_t * (ud - yd_t)).pow(2));
     else
-      Ld = (ud - yd_t).pow(2).mean();
+      Ld = reduce_mean((ud - yd_t).pow(2));
     auto L = o.w_pde * Lp + o.w_data * Ld;
+    if (comm) {  // the full-batch terms: this rank's partial sums plus the others'
+      double terms[3] = {Lp.item<double>(), Ld.item<double>(), ctx.interrupted() ? 1.0 : 0.0};
+      comm->allreduce_sum(terms, 3);
+      last.pde = terms[0];
+      last.data = terms[1];
+      last.loss = o.w_pde * last.pde + o.w_data * last.data;
+      last.stop = terms[2] > 0 ? (ctx.interrupted() ? ctx.interrupted() : SIGTERM) : 0;
+      return L;
+    }
     last.pde = Lp.item<double>();
     last.data = Ld.item<double>();
     last.loss = L.item<double>();
     return L;
   };
   (void)value;
+  // Distributed: adds the ranks' gradients (one flat float64 buffer per step).
+  auto sync_gradients = [&]() {
+    if (!comm) return;
+    std::vector<torch::Tensor> flat;
+    for (auto& p : field->parameters())
+      flat.push_back(p.grad().defined() ? p.grad().reshape({-1}).to(torch::kFloat64)
+                                        : torch::zeros({p.numel()}, torch::kFloat64));
+    auto buf = torch::cat(flat).to(torch::kCPU).contiguous();  // Gloo reduces host memory
+    comm->allreduce_sum(buf.data_ptr<double>(), size_t(buf.numel()));
+    int64_t off = 0;
+    for (auto& p : field->parameters()) {
+      auto g = buf.narrow(0, off, p.numel()).view(p.sizes()).to(p.device(), p.scalar_type());
+      if (p.grad().defined())
+        p.mutable_grad().copy_(g);
+      else
+        p.mutable_grad() = g;
+      off += p.numel();
+    }
+  };
 
   const int64_t total = o.adam_steps + o.lbfgs_steps;
   int64_t step = 0;
@@ -416,7 +479,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   auto save_checkpoint = [&]() {
     // Saving twice at one step would turn the previous checkpoint into a copy
     // of the latest (the state does not change between the two saves).
-    if (ckpt_path.empty() || step == saved_step) return;
+    if (ckpt_path.empty() || step == saved_step || !ctx.writes()) return;
     saved_step = step;
     torch::serialize::OutputArchive a, am, aa, al;
     field->save(am);
@@ -429,7 +492,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
       if (st.al()) {
         auto v = *st.al();
         for (auto& x : v)
-          if (!x.defined()) x = torch::empty({0}, torch::TensorOptions().dtype(dt));
+          if (!x.defined()) x = torch::empty({0}, dt);
         st.al(v);
       }
     }
@@ -500,7 +563,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     }
     sum.resumed_from = step;
   }
-  if (!control.dir.empty()) std::filesystem::create_directories(control.dir);
+  if (!control.dir.empty() && ctx.writes()) std::filesystem::create_directories(control.dir);
 
   Progress progress("train", total, "steps", *ctx.log, 1.0, ctx.progress);
   const int64_t start_step = step;
@@ -532,7 +595,8 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
       const int64_t i = first_bad(last.R);
       if (i >= 0) {
         m << ": the PDE residual is " << sci(last.R.reshape({-1})[i].item<double>()) << " at "
-          << (i < nc ? "collocation point " + std::to_string(i) : data.where(sel.rows[size_t(i - nc)]) + " (anchor)")
+          << (i < nc ? "collocation point " + std::to_string(c_lo + i)
+                     : data.where(sel.rows[size_t(d_lo + i - nc)]) + " (anchor)")
           << " " << point_of(i);
         const double u = last.u.reshape({-1})[i].item<double>();
         if (!std::isfinite(u)) m << "; the network's value there is " << sci(u);
@@ -548,7 +612,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
       const int64_t i = first_bad(last.ud - yd_t);
       if (i >= 0)
         m << ": the data term is not finite at " << data.where(sel.rows[size_t(i)]) << " (prediction "
-          << sci(last.ud.reshape({-1})[i].item<double>()) << ", data " << sci(yd[size_t(i)]) << ")";
+          << sci(last.ud.reshape({-1})[i].item<double>()) << ", data " << sci(yd[size_t(d_lo + i)]) << ")";
       else
         m << ": every data error is finite but their mean overflows";
     } else {
@@ -573,7 +637,9 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     }
   };
   auto interrupt_now = [&](const char* phase) {
-    if (const int sig = ctx.interrupted()) {
+    // Distributed ranks stop at the same step: the one where any rank's
+    // signal entered the loss terms' allreduce.
+    if (const int sig = comm ? last.stop : ctx.interrupted()) {
       save_checkpoint();
       throw Interrupted(sig, "train: interrupted by " + signal_name(sig) + " during " + phase + " at step " +
                                  std::to_string(step) + " of " + std::to_string(total) + "; " +
@@ -600,6 +666,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     auto L = loss_fn();
     check_finite(step, "Adam");
     L.backward();
+    sync_gradients();
     check_gradients(step, "Adam");
     adam.step();
     if (step % o.log_every == 0) record(0, lr);
@@ -622,9 +689,11 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
       lbfgs.step([&]() -> torch::Tensor {
         lbfgs.zero_grad();
         auto L = loss_fn();
-        if (!std::isfinite(last.loss)) return L;  // reported after step() returns
+        if (!std::isfinite(last.loss)) return comm ? torch::full({}, last.loss, L.options()) : L;  // reported after step() returns
         L.backward();
-        return L;
+        if (!comm) return L;
+        sync_gradients();
+        return torch::full({}, last.loss, L.options());  // the full-batch loss, the same on every rank
       });
       check_finite(step, "L-BFGS");
       for (const auto& np : field->named_parameters())
@@ -716,7 +785,7 @@ EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& t
   Eigen::MatrixXd X(np, k);
   for (int64_t i = 0; i < np; ++i)
     for (int j = 0; j < k; ++j) X(i, j) = pts[size_t(i)][size_t(j)];
-  auto dt = field->parameters()[0].scalar_type();
+  const auto dt = field->parameters()[0].options();  // the field's dtype and device
   auto Xt = to_tensor(X, dt);
 
   // Training rows at (ξ, t), to separate seen from unseen test points.
@@ -740,7 +809,7 @@ EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& t
   EvalSummary ev;
   Accum test, unseen;
   for (double t : dom.t_axis) {
-    auto tt = torch::full({np, 1}, t, torch::TensorOptions().dtype(dt));
+    auto tt = torch::full({np, 1}, t, dt);
     auto pred = field->forward(Xt, tt).to(torch::kFloat64).contiguous();
     const double* pp = pred.data_ptr<double>();
     Accum slice;
@@ -760,7 +829,7 @@ EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& t
     bool on_axis = false;
     for (double ta : dom.t_axis) on_axis = on_axis || near(t, ta, dom.T);
     if (on_axis) continue;
-    auto tt = torch::full({np, 1}, t, torch::TensorOptions().dtype(dt));
+    auto tt = torch::full({np, 1}, t, dt);
     auto pred = field->forward(Xt, tt).to(torch::kFloat64).contiguous();
     const double* pp = pred.data_ptr<double>();
     Accum slice;
@@ -794,6 +863,7 @@ nlohmann::json to_json(const TrainSummary& s) {
           {"adam_steps", s.adam_steps},
           {"lbfgs_steps", s.lbfgs_steps},
           {"n_collocation", s.n_collocation},
+          {"ranks", s.ranks},
           {"n_data", s.n_data},
           {"n_data_interior", s.n_data_interior},
           {"n_data_lateral", s.n_data_lateral},

@@ -69,6 +69,7 @@ struct TrainSummary {
   int64_t adam_steps = 0, lbfgs_steps = 0;  // asked
   int64_t n_collocation = 0, n_data = 0, n_data_interior = 0, n_data_lateral = 0;
   int64_t parameters = 0;
+  int ranks = 1;                  // data-parallel processes (each took a shard of the points)
   // What happened.
   int64_t steps_done = 0;         // Adam steps + L-BFGS iterations completed
   int64_t resumed_from = -1;      // step of the checkpoint resumed from

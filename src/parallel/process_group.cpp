@@ -1,0 +1,104 @@
+// The Communicator on c10d's ProcessGroupGloo: the one translation unit that
+// includes the c10d headers.
+#define USE_C10D_GLOO 1
+#include <torch/csrc/distributed/c10d/FileStore.hpp>
+#include <torch/csrc/distributed/c10d/PrefixStore.hpp>
+#include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
+#include <torch/csrc/distributed/c10d/TCPStore.hpp>
+
+#include <chrono>
+#include <cstring>
+
+#include "core/error.hpp"
+#include "parallel/options.hpp"
+
+namespace pirl::parallel {
+
+namespace {
+
+class GlooCommunicator final : public Communicator {
+ public:
+  GlooCommunicator(c10::intrusive_ptr<c10d::ProcessGroupGloo> pg, int rank, int size)
+      : pg_(std::move(pg)), rank_(rank), size_(size) {}
+  int rank() const override { return rank_; }
+  int size() const override { return size_; }
+
+  void allreduce_sum(double* data, size_t n) override {
+    if (n == 0) return;
+    auto t = at::from_blob(data, {int64_t(n)}, at::TensorOptions().dtype(at::kDouble));
+    std::vector<at::Tensor> v{t};
+    run(pg_->allreduce(v), "allreduce");
+  }
+
+  std::vector<double> allgather(const double* data, size_t n) override {
+    std::vector<double> out(n * size_t(size_));
+    if (n == 0) return out;
+    auto in = at::from_blob(const_cast<double*>(data), {int64_t(n)}, at::TensorOptions().dtype(at::kDouble)).clone();
+    std::vector<at::Tensor> inputs{in};
+    std::vector<std::vector<at::Tensor>> outputs(1);
+    for (int r = 0; r < size_; ++r) outputs[0].push_back(at::empty({int64_t(n)}, at::kDouble));
+    run(pg_->allgather(outputs, inputs), "allgather");
+    for (int r = 0; r < size_; ++r) std::memcpy(out.data() + size_t(r) * n, outputs[0][size_t(r)].data_ptr<double>(), n * sizeof(double));
+    return out;
+  }
+
+  void barrier() override { run(pg_->barrier(), "barrier"); }
+
+ private:
+  void run(const c10::intrusive_ptr<c10d::Work>& w, const char* what) {
+    try {
+      w->wait();
+    } catch (const std::exception& e) {
+      std::string m = e.what();
+      throw RuntimeFailure("rank " + std::to_string(rank_) + ": " + what + " across " + std::to_string(size_) +
+                           " ranks failed (another rank died?): " + m.substr(0, m.find('\n')));
+    }
+  }
+
+  c10::intrusive_ptr<c10d::ProcessGroupGloo> pg_;
+  int rank_, size_;
+};
+
+}  // namespace
+
+std::unique_ptr<Communicator> connect(const ParallelOptions& o) {
+  const auto timeout = std::chrono::milliseconds(int64_t(o.timeout_s * 1000));
+  try {
+    c10::intrusive_ptr<c10d::Store> store;
+    std::string host = "127.0.0.1";
+    if (!o.rendezvous.empty()) {
+      store = c10::make_intrusive<c10d::FileStore>(o.rendezvous, o.world_size);
+    } else {
+      c10d::TCPStoreOptions so;
+      so.port = uint16_t(o.master_port);
+      so.isServer = o.rank == 0;
+      so.numWorkers = size_t(o.world_size);
+      so.waitWorkers = true;
+      so.timeout = timeout;
+      store = c10::make_intrusive<c10d::TCPStore>(o.master_addr, so);
+      host = o.master_addr;
+    }
+    store->setTimeout(timeout);
+    auto opts = c10d::ProcessGroupGloo::Options::create(timeout);
+    // Gloo binds to the interface that reaches MASTER_ADDR: loopback for
+    // local jobs (the launcher's 127.0.0.1).
+    opts->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname(host));
+    opts->threads = 1;
+    auto pg = c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("pirl", store),
+                                                          o.rank, o.world_size, opts);
+    return std::make_unique<GlooCommunicator>(std::move(pg), o.rank, o.world_size);
+  } catch (const c10::Error& e) {
+    std::string m = e.what_without_backtrace();
+    throw RuntimeFailure("rank " + std::to_string(o.rank) + " of " + std::to_string(o.world_size) +
+                         ": joining the process group failed (" +
+                         (o.rendezvous.empty() ? "MASTER_ADDR=" + o.master_addr + " MASTER_PORT=" + std::to_string(o.master_port)
+                                               : "rendezvous " + o.rendezvous) +
+                         "): " + m.substr(0, m.find('\n')));
+  } catch (const std::exception& e) {
+    std::string m = e.what();
+    throw RuntimeFailure("rank " + std::to_string(o.rank) + " of " + std::to_string(o.world_size) +
+                         ": joining the process group failed: " + m.substr(0, m.find('\n')));
+  }
+}
+
+}  // namespace pirl::parallel
