@@ -222,7 +222,8 @@ int run_simulate(const CommandArgs& a) {
   sampling::SamplerSummary s;
   const double cpu0 = process_cpu_s();
   sampling::Dataset d = simulate_config(cfg, problem, opt, ctx, &s, control);
-  const double cpu_s = process_cpu_s() - cpu0;
+  double cpu_s = process_cpu_s() - cpu0;
+  if (a.comm) a.comm->allreduce_sum(&cpu_s, 1);  // every rank's CPU time
   if (!a.writes()) {
     if (s.interrupted) throw Interrupted(ctx.interrupted(), "simulate: rank " + std::to_string(a.rank()) + " interrupted");
     return 0;
@@ -291,7 +292,7 @@ int run_simulate(const CommandArgs& a) {
   std::printf("%s: %s MC, %lld start points x %lld paths, %lld steps of dt_sim = %g, %zu rows\n", cfg.name.c_str(),
               s.sampler.c_str(), (long long)s.starts, (long long)s.paths_per_start, (long long)s.steps, s.dt_sim,
               d.rows.size());
-  if (s.ranks > 1) std::printf("%d ranks x %d threads (cpu is rank 0's)\n", s.ranks, s.threads);
+  if (s.ranks > 1) std::printf("%d ranks x %d threads (cpu: all ranks)\n", s.ranks, s.threads);
   std::printf("wall %.3f s (cpu %.3f s), %.4g paths/s, %.4g normals/s = %.4g per core (raw generator %.4g "
               "per core, ratio %.2f)\n",
               s.wall_s, cpu_s, s.paths_per_s, s.normals_per_s, per_core, rng_raw, rng_raw > 0 ? per_core / rng_raw : 0.0);

@@ -1,12 +1,15 @@
 // The Communicator on c10d's ProcessGroupGloo: the one translation unit that
 // includes the c10d headers.
+#ifndef USE_C10D_GLOO  // LibTorch's CMake config usually defines it
 #define USE_C10D_GLOO 1
+#endif
 #include <torch/csrc/distributed/c10d/FileStore.hpp>
 #include <torch/csrc/distributed/c10d/PrefixStore.hpp>
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 
 #include <chrono>
+#include <cstdlib>
 #include <cstring>
 
 #include "core/error.hpp"
@@ -80,9 +83,14 @@ std::unique_ptr<Communicator> connect(const ParallelOptions& o) {
     }
     store->setTimeout(timeout);
     auto opts = c10d::ProcessGroupGloo::Options::create(timeout);
-    // Gloo binds to the interface that reaches MASTER_ADDR: loopback for
-    // local jobs (the launcher's 127.0.0.1).
-    opts->devices.push_back(c10d::ProcessGroupGloo::createDeviceForHostname(host));
+    // Where Gloo listens, as in torch.distributed: GLOO_SOCKET_IFNAME if set;
+    // loopback for local jobs (a loopback MASTER_ADDR, as the launcher's
+    // 127.0.0.1, or a file rendezvous); else this host's name.
+    const char* ifname = std::getenv("GLOO_SOCKET_IFNAME");
+    const bool local = host == "localhost" || host.rfind("127.", 0) == 0 || !o.rendezvous.empty();
+    opts->devices.push_back(ifname && *ifname ? c10d::ProcessGroupGloo::createDeviceForInterface(ifname)
+                            : local           ? c10d::ProcessGroupGloo::createDeviceForHostname("127.0.0.1")
+                                              : c10d::ProcessGroupGloo::createDefaultDevice());
     opts->threads = 1;
     auto pg = c10::make_intrusive<c10d::ProcessGroupGloo>(c10::make_intrusive<c10d::PrefixStore>("pirl", store),
                                                           o.rank, o.world_size, opts);

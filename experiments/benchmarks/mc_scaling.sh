@@ -1,0 +1,31 @@
+#!/bin/sh
+# Monte Carlo scaling over processes: `pirl launch -n N -- simulate` against
+# one process with one thread, side by side (alternating, REPS times), on
+# experiments/benchmarks/mc_value_1000d.json. Prints the sampler's paths/s
+# (metrics.json, from the start of sampling to the merged statistics, the
+# exchange between ranks included), the command's wall time (process start,
+# LibTorch load and rendezvous included) and the ratios; checks that every
+# dataset is byte-identical to the single-process one.
+# usage: experiments/benchmarks/mc_scaling.sh [PIRL] [N] [REPS]
+set -eu
+PIRL=${1:-./build/pirl}
+N=${2:-2}
+REPS=${3:-3}
+CFG=experiments/benchmarks/mc_value_1000d.json
+OUT=${TMPDIR:-/tmp}/pirl_mc_scaling
+rm -rf "$OUT"
+mkdir -p "$OUT"
+now() { date +%s.%N; }
+pps() { python3 -c "import json,sys; m=json.load(open(sys.argv[1])); print(m['paths_per_s'], m['normals_per_cpu_s'])" "$1/metrics.json"; }
+for r in $(seq 1 "$REPS"); do
+  t0=$(now); "$PIRL" simulate "$CFG" --threads 1 -q --out "$OUT/one_$r" >/dev/null; t1=$(now)
+  "$PIRL" launch -n "$N" -- simulate "$CFG" --threads 1 -q --out "$OUT/n_$r" >/dev/null; t2=$(now)
+  cmp -s "$OUT/one_$r/dataset.csv" "$OUT/n_$r/dataset.csv" || { echo "rep $r: datasets differ"; exit 1; }
+  python3 -c "
+import sys
+a,ca,b,cb,w1,w2=map(float,sys.argv[1:7]); n=sys.argv[7]
+print(f'rep {sys.argv[8]}: 1 process x 1 thread {a:7.0f} paths/s ({w1:5.2f} s wall) | launch -n {n} {b:7.0f} paths/s '
+      f'({w2:5.2f} s wall) | throughput {b/a:4.2f}x, command wall {w1/w2:4.2f}x, normals per CPU-second {cb/ca:4.2f}x')
+" $(pps "$OUT/one_$r") $(pps "$OUT/n_$r") "$(echo "$t1 - $t0" | bc)" "$(echo "$t2 - $t1" | bc)" "$N" "$r"
+done
+echo "datasets byte-identical in every rep"
