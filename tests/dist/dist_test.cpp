@@ -8,6 +8,7 @@
 
 #include <torch/script.h>
 
+#include "app/signal_support.hpp"
 #include "support/test_support.hpp"
 
 namespace pirl {
@@ -176,6 +177,42 @@ TEST(DistributedSimulate, ThreeRanksWithFileRendezvousAndFlags) {
     ASSERT_EQ(r.exit_code, 0) << "rank " << k << ": " << r.err;
   }
   EXPECT_EQ(test::read_text(dir / "one" / "dataset.csv"), test::read_text(dir / "three" / "dataset.csv"));
+}
+
+TEST(DistributedSimulate, SigtermIsForwardedAndTheRunResumesBitIdentical) {
+  // SIGTERM to the launcher reaches both ranks; rank 0 saves the finished
+  // units of both, and the resumed 2-rank run ends with the single-process
+  // bytes. (A 1-process resume works the same way: the saved state does not
+  // depend on the ranks; covered once by hand, left out here for time.)
+  auto dir = test::fresh_dir("resume");
+  auto j = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  j["simulate"] = {{"paths", 60000}, {"dt_sim", 0.01}, {"block", 64}};
+  auto cfg = test::write_config(dir, "sim.json", j);
+  auto full = test::run_pirl({"simulate", cfg, "--out", (dir / "full").string(), "-q"});
+  ASSERT_EQ(full.exit_code, 0) << full.err;
+  const std::string expected = test::read_text(dir / "full" / "dataset.csv");
+
+  for (std::string resume_ranks : {"2"}) {
+    const auto out = dir / ("interrupted_" + resume_ranks);
+    test::PirlProcess p({"launch", "-n", "2", "--", "simulate", cfg, "--out", out.string(), "-q"});
+    // Rank 0 makes the run directory after the rendezvous: both ranks run.
+    ASSERT_TRUE(test::signals::wait_for(out, 120)) << "no run directory appeared";
+    std::this_thread::sleep_for(std::chrono::milliseconds(400));
+    p.signal(SIGTERM);
+    auto r = p.wait();
+    ASSERT_EQ(r.exit_code, 143) << "signal " << r.signal << "\n" << r.err;
+    EXPECT_NE(r.err.find("pirl launch: SIGTERM forwarded to 2 ranks"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("resume with: pirl launch -n 2 -- simulate " + cfg + " --out " + out.string() + " --resume"),
+              std::string::npos)
+        << r.err;
+    ASSERT_TRUE(std::filesystem::exists(out / "simulate.checkpoint")) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(out / "dataset.csv"));
+    auto resumed = resume_ranks == "2"
+                       ? test::run_pirl({"launch", "-n", "2", "--", "simulate", cfg, "--out", out.string(), "-q", "--resume"})
+                       : test::run_pirl({"simulate", cfg, "--out", out.string(), "-q", "--resume"});
+    ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+    EXPECT_EQ(test::read_text(out / "dataset.csv"), expected) << "resumed with " << resume_ranks << " rank(s)";
+  }
 }
 
 nlohmann::json tiny_train_config() {
