@@ -14,6 +14,8 @@ set(pirl_fuzz_sources
     ${CMAKE_SOURCE_DIR}/src/io/json_reader.cpp
     ${CMAKE_SOURCE_DIR}/src/io/config.cpp
     ${CMAKE_SOURCE_DIR}/src/io/config_sections.cpp
+    ${CMAKE_SOURCE_DIR}/src/io/config_control.cpp
+    ${CMAKE_SOURCE_DIR}/src/io/config_autoencoder.cpp
     ${CMAKE_SOURCE_DIR}/src/io/config_system.cpp
     ${CMAKE_SOURCE_DIR}/src/io/dataset_csv.cpp
     ${CMAKE_SOURCE_DIR}/src/io/variants.cpp
