@@ -1,7 +1,6 @@
 #include "models/autoencoder.hpp"
 
 #include <sstream>
-#include <stdexcept>
 
 #include <torch/script.h>
 
@@ -41,14 +40,6 @@ torch::Tensor FeatureAutoencoderImpl::decode(const torch::Tensor& xi) { return d
 
 namespace {
 
-std::string act_source(const std::string& a) {
-  if (a == "tanh") return "torch.tanh";
-  if (a == "sin") return "torch.sin";
-  if (a == "softplus") return "torch.softplus";
-  if (a == "gelu") return "torch.gelu";
-  throw std::invalid_argument("export: unknown activation " + a);
-}
-
 void mlp_source(std::ostringstream& src, torch::jit::Module& m, PinnMlp& net, const std::string& prefix,
                 const std::string& act) {
   const auto& layers = net->layers();
@@ -75,7 +66,7 @@ void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path)
   m.register_buffer("inv_half", buffers["inv_half"].detach().clone());
   m.register_attribute("n", c10::IntType::get(), o.n);
   m.register_attribute("k", c10::IntType::get(), o.k);
-  const std::string act = act_source(o.activation);
+  const std::string act = activation_torchscript(o.activation);
   std::ostringstream src;
   src << "def forward(self, x: Tensor) -> Tensor:\n"
       << "    h = (x.to(self.centre.dtype) - self.centre) * self.inv_half\n";

@@ -192,14 +192,6 @@ FieldJet PinnFieldImpl::jet(const torch::Tensor& xi, const torch::Tensor& t, con
 
 namespace {
 
-std::string activation_source(const std::string& a) {
-  if (a == "tanh") return "torch.tanh";
-  if (a == "sin") return "torch.sin";
-  if (a == "softplus") return "torch.softplus";
-  if (a == "gelu") return "torch.gelu";
-  throw std::invalid_argument("export: unknown activation " + a);
-}
-
 }  // namespace
 
 void export_torchscript(PinnField& field, const std::string& path) {
@@ -220,7 +212,7 @@ void export_torchscript(PinnField& field, const std::string& path) {
   m.register_attribute("output", c10::StringType::get(), std::string(to_string(o.output)));
 
   std::ostringstream src;
-  const std::string act = activation_source(o.net.activation);
+  const std::string act = activation_torchscript(o.net.activation);
   src << "def raw(self, xi: Tensor, t: Tensor) -> Tensor:\n"
       << "    t = t.to(self.lower.dtype).reshape([-1, 1])\n"
       << "    h = (torch.cat([xi.to(self.lower.dtype), t], 1) - self.lower) * self.scale - 1.0\n";

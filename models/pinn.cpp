@@ -1,6 +1,7 @@
 #include "models/pinn.hpp"
 
 #include <cmath>
+#include <stdexcept>
 
 namespace pirl::models {
 
@@ -34,6 +35,14 @@ torch::Tensor PinnMlpImpl::activate(const torch::Tensor& x) const {
   if (a == "softplus") return torch::softplus(x);
   if (a == "gelu") return torch::gelu(x);
   TORCH_CHECK(false, "PinnMlp: unknown activation ", a);
+}
+
+std::string activation_torchscript(const std::string& a) {
+  if (a == "tanh") return "torch.tanh";
+  if (a == "sin") return "torch.sin";
+  if (a == "softplus") return "torch.softplus";
+  if (a == "gelu") return "torch.gelu";
+  throw std::invalid_argument("export: unknown activation " + a);
 }
 
 torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) {

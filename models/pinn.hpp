@@ -37,6 +37,10 @@ class PinnMlpImpl : public torch::nn::Module {
 };
 TORCH_MODULE(PinnMlp);
 
+// The TorchScript expression of an activation ("torch.tanh", ...), for
+// exported modules; throws std::invalid_argument for an unknown name.
+std::string activation_torchscript(const std::string& activation);
+
 // Value of the network and its input derivatives at z (N×d):
 //   value (N×1), grad (N×d) = ∂u/∂z_j, hess_diag (N×q) = ∂²u/∂z_j² for j < q.
 // All outputs are differentiable with respect to the network parameters.

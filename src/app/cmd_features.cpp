@@ -36,11 +36,8 @@ using json = nlohmann::json;
 Eigen::MatrixXd box_states(const features::FeaturesOptions& o, int n, uint64_t seed) {
   if (o.grid_step > 0) {
     std::vector<int64_t> counts(static_cast<size_t>(n));
-    int64_t total = 1;
-    for (int j = 0; j < n; ++j) {
-      counts[size_t(j)] = int64_t(std::floor((o.upper[size_t(j)] - o.lower[size_t(j)]) / o.grid_step + 1e-9)) + 1;
-      total *= counts[size_t(j)];
-    }
+    for (int j = 0; j < n; ++j) counts[size_t(j)] = features::grid_axis_count(o, size_t(j));
+    const auto total = int64_t(features::grid_state_count(o));  // ≤ 2^26, checked at load
     Eigen::MatrixXd X(total, n);
     for (int64_t r = 0; r < total; ++r) {
       int64_t q = r;
@@ -90,13 +87,7 @@ int run_features(const CommandArgs& a) {
   // States, split into training and held-out by a seeded permutation.
   Eigen::MatrixXd X = box_states(o, n, a.seed);
   const int64_t N = X.rows();
-  std::vector<int64_t> perm(static_cast<size_t>(N));
-  std::iota(perm.begin(), perm.end(), 0);
-  {
-    RandomStream rng(a.seed, 0x5917u);
-    for (int64_t j = N - 1; j > 0; --j)
-      std::swap(perm[size_t(j)], perm[size_t(std::min<int64_t>(j, int64_t(rng.uniform() * double(j + 1))))]);
-  }
+  const std::vector<int64_t> perm = shuffled_indices(N, a.seed, 0x5917u);
   const int64_t n_test_all = std::max<int64_t>(2, int64_t(std::round(o.held_out * double(N))));
   const int64_t n_test = std::min(n_test_all, o.eval_states), n_train = N - n_test_all;
   if (n_train < 2) throw_input("autoencoder.held_out", "leaves fewer than 2 training states");

@@ -5,6 +5,9 @@
 // unit of work (a path, a path block) its own stream id.
 #pragma once
 #include <array>
+#include <vector>
+#include <utility>
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -80,5 +83,18 @@ class RandomStream {
   bool has_spare_ = false;
   double spare_ = 0.0;
 };
+
+// 0..n-1 in a random order that depends only on (seed, stream): Fisher–Yates
+// on one Philox stream.
+inline std::vector<int64_t> shuffled_indices(int64_t n, uint64_t seed, uint64_t stream) {
+  std::vector<int64_t> perm(static_cast<size_t>(n));
+  for (int64_t i = 0; i < n; ++i) perm[size_t(i)] = i;
+  RandomStream rng(seed, stream);
+  for (int64_t j = n - 1; j > 0; --j) {
+    const int64_t r = std::min<int64_t>(j, int64_t(rng.uniform() * double(j + 1)));
+    std::swap(perm[size_t(j)], perm[size_t(r)]);
+  }
+  return perm;
+}
 
 }  // namespace pirl

@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <numeric>
 #include <sstream>
 
 #include "core/checked_file.hpp"
@@ -267,12 +266,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   int64_t perm_epoch = -1;
   for (int64_t step = start; step < total; ++step) {
     const int64_t epoch = step / per_epoch, it = step % per_epoch;
-    if (epoch != perm_epoch) {  // a seeded permutation per epoch (Fisher–Yates on Philox)
-      perm.resize(size_t(N));
-      std::iota(perm.begin(), perm.end(), 0);
-      RandomStream rng(ctx.seed, 0x5EA7u + uint64_t(epoch));
-      for (int64_t j = N - 1; j > 0; --j)
-        std::swap(perm[size_t(j)], perm[size_t(std::min<int64_t>(j, int64_t(rng.uniform() * double(j + 1))))]);
+    if (epoch != perm_epoch) {  // a seeded permutation per epoch
+      perm = shuffled_indices(N, ctx.seed, 0x5EA7u + uint64_t(epoch));
       perm_epoch = epoch;
     }
     at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone();

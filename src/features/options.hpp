@@ -3,6 +3,7 @@
 // states and the schedule (paper, appendix "Representation Learning with
 // Autoencoder-like Neural Networks", Algorithm 1).
 #pragma once
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <vector>
@@ -49,5 +50,16 @@ struct FeaturesOptions {
   int64_t reduce_levels = 9;   // level sets per feature, at quantiles of ξ̂ on held-out states
   double reduce_scale = 0.25;  // sampling spread on a level set, as a fraction of the box half-width
 };
+
+// Grid points along coordinate j of the box (grid_step > 0), and their
+// product over all coordinates (a double: it may exceed any integer type).
+inline int64_t grid_axis_count(const FeaturesOptions& o, size_t j) {
+  return int64_t(std::floor((o.upper[j] - o.lower[j]) / o.grid_step + 1e-9)) + 1;
+}
+inline double grid_state_count(const FeaturesOptions& o) {
+  double states = 1.0;
+  for (size_t j = 0; j < o.lower.size(); ++j) states *= double(grid_axis_count(o, j));
+  return states;
+}
 
 }  // namespace pirl::features

@@ -58,8 +58,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.grid_step = r.nonnegative("grid_step", o.grid_step);
   o.samples = r.integer_in("samples", o.samples, 16, 1LL << 26);
   if (o.grid_step > 0) {
-    double states = 1.0;
-    for (int j = 0; j < n; ++j) states *= std::floor((o.upper[size_t(j)] - o.lower[size_t(j)]) / o.grid_step + 1e-9) + 1;
+    const double states = features::grid_state_count(o);
     if (states > double(1LL << 26))
       throw_input(r.path_of("grid_step"), "the grid has " + show(states) + " states (more than 2^26); raise grid_step "
                                           "or sample the box with autoencoder.samples (grid_step = 0)");

@@ -263,11 +263,7 @@ void add_control(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) 
 void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
   const auto& o = cfg.autoencoder;
   const double n = cfg.system.dim;
-  double states = double(o.samples);
-  if (o.grid_step > 0) {
-    states = 1.0;
-    for (size_t j = 0; j < o.lower.size(); ++j) states *= std::floor((o.upper[j] - o.lower[j]) / o.grid_step + 1e-9) + 1;
-  }
+  const double states = o.grid_step > 0 ? features::grid_state_count(o) : double(o.samples);
   items.push_back({"feature-learning states", num(states) + " states x n = " + num(n),
                    states * (2 * n + 4) * 8.0, states * n * 2e-8, false,
                    {"autoencoder.grid_step", "autoencoder.samples", "autoencoder.lower", "autoencoder.upper"}});
