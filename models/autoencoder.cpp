@@ -4,6 +4,8 @@
 
 #include <torch/script.h>
 
+#include "core/atomic_file.hpp"
+
 namespace pirl::models {
 
 FeatureAutoencoderImpl::FeatureAutoencoderImpl(const AutoencoderOptions& o) : options_(o) {
@@ -45,8 +47,8 @@ void mlp_source(std::ostringstream& src, torch::jit::Module& m, PinnMlp& net, co
   const auto& layers = net->layers();
   for (size_t l = 0; l < layers.size(); ++l) {
     const std::string w = prefix + "W" + std::to_string(l), b = prefix + "b" + std::to_string(l);
-    m.register_parameter(w, layers[l]->weight.detach().clone(), false);
-    m.register_parameter(b, layers[l]->bias.detach().clone(), false);
+    m.register_parameter(w, layers[l]->weight.detach().to(torch::kCPU).clone(), false);
+    m.register_parameter(b, layers[l]->bias.detach().to(torch::kCPU).clone(), false);
     const std::string lin = "torch.addmm(self." + b + ", h, self." + w + ".t())";
     if (l + 1 < layers.size())
       src << "    h = " << act << "(" << lin << ")\n";
@@ -62,8 +64,9 @@ void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path)
   const auto& o = ae->options();
   torch::jit::Module m("FeatureEncoder");
   auto buffers = ae->named_buffers();
-  m.register_buffer("centre", buffers["centre"].detach().clone());
-  m.register_buffer("inv_half", buffers["inv_half"].detach().clone());
+  // Saved on the CPU whatever the training device (portable files).
+  m.register_buffer("centre", buffers["centre"].detach().to(torch::kCPU).clone());
+  m.register_buffer("inv_half", buffers["inv_half"].detach().to(torch::kCPU).clone());
   m.register_attribute("n", c10::IntType::get(), o.n);
   m.register_attribute("k", c10::IntType::get(), o.k);
   const std::string act = activation_torchscript(o.activation);
@@ -75,7 +78,9 @@ void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path)
       << "    h = xi.to(self.centre.dtype)\n";
   mlp_source(src, m, ae->decoder(), "D", act);
   m.define(src.str());
-  m.save(path);
+  auto tmp = temp_name_for(path);  // never a half-written encoder.pt
+  m.save(tmp.string());
+  commit_file(tmp, path);
 }
 
 }  // namespace pirl::models

@@ -37,13 +37,14 @@ OutputTransform output_transform_from_string(const std::string& s) {
 
 bool fused_jet_available() { return PIRL_HAVE_FUSED_JET != 0; }
 
-JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log) {
+JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log,
+                         c10::Device device) {
 #if PIRL_HAVE_FUSED_JET
-  if (resolve_derivatives(net, q, name, log) == DerivativePath::jet)
+  if (resolve_derivatives(net, q, name, log, device) == DerivativePath::jet)
     return [](PinnMlp& m, const torch::Tensor& z, int64_t qq) { return mlp_jet_fused(m, z, qq); };
   return mlp_jet_autograd;
 #else
-  (void)net, (void)q, (void)log;
+  (void)net, (void)q, (void)log, (void)device;
   if (name == "autograd" || name == "auto") return mlp_jet_autograd;
   if (name == "jet")
     throw pirl::InputError("train.derivatives: \"jet\" needs the fused jet (models/jet.hpp), not built in this version");
@@ -198,15 +199,17 @@ void export_torchscript(PinnField& field, const std::string& path) {
   const auto& o = field->options();
   const auto& layers = field->net()->layers();
   torch::NoGradGuard no_grad;
+  // The file is portable: its tensors are saved on the CPU whatever the
+  // run's device (torch.jit.load(path, map_location) moves them).
   torch::jit::Module m("PinnField");
   for (size_t l = 0; l < layers.size(); ++l) {
-    m.register_parameter("W" + std::to_string(l), layers[l]->weight.detach().clone(), false);
-    m.register_parameter("b" + std::to_string(l), layers[l]->bias.detach().clone(), false);
+    m.register_parameter("W" + std::to_string(l), layers[l]->weight.detach().to(torch::kCPU).clone(), false);
+    m.register_parameter("b" + std::to_string(l), layers[l]->bias.detach().to(torch::kCPU).clone(), false);
   }
   auto dtype = layers[0]->weight.scalar_type();
   auto topt = torch::TensorOptions().dtype(dtype);
-  m.register_buffer("lower", field->named_buffers()["lower"].detach().to(dtype).clone());
-  m.register_buffer("scale", field->named_buffers()["scale"].detach().to(dtype).clone());
+  m.register_buffer("lower", field->named_buffers()["lower"].detach().to(torch::kCPU, dtype).clone());
+  m.register_buffer("scale", field->named_buffers()["scale"].detach().to(torch::kCPU, dtype).clone());
   m.register_attribute("T", c10::FloatType::get(), o.T);
   m.register_attribute("k", c10::IntType::get(), int64_t(o.k));
   m.register_attribute("output", c10::StringType::get(), std::string(to_string(o.output)));
@@ -227,7 +230,7 @@ void export_torchscript(PinnField& field, const std::string& path) {
   src << "def terminal(self, xi: Tensor) -> Tensor:\n";
   switch (o.terminal.kind) {
     case TerminalCost::Kind::none:
-      src << "    return torch.zeros([xi.size(0), 1], dtype=self.lower.dtype)\n";
+      src << "    return torch.zeros([xi.size(0), 1], dtype=self.lower.dtype, device=xi.device)\n";
       break;
     case TerminalCost::Kind::quadratic:
       m.register_buffer("wT", torch::tensor(o.terminal.weights, torch::kFloat64).to(topt).view({1, -1}));

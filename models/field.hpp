@@ -63,7 +63,8 @@ using JetFunction = std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t
 // `name` is train.derivatives: "autograd" | "jet" | "auto" (jet where it
 // supports `net`, else autograd). Throws pirl::InputError naming
 // train.derivatives for an unknown or unsupported choice.
-JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log);
+JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log,
+                         c10::Device device = c10::kCPU);
 bool fused_jet_available();
 
 class PinnFieldImpl : public torch::nn::Module {

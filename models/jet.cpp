@@ -297,12 +297,15 @@ const std::vector<std::string>& derivative_choices() {
 }
 
 DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
-                                   std::ostream* log) {
+                                   std::ostream* log, c10::Device device) {
   if (requested == "autograd") return DerivativePath::autograd;
   if (requested != "jet" && requested != "auto")
     throw_input("train.derivatives", "expected one of \"autograd\", \"jet\", \"auto\", got \"" + requested + "\"");
   std::string why;
-  if (jet_supports(options, q, &why)) return DerivativePath::jet;
+  if (!device.is_cpu())
+    why = "the fused jet runs on the CPU only, the device is " + device.str();
+  else if (jet_supports(options, q, &why))
+    return DerivativePath::jet;
   if (requested == "jet")
     throw_input("train.derivatives",
                 "\"jet\" does not support this network (" + why + "); use \"autograd\" or \"auto\"");

@@ -59,9 +59,10 @@ const std::vector<std::string>& derivative_choices();
 //  - "jet": jet, or pirl::InputError naming train.derivatives when the model
 //    is unsupported (the CLI exits with 2);
 //  - "auto": jet when supported, else autograd with a notice on `log`.
-// Unknown values are an InputError too.
+// Unknown values are an InputError too. The fused jet is a CPU kernel: on
+// any other `device` the network is unsupported.
 DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
-                                   std::ostream* log);
+                                   std::ostream* log, c10::Device device = c10::kCPU);
 
 // The jet by the chosen path.
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path);

@@ -7,26 +7,11 @@
 
 #include "app/cli.hpp"
 #include "app/commands.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "parallel/options.hpp"
 
 namespace {
-
-// --device: "cpu", "cuda" or "cuda:i", and only what this LibTorch build and
-// machine have (the Debian build is CPU-only: cuda is an input error, exit 2).
-void check_device(const std::string& d) {
-  if (d == "cpu") return;
-  const bool cuda = d == "cuda" || (d.rfind("cuda:", 0) == 0 && d.size() > 5 &&
-                                    d.find_first_not_of("0123456789", 5) == std::string::npos && d.size() < 10);
-  if (!cuda) throw pirl::InputError("--device: expected cpu, cuda or cuda:<index>, got '" + d + "'");
-  if (!torch::cuda::is_available())
-    throw pirl::InputError("--device " + d +
-                           ": this LibTorch build (or machine) has no CUDA device; it runs on the CPU only: use --device cpu");
-  const long index = d.size() > 5 ? std::stol(d.substr(5)) : 0;
-  if (index >= long(torch::cuda::device_count()))
-    throw pirl::InputError("--device " + d + ": only " + std::to_string(torch::cuda::device_count()) +
-                           " CUDA device(s) (cuda:0..)");
-}
 
 void print_usage(std::ostream& out) {
   out << "pirl " << PIRL_VERSION
@@ -80,7 +65,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
         ("o,out", "run directory (default runs/<name>/<command>)", cxxopts::value<std::string>())
         ("seed", "base random seed", cxxopts::value<uint64_t>()->default_value("1"))
         ("threads", "worker threads", cxxopts::value<int>()->default_value("1"))
-        ("device", "tensor device for training: cpu, cuda or cuda:<index>", cxxopts::value<std::string>()->default_value("cpu"))
+        ("device", "tensor device: cpu, cuda or cuda:<index> (default: the config's \"device\", else cpu)", cxxopts::value<std::string>())
         ("set", "override a config value: key.path=value (repeatable; the value is JSON or a string)",
          cxxopts::value<std::string>())
         ("q,quiet", "no progress lines")
@@ -130,8 +115,11 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     a.seed = parsed["seed"].as<uint64_t>();
     a.threads = parsed["threads"].as<int>();
     if (a.threads < 1 || a.threads > 1024) throw pirl::InputError("--threads: expected 1..1024, got " + std::to_string(a.threads));
-    a.device = parsed["device"].as<std::string>();
-    check_device(a.device);
+    if (parsed.count("device")) {
+      a.device = parsed["device"].as<std::string>();
+      a.device_given = true;
+      pirl::validate_device(a.device, "--device");
+    }
     a.sets = sets;
     a.quiet = parsed.count("quiet") > 0;
     a.force = parsed.count("force") > 0;

@@ -24,6 +24,7 @@
 #include <torch/torch.h>
 
 #include "app/commands.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/machine.hpp"
 #include "core/timer.hpp"
@@ -49,6 +50,7 @@ struct BenchConfig {
   int threads = 1;          // intra-op threads of LibTorch
   int64_t repeats = 5;      // alternating timed rounds per case
   int64_t warmup_steps = 10;
+  std::string device = "cpu";  // --device overrides it
   std::vector<BenchCase> cases;
 };
 
@@ -61,6 +63,11 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
   cfg.threads = int(r.integer_in("threads", cfg.threads, 1, 256));
   cfg.repeats = r.integer_in("repeats", cfg.repeats, 1, 1000);
   cfg.warmup_steps = r.integer_in("warmup_steps", cfg.warmup_steps, 0, 100000);
+  cfg.device = r.string("device", cfg.device);
+  if (a.device_given)
+    cfg.device = a.device;
+  else
+    validate_device(cfg.device, r.path_of("device"));
   const nlohmann::json& cases = r.raw("cases");
   if (!cases.is_array() || cases.empty()) throw_input("cases", "expected a non-empty array of cases");
   nlohmann::json resolved_cases = nlohmann::json::array();
@@ -118,9 +125,9 @@ struct Trainer {
   }
 };
 
-Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t seed) {
+Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t seed, c10::Device device) {
   auto dtype = b.dtype == "float64" ? torch::kDouble : torch::kFloat;
-  auto opt = torch::TensorOptions().dtype(dtype);
+  auto opt = torch::TensorOptions().dtype(dtype);  // drawn on the CPU generator, then moved: the same data anywhere
   Trainer t;
   t.path = path;
   t.k = b.k;
@@ -130,7 +137,7 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   po.activation = b.activation;
   torch::manual_seed(seed);  // both paths start from the same network
   t.net = models::PinnMlp(po);
-  t.net->to(dtype);
+  t.net->to(device, dtype);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed + 1);
   // Normalised inputs in [-1, 1]; value-3d-like coefficients: quadratic cost,
   // linear drift, constant diffusion per feature.
@@ -141,6 +148,7 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   t.cost = 0.5 * xi.pow(2).sum(1, true);
   t.drift = xi.clone();
   t.alpha = torch::arange(1, b.k + 1, opt);
+  for (auto* x : {&t.z, &t.zd, &t.target, &t.cost, &t.drift, &t.alpha}) *x = x->to(device);
   t.adam = std::make_unique<torch::optim::Adam>(t.net->parameters(), torch::optim::AdamOptions(1e-3));
   return t;
 }
@@ -171,6 +179,7 @@ int run_bench(const CommandArgs& a) {
   metrics["machine"] = machine;
   metrics["isa"] = models::to_string(models::jet_isa_selected());
   metrics["threads"] = at::get_num_threads();
+  metrics["device"] = cfg.device;
   metrics["repeats"] = cfg.repeats;
   metrics["cases"] = nlohmann::json::array();
   std::printf("machine  %s (jet kernels: %s), %d intra-op thread(s)\n", machine.c_str(),
@@ -184,9 +193,10 @@ int run_bench(const CommandArgs& a) {
     po.hidden = b.hidden;
     po.activation = b.activation;
     // The bench names the jet explicitly: an unsupported case is an input error.
-    auto jet_path = models::resolve_derivatives(po, b.k, "jet", &std::cerr);
-    Trainer ag = make_trainer(b, models::DerivativePath::autograd, a.seed);
-    Trainer jet = make_trainer(b, jet_path, a.seed);
+    const c10::Device device(cfg.device);
+    auto jet_path = models::resolve_derivatives(po, b.k, "jet", &std::cerr, device);
+    Trainer ag = make_trainer(b, models::DerivativePath::autograd, a.seed, device);
+    Trainer jet = make_trainer(b, jet_path, a.seed, device);
 
     // Both paths start from the same network and data: their first losses
     // agree up to rounding, a cheap check that the two compute the same step.

@@ -21,6 +21,7 @@
 #include "control/controllers.hpp"
 #include "control/refine.hpp"
 #include "control/value_model.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/machine.hpp"
 #include "core/progress.hpp"
@@ -98,7 +99,7 @@ std::shared_ptr<control::ValueModel> train_value_model(const io::ExperimentConfi
     out["train"] = training::to_json(res.summary);
   }
   out["wall_s"] = clock.seconds();
-  return control::load_value_model(path, cfg.k(), "control.model");
+  return control::load_value_model(path, cfg.k(), "control.model", run_device(ctx));
 }
 
 json stats_json(const control::CostStats& s) {
@@ -150,7 +151,7 @@ int run_control(const CommandArgs& a) {
     est.control.model = model_arg == "train" ? "train" : "file";
     a.check_resources(est);
   }
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
   std::ostream& log = *ctx.log;
 
   io::Problem problem = io::build_problem(cfg, ctx);
@@ -172,7 +173,7 @@ int run_control(const CommandArgs& a) {
       std::find(co.controllers.begin(), co.controllers.end(), "pinn") != co.controllers.end() || co.refine.enabled;
   std::shared_ptr<control::ValueModel> value;
   if (need_model && model_arg != "train")
-    value = control::load_value_model(model_arg, cfg.k(), model_flag ? "--model" : "control.model");
+    value = control::load_value_model(model_arg, cfg.k(), model_flag ? "--model" : "control.model", run_device(ctx));
 
   io::RunDir dir = a.run_dir(cfg);
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);

@@ -14,6 +14,7 @@
 #include <thread>
 
 #include "app/commands.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/machine.hpp"
 #include "core/rng.hpp"
@@ -73,12 +74,12 @@ int run_features(const CommandArgs& a) {
   const auto& o = cfg.autoencoder;
   a.check_resources(cfg);
   const bool resume = a.parsed && a.parsed->count("resume") > 0;
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
   std::ostream& log = *ctx.log;
   const int n = cfg.n();
   const bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
   const systems::Sde sde = systems::Sde::from_options(cfg.system, safety);
-  const auto truth = systems::make_features(cfg.features, n);
+  const auto truth = systems::make_features(cfg.features, n, run_device(ctx));
   const systems::FeatureCost cost(cfg.cost);
   if (resume && !std::filesystem::exists(a.run_dir_path(cfg) / "checkpoint.pt") &&
       !std::filesystem::exists(a.run_dir_path(cfg) / "checkpoint.prev.pt"))
@@ -125,11 +126,9 @@ int run_features(const CommandArgs& a) {
   }
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
 
-  // The encoder, written under a temporary name and renamed.
+  // The encoder (written under a temporary name and renamed).
   const auto enc_path = dir.file("encoder.pt");
-  const auto tmp = dir.file(".encoder.pt.tmp");
-  models::export_encoder_torchscript(res.model, tmp.string());
-  std::filesystem::rename(tmp, enc_path);
+  models::export_encoder_torchscript(res.model, enc_path.string());
 
   // What was learned, on the held-out states.
   Stopwatch eval_clock;
@@ -140,7 +139,7 @@ int run_features(const CommandArgs& a) {
 
   // Assumption 1 on the learned map, by the reduce machinery, through the
   // exported TorchScript file (the same object a config would load).
-  systems::TorchScriptFeatures learned(enc_path.string(), n, int(o.k), "encoder.pt");
+  systems::TorchScriptFeatures learned(enc_path.string(), n, int(o.k), "encoder.pt", run_device(ctx));
   std::vector<std::vector<double>> levels(size_t(o.k));
   for (int i = 0; i < o.k; ++i) {
     std::vector<double> v(L.col(i).data(), L.col(i).data() + L.rows());

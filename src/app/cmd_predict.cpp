@@ -11,6 +11,7 @@
 
 #include "app/commands.hpp"
 #include "core/atomic_file.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 
 namespace pirl::app {
@@ -51,9 +52,11 @@ int run_predict(const CommandArgs& a) {
   std::ifstream in(points);
   if (!in) throw InputError(points + ": cannot open points file");
 
+  // The model evaluates on the run's device (--device; predict has no config).
+  const c10::Device device = run_device(a.context());
   torch::jit::Module m;
   try {
-    m = torch::jit::load(model_path);
+    m = torch::jit::load(model_path, device);
   } catch (const c10::Error& e) {
     throw InputError(model_path + ": not a loadable TorchScript model: " + first_line(e.what_without_backtrace()));
   } catch (const std::exception& e) {
@@ -102,11 +105,13 @@ int run_predict(const CommandArgs& a) {
   if (rows == 0) throw InputError(points + ":" + std::to_string(lineno + 1) + ": no points after the header");
   auto X = torch::tensor(vals, torch::kFloat64).view({rows, k + 1});
   torch::NoGradGuard g;
-  auto xi = X.narrow(1, 0, k), t = X.narrow(1, k, 1);
+  auto Xd = X.to(device);
+  auto xi = Xd.narrow(1, 0, k), t = Xd.narrow(1, k, 1);
   torch::Tensor u, V;
   try {
-    u = m.forward({xi, t}).toTensor().to(torch::kFloat64).contiguous();
-    if (output == "value_exp") V = m.get_method("neg_log")({xi, t}).toTensor().to(torch::kFloat64).contiguous();
+    u = m.forward({xi, t}).toTensor().to(torch::kCPU, torch::kFloat64).contiguous();
+    if (output == "value_exp")
+      V = m.get_method("neg_log")({xi, t}).toTensor().to(torch::kCPU, torch::kFloat64).contiguous();
   } catch (const c10::Error& e) {
     throw InputError(model_path + ": the model does not evaluate forward(xi, t): " +
                      first_line(e.what_without_backtrace()));

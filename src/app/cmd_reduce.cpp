@@ -18,7 +18,7 @@ int run_reduce(const CommandArgs& a) {
   io::ExperimentConfig cfg = a.load();
   a.check_resources(cfg);
   io::RunDir dir = a.run_dir(cfg);
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
 
   io::Problem problem = io::build_problem(cfg, ctx);
   const auto& summary = problem.reduction;

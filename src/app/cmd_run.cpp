@@ -74,13 +74,13 @@ std::vector<double> predict(models::PinnField& field, const std::vector<Eigen::V
   torch::NoGradGuard ng;
   const int64_t n = int64_t(xi.size());
   const int64_t k = n ? xi[0].size() : 0;
-  auto dtype = field->parameters().front().scalar_type();
+  const auto opts = field->parameters().front().options();  // the run's device and the field's dtype
   auto X = torch::empty({n, k}, torch::kFloat64);
   auto acc = X.accessor<double, 2>();
   for (int64_t i = 0; i < n; ++i)
     for (int64_t j = 0; j < k; ++j) acc[i][j] = xi[size_t(i)][j];
-  auto T = torch::full({n, 1}, t, torch::kFloat64);
-  auto u = field->forward(X.to(dtype), T.to(dtype)).to(torch::kFloat64).contiguous();
+  auto T = torch::full({n, 1}, t, opts);
+  auto u = field->forward(X.to(opts), T).to(torch::kCPU, torch::kFloat64).contiguous();
   return std::vector<double>(u.data_ptr<double>(), u.data_ptr<double>() + n);
 }
 
@@ -88,7 +88,7 @@ std::vector<double> predict(models::PinnField& field, const std::vector<Eigen::V
 
 nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::RunDir& dir) {
   Stopwatch total;
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
   std::ostream& log = *ctx.log;
   const bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
   const char* quantity = safety ? "F" : "phi";

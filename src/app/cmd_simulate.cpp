@@ -167,7 +167,7 @@ static int sample_complexity(const CommandArgs& a, const io::ExperimentConfig& c
 int run_sample_complexity(const CommandArgs& a) {
   io::ExperimentConfig cfg = a.load();
   io::RunDir dir = a.run_dir(cfg);
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
   io::Problem problem = io::build_problem(cfg, ctx);
   return sample_complexity(a, cfg, problem, dir, ctx);
 }
@@ -188,7 +188,7 @@ int run_simulate(const CommandArgs& a) {
   const std::filesystem::path dir_path = a.run_dir_path(cfg);
   std::optional<io::RunDir> dir_holder;
   if (a.writes()) dir_holder.emplace(a.run_dir(cfg));
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
   const auto& opt = cfg.simulate;
   io::Problem problem = io::build_problem(cfg, ctx);
   if (opt.mode == sampling::SimulateOptions::Mode::reduced && !problem.model().exact && a.writes())

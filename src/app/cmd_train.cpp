@@ -83,7 +83,7 @@ int run_train(const CommandArgs& a) {
   // Only rank 0 of a distributed run creates and writes the run directory.
   std::optional<io::RunDir> dir_holder;
   if (a.writes()) dir_holder.emplace(a.run_dir(cfg));
-  RunContext ctx = a.context();
+  RunContext ctx = a.context(cfg);
 
   io::Problem problem = io::build_problem(cfg, ctx);
   training::Domain dom;

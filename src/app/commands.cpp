@@ -3,6 +3,7 @@
 #include <cstdlib>
 #include <iostream>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
 
@@ -20,7 +21,24 @@ RunContext CommandArgs::context() const {
   return ctx;
 }
 
-io::Experiment CommandArgs::load_experiment() const { return io::load_experiment(config_path, sets); }
+RunContext CommandArgs::context(const io::ExperimentConfig& cfg) const {
+  RunContext ctx = context();
+  if (!device_given) {
+    validate_device(cfg.device, "device");
+    ctx.device = cfg.device;
+  }
+  return ctx;
+}
+
+io::Experiment CommandArgs::load_experiment() const {
+  io::Experiment ex = io::load_experiment(config_path, sets);
+  // An unusable device is an input error before anything is written.
+  if (!device_given) {
+    validate_device(ex.base.device, "device");
+    for (const auto& p : ex.points) validate_device(p.config.device, "device");
+  }
+  return ex;
+}
 
 io::ExperimentConfig CommandArgs::load() const {
   io::Experiment ex = load_experiment();
@@ -47,7 +65,7 @@ std::string CommandArgs::command_line(const std::vector<std::string>& extra) con
   if (out_given) s += " --out " + q(out.string());
   if (seed != 1) s += " --seed " + std::to_string(seed);
   if (threads != 1) s += " --threads " + std::to_string(threads);
-  if (device != "cpu") s += " --device " + device;
+  if (device_given) s += " --device " + device;
   for (const auto& a : sets) s += " --set " + q(a);
   for (const auto& e : extra) s += " " + q(e);
   return s;

@@ -25,7 +25,8 @@ struct CommandArgs {
   bool out_given = false;
   uint64_t seed = 1;
   int threads = 1;
-  std::string device = "cpu";        // --device (validated)
+  std::string device = "cpu";        // --device (validated), when given
+  bool device_given = false;
   std::vector<std::string> sets;     // --set key.path=value
   bool quiet = false;
   bool force = false;
@@ -37,7 +38,10 @@ struct CommandArgs {
   int rank() const { return comm ? comm->rank() : 0; }
   bool writes() const { return rank() == 0; }  // only rank 0 writes files and prints
 
-  RunContext context() const;
+  // The run context. The device is --device when given, else the config's
+  // "device" (validated here: exit 2 naming the key), else cpu.
+  RunContext context(const io::ExperimentConfig& cfg) const;
+  RunContext context() const;  // for commands without a config: --device or cpu
   io::ExperimentConfig load() const;  // config + overrides, validated (a sweep is dropped, with a notice)
   io::Experiment load_experiment() const;  // config + overrides + sweep points, all validated
   // The run directory for `cfg` (creates it).

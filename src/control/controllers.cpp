@@ -11,14 +11,15 @@ namespace pirl::control {
 
 namespace {
 
-// An n×B column-major matrix has the memory layout of a B×n row-major tensor.
-torch::Tensor rows_tensor(const Eigen::Ref<const Eigen::MatrixXd>& M) {
+// An n×B column-major matrix has the memory layout of a B×n row-major tensor,
+// created on `device` (the value model's: the run's).
+torch::Tensor rows_tensor(const Eigen::Ref<const Eigen::MatrixXd>& M, c10::Device device = c10::kCPU) {
   Eigen::MatrixXd c = M;  // contiguous copy
-  return torch::from_blob(c.data(), {c.cols(), c.rows()}, torch::kFloat64).clone();
+  return torch::from_blob(c.data(), {c.cols(), c.rows()}, torch::kFloat64).clone().to(device);
 }
 
 Eigen::MatrixXd columns_matrix(const torch::Tensor& T) {
-  auto c = T.to(torch::kFloat64).contiguous();
+  auto c = T.to(torch::kCPU, torch::kFloat64).contiguous();
   return Eigen::Map<const Eigen::MatrixXd>(c.data_ptr<double>(), c.size(1), c.size(0));
 }
 
@@ -78,12 +79,12 @@ Eigen::MatrixXd ValueGradientController::gradient(const Eigen::Ref<const Eigen::
   if (linear_) {
     // Chain rule by hand: ∇ₓV = Wᵀ∇_ξV, so autograd only sees the k inputs.
     Eigen::MatrixXd XI = W_ * X;
-    auto xi = rows_tensor(XI).requires_grad_(true);
+    auto xi = rows_tensor(XI, value_->device()).requires_grad_(true);
     auto V = value_->cost_to_go(xi, t);
     auto g = torch::autograd::grad({V.sum()}, {xi})[0];
     G = Wt_ * columns_matrix(g);
   } else {
-    auto x = rows_tensor(X).requires_grad_(true);
+    auto x = rows_tensor(X, value_->device()).requires_grad_(true);
     auto V = value_->cost_to_go(features_.forward(x), t);
     G = columns_matrix(torch::autograd::grad({V.sum()}, {x})[0]);
   }
@@ -99,7 +100,7 @@ Eigen::VectorXd ValueGradientController::value(const Eigen::Ref<const Eigen::Mat
   torch::NoGradGuard ng;
   Eigen::MatrixXd XI(features_.output_dim(), X.cols());
   for (Eigen::Index b = 0; b < X.cols(); ++b) XI.col(b) = features_.value(X.col(b));
-  auto V = value_->cost_to_go(rows_tensor(XI), t).contiguous();
+  auto V = value_->cost_to_go(rows_tensor(XI, value_->device()), t).to(torch::kCPU).contiguous();
   return Eigen::Map<const Eigen::VectorXd>(V.data_ptr<double>(), X.cols());
 }
 

@@ -15,21 +15,24 @@ namespace {
 
 class ScriptValueModel : public ValueModel {
  public:
-  ScriptValueModel(torch::jit::Module m, std::string path, int k, bool has_neg_log, torch::ScalarType dtype)
-      : m_(std::move(m)), path_(std::move(path)), k_(k), neg_log_(has_neg_log), dtype_(dtype) {}
+  ScriptValueModel(torch::jit::Module m, std::string path, int k, bool has_neg_log, torch::ScalarType dtype,
+                   c10::Device device)
+      : m_(std::move(m)), path_(std::move(path)), k_(k), neg_log_(has_neg_log), dtype_(dtype), device_(device) {}
 
   int k() const override { return k_; }
   bool log_space() const override { return neg_log_; }
+  c10::Device device() const override { return device_; }
 
   torch::Tensor cost_to_go(const torch::Tensor& XI, double t) const override {
     // The graph executor's optimised runs (after profiling runs, per input
     // shape) round float32 differently from the first ones, so results would
     // depend on which thread met which block first; run it unoptimised.
     torch::jit::GraphOptimizerEnabledGuard plain(false);
-    auto xi = XI.to(dtype_);
-    auto tt = torch::full({XI.size(0), 1}, t, torch::TensorOptions().dtype(dtype_));
-    if (neg_log_) return m_.get_method("neg_log")({xi, tt}).toTensor().to(torch::kFloat64).reshape({-1, 1});
-    return -torch::log(m_.forward({xi, tt}).toTensor().to(torch::kFloat64)).reshape({-1, 1});
+    const auto back = XI.options().dtype(torch::kFloat64);
+    auto xi = XI.to(device_, dtype_);
+    auto tt = torch::full({XI.size(0), 1}, t, torch::TensorOptions().dtype(dtype_).device(device_));
+    if (neg_log_) return m_.get_method("neg_log")({xi, tt}).toTensor().to(back).reshape({-1, 1});
+    return -torch::log(m_.forward({xi, tt}).toTensor().to(back)).reshape({-1, 1});
   }
 
   std::string describe() const override {
@@ -42,6 +45,7 @@ class ScriptValueModel : public ValueModel {
   int k_;
   bool neg_log_;
   torch::ScalarType dtype_;
+  c10::Device device_;
 };
 
 class FieldValueModel : public ValueModel {
@@ -49,18 +53,19 @@ class FieldValueModel : public ValueModel {
   explicit FieldValueModel(models::PinnField f) : f_(std::move(f)) {
     TORCH_CHECK(f_->options().output == models::OutputTransform::value_exp,
                 "field_value_model: the field must use the value_exp transform");
-    dtype_ = f_->parameters().front().scalar_type();
+    opts_ = f_->parameters().front().options();
   }
   int k() const override { return f_->options().k; }
+  c10::Device device() const override { return opts_.device(); }
   torch::Tensor cost_to_go(const torch::Tensor& XI, double t) const override {
-    auto tt = torch::full({XI.size(0), 1}, t, torch::TensorOptions().dtype(dtype_));
-    return f_->neg_log(XI.to(dtype_), tt).to(torch::kFloat64);
+    auto tt = torch::full({XI.size(0), 1}, t, opts_);
+    return f_->neg_log(XI.to(opts_), tt).to(XI.options().dtype(torch::kFloat64));
   }
   std::string describe() const override { return "in-memory PINN field (neg_log)"; }
 
  private:
   mutable models::PinnField f_;
-  torch::ScalarType dtype_;
+  torch::TensorOptions opts_;
 };
 
 class RiccatiValueModel : public ValueModel {
@@ -74,7 +79,7 @@ class RiccatiValueModel : public ValueModel {
       P.push_back(s.P);
       q.push_back(s.q);
     }
-    auto Pt = torch::tensor(P, torch::kFloat64).view({1, -1});
+    auto Pt = torch::tensor(P, torch::kFloat64).view({1, -1}).to(XI.options());
     double qs = 0.0;
     for (double v : q) qs += v;
     return (0.5 * Pt * XI * XI).sum(1, true) + qs;
@@ -88,12 +93,13 @@ class RiccatiValueModel : public ValueModel {
 
 }  // namespace
 
-std::shared_ptr<ValueModel> load_value_model(const std::string& path, int expected_k, const std::string& where) {
+std::shared_ptr<ValueModel> load_value_model(const std::string& path, int expected_k, const std::string& where,
+                                             c10::Device device) {
   if (!std::filesystem::is_regular_file(path)) throw_input(where, "cannot open model file \"" + path + "\"");
   torch::jit::Module m;
   torch::jit::setGraphExecutorOptimize(false);  // see ScriptValueModel::cost_to_go
   try {
-    m = torch::jit::load(path);
+    m = torch::jit::load(path, device);
   } catch (const c10::Error& e) {
     throw_input(where, "\"" + path + "\" is not a loadable TorchScript model: " + e.what_without_backtrace());
   }
@@ -119,7 +125,7 @@ std::shared_ptr<ValueModel> load_value_model(const std::string& path, int expect
     dtype = p.scalar_type();
     break;
   }
-  return std::make_shared<ScriptValueModel>(std::move(m), path, k, neg_log, dtype);
+  return std::make_shared<ScriptValueModel>(std::move(m), path, k, neg_log, dtype, device);
 }
 
 std::shared_ptr<ValueModel> field_value_model(models::PinnField field) {

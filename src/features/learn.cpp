@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "core/checked_file.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
 #include "core/progress.hpp"
@@ -16,18 +17,6 @@
 namespace pirl::features {
 
 namespace {
-
-at::Tensor to_tensor(const Eigen::MatrixXd& m, torch::ScalarType dtype) {
-  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> r = m;
-  return torch::from_blob(r.data(), {r.rows(), r.cols()}, torch::kFloat64).clone().to(dtype);
-}
-
-Eigen::MatrixXd to_eigen(const at::Tensor& t) {
-  at::Tensor c = t.detach().to(torch::kFloat64).contiguous();
-  Eigen::Map<const Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> m(
-      c.data_ptr<double>(), c.size(0), c.size(1));
-  return Eigen::MatrixXd(m);
-}
 
 // Normalisers are part of the graph (not detached): the loss is then exactly
 // invariant to p_i -> s·p_i, and its gradient has no component along s.
@@ -163,14 +152,12 @@ double reconstruction_error_pct(const Eigen::VectorXd& p, const Eigen::VectorXd&
 
 Eigen::MatrixXd encode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& X) {
   torch::NoGradGuard g;
-  const auto dtype = model->parameters().front().scalar_type();
-  return to_eigen(model->encode(to_tensor(X, dtype)));
+  return tensor_to_matrix(model->encode(matrix_to_tensor(X, model->parameters().front().options())));
 }
 
 Eigen::VectorXd decode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& XI) {
   torch::NoGradGuard g;
-  const auto dtype = model->parameters().front().scalar_type();
-  return to_eigen(model->decode(to_tensor(XI, dtype))).col(0);
+  return tensor_to_matrix(model->decode(matrix_to_tensor(XI, model->parameters().front().options()))).col(0);
 }
 
 namespace {
@@ -228,15 +215,16 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   ao.upper = o.upper;
   FeaturesTrainResult res;
   res.model = models::FeatureAutoencoder(ao);
-  res.model->to(dtype);
+  const auto opts = run_options(ctx, dtype);  // every tensor of the training lives on the run's device
+  res.model->to(opts.device(), dtype);
   torch::optim::Adam opt(res.model->parameters(), torch::optim::AdamOptions(o.lr));
 
-  const at::Tensor sigma = to_tensor(sde.sigma().matrix(), dtype);
+  const at::Tensor sigma = matrix_to_tensor(sde.sigma().matrix(), opts);
   double length = 0.0;
   for (size_t j = 0; j < o.lower.size(); ++j) length += std::pow(0.5 * (o.upper[j] - o.lower[j]), 2);
   length = std::sqrt(length / double(o.lower.size()));
-  const at::Tensor Xall = to_tensor(data.train, dtype);
-  const at::Tensor Call = to_tensor(data.c_train, dtype);
+  const at::Tensor Xall = matrix_to_tensor(data.train, opts);
+  const at::Tensor Call = matrix_to_tensor(data.c_train, opts);
   const int64_t N = Xall.size(0), B = std::min<int64_t>(o.batch, N);
   const int64_t per_epoch = std::min<int64_t>(o.iterations, std::max<int64_t>(1, N / B));
   const int64_t total = o.epochs * per_epoch;
@@ -270,7 +258,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       perm = shuffled_indices(N, ctx.seed, 0x5EA7u + uint64_t(epoch));
       perm_epoch = epoch;
     }
-    at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone();
+    at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone().to(Xall.device());
     at::Tensor X = Xall.index_select(0, idx).requires_grad_(true);
     at::Tensor c = Call.index_select(0, idx);
     // Geometric learning-rate decay lr -> lr_final.

@@ -3,6 +3,7 @@
 #include <cmath>
 #include <sstream>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/grid.hpp"
 
@@ -70,6 +71,9 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
   json resolved = json::object();
   ObjectReader r(root, "", &resolved);
   cfg.name = r.string("name", "experiment");
+  cfg.device = r.string("device", "cpu");
+  if (!is_device_spelling(cfg.device))
+    throw_input(r.path_of("device"), "expected \"cpu\", \"cuda\" or \"cuda:<index>\", got \"" + cfg.device + "\"");
   {
     auto p = r.object("problem");
     std::string kind = p.choice("type", {"value", "safety"});

@@ -41,6 +41,7 @@ struct EvaluateOptions {
 struct ExperimentConfig {
   std::string name;
   std::string source;  // file it came from
+  std::string device = "cpu";  // tensor device (core/device.hpp); --device overrides it
   ProblemOptions problem;
   systems::SystemOptions system;
   systems::FeatureSpec features;

@@ -9,6 +9,7 @@
 
 #include <torch/torch.h>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
@@ -24,15 +25,6 @@ double relative_residual(const std::vector<double>& y, const std::vector<double>
     r = std::max(r, std::abs(y[i] - f[i]));
   }
   return scale > 0 ? r / scale : r;
-}
-
-at::Tensor to_tensor(const Eigen::MatrixXd& m) {
-  // Eigen is column-major; build a row-major (rows×cols) tensor.
-  auto t = torch::empty({m.rows(), m.cols()}, torch::kFloat64);
-  auto a = t.accessor<double, 2>();
-  for (Eigen::Index i = 0; i < m.rows(); ++i)
-    for (Eigen::Index j = 0; j < m.cols(); ++j) a[i][j] = m(i, j);
-  return t;
 }
 
 // Per-state a_i and a_i b_i for one batch of states on a level set.
@@ -112,7 +104,9 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
 
   // σ as a dense n×m matrix only for the autograd path: for diagonal kinds it
   // is n×n, 800 MB at n = 10,000, and the closed form never needs it.
-  at::Tensor sigma_t = closed ? at::Tensor() : to_tensor(sde.sigma().matrix());
+  // The autograd path runs on the run's device.
+  const auto opts = run_options(ctx, torch::kFloat64);
+  at::Tensor sigma_t = closed ? at::Tensor() : matrix_to_tensor(sde.sigma().matrix(), opts);
 
   // Centre of each feature's grid, used for the features not being probed.
   Eigen::VectorXd centre(k);
@@ -175,7 +169,7 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
         }
       } else {
         torch::NoGradGuard outer_guard;  // re-enabled locally below
-        at::Tensor Xt = to_tensor(X);
+        at::Tensor Xt = matrix_to_tensor(X, opts);
         // Newton projection onto {p_i(x) = level} along ∇p_i.
         for (int it = 0; it < options.projection_iters; ++it) {
           torch::AutoGradMode on(true);
@@ -192,8 +186,8 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
         at::Tensor P = features.forward(Xr);
         st.projection_err = (P.select(1, i) - level).abs().max().item<double>();
         const FeatureCoefficients co = feature_coefficients(sde, sigma_t, Xr, P, /*create_graph=*/false, i);
-        auto a_acc = co.a.select(1, i).detach().contiguous();
-        auto d_acc = co.drift.select(1, i).detach().contiguous();
+        auto a_acc = co.a.select(1, i).detach().to(torch::kCPU).contiguous();
+        auto d_acc = co.drift.select(1, i).detach().to(torch::kCPU).contiguous();
         for (int s = 0; s < S; ++s) {
           sc.a[size_t(s)] = a_acc[s].item<double>();
           sc.drift[size_t(s)] = d_acc[s].item<double>();
@@ -204,7 +198,7 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
           if (j == i) continue;
           at::Tensor Gjs = torch::mm(co.grad[size_t(j)].detach(), sigma_t);
           at::Tensor num = (Gs * Gjs).sum(1).abs();
-          at::Tensor den = (a_acc * Gjs.pow(2).sum(1)).sqrt().clamp_min(1e-300);
+          at::Tensor den = (co.a.select(1, i).detach() * Gjs.pow(2).sum(1)).sqrt().clamp_min(1e-300);
           cross_max = std::max(cross_max, (num / den).max().item<double>());
         }
       }

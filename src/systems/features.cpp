@@ -21,7 +21,7 @@ at::Tensor LinearFeatures::forward(const at::Tensor& X) const {
   Eigen::MatrixXd Wd = Eigen::MatrixXd(W_);  // k×n; k is small
   auto Wt = torch::from_blob(Wd.data(), {Wd.cols(), Wd.rows()}, torch::kFloat64)
                 .clone();  // column-major k×n == row-major n×k, i.e. Wᵀ
-  return torch::mm(X, Wt.to(X.scalar_type()));
+  return torch::mm(X, Wt.to(X.options()));
 }
 
 Eigen::VectorXd LinearFeatures::lift(const Eigen::Ref<const Eigen::VectorXd>& xi) const {
@@ -71,13 +71,16 @@ std::string SquaredNormFeatures::describe() const {
 struct TorchScriptFeatures::Impl {
   mutable torch::jit::Module module;
   torch::ScalarType dtype = torch::kFloat32;
+  c10::Device device = c10::kCPU;
   Eigen::VectorXd start;
 };
 
-TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where)
+TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where,
+                                         c10::Device device)
     : impl_(std::make_unique<Impl>()), n_(n), k_(k), path_(path) {
+  impl_->device = device;
   try {
-    impl_->module = torch::jit::load(path);
+    impl_->module = torch::jit::load(path, device);
   } catch (const c10::Error& e) {
     throw InputError(where + ": \"" + path + "\" is not a loadable TorchScript encoder: " + e.what_without_backtrace());
   }
@@ -99,7 +102,7 @@ TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, 
   at::Tensor probe;
   try {
     torch::NoGradGuard g;
-    probe = impl_->module.forward({torch::zeros({2, n}, torch::kFloat64).to(impl_->dtype)}).toTensor();
+    probe = impl_->module.forward({torch::zeros({2, n}, torch::TensorOptions().dtype(impl_->dtype).device(device))}).toTensor();
   } catch (const std::exception& e) {
     throw InputError(where + ": \"" + path + "\" fails on a (2x" + std::to_string(n) + ") batch of states: " + e.what());
   }
@@ -112,7 +115,9 @@ TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, 
 TorchScriptFeatures::~TorchScriptFeatures() = default;
 
 at::Tensor TorchScriptFeatures::forward(const at::Tensor& X) const {
-  return impl_->module.forward({X.to(impl_->dtype)}).toTensor().to(X.scalar_type());
+  // The module runs where it was loaded (the run's device); the result goes
+  // back to the caller's device and dtype.
+  return impl_->module.forward({X.to(impl_->device, impl_->dtype)}).toTensor().to(X.options());
 }
 
 Eigen::VectorXd TorchScriptFeatures::value(const Eigen::Ref<const Eigen::VectorXd>& x) const {
@@ -154,7 +159,7 @@ std::string TorchScriptFeatures::describe() const {
   return "torchscript encoder " + path_ + " (n = " + std::to_string(n_) + ", k = " + std::to_string(k_) + ")";
 }
 
-std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n) {
+std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n, c10::Device device) {
   switch (spec.kind) {
     case FeatureSpec::Kind::linear: {
       FeatureMap::Csr W = spec.W.sparseView();
@@ -171,7 +176,7 @@ std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n) {
     case FeatureSpec::Kind::squared_norm:
       return std::make_unique<SquaredNormFeatures>(n, spec.ranges);
     case FeatureSpec::Kind::torchscript:
-      return std::make_unique<TorchScriptFeatures>(spec.path, n, spec.k);
+      return std::make_unique<TorchScriptFeatures>(spec.path, n, spec.k, "features.path", device);
   }
   throw InputError("features.type: unknown kind");
 }

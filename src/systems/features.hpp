@@ -7,6 +7,7 @@
 
 #include <Eigen/Dense>
 #include <Eigen/Sparse>
+#include <c10/core/Device.h>
 
 #include "systems/options.hpp"
 
@@ -24,8 +25,8 @@ class FeatureMap {
   virtual int input_dim() const = 0;
   virtual int output_dim() const = 0;
   virtual Eigen::VectorXd value(const Eigen::Ref<const Eigen::VectorXd>& x) const = 0;
-  // Batched and differentiable: X is (B×n), returns (B×k). Used by autograd
-  // wherever derivatives of p are needed.
+  // Batched and differentiable: X is (B×n), returns (B×k) on X's device and
+  // dtype. Used by autograd wherever derivatives of p are needed.
   virtual at::Tensor forward(const at::Tensor& X) const = 0;
   // W for linear maps p(x) = W x (then closed forms apply), else nullptr.
   virtual const Csr* linear_weights() const { return nullptr; }
@@ -84,7 +85,10 @@ class TorchScriptFeatures : public FeatureMap {
  public:
   // Throws InputError naming `where` when the file does not load, has no
   // forward, or does not map n inputs to k outputs.
-  TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where = "features.path");
+  // The module is loaded onto `device` (the run's) and evaluates there;
+  // forward() returns on the caller's device.
+  TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where = "features.path",
+                      c10::Device device = c10::kCPU);
   ~TorchScriptFeatures() override;
   int input_dim() const override { return n_; }
   int output_dim() const override { return k_; }
@@ -101,6 +105,8 @@ class TorchScriptFeatures : public FeatureMap {
 };
 
 // Builds the map of a validated spec for an n-dimensional system.
-std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n);
+// A learned (TorchScript) map is loaded onto `device`; analytic maps follow
+// their input's device.
+std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n, c10::Device device = c10::kCPU);
 
 }  // namespace pirl::systems

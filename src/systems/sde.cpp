@@ -82,7 +82,7 @@ at::Tensor Sde::drift_torch(const at::Tensor& X) const {
     }
   auto ind = torch::stack({torch::tensor(rows, torch::kInt64), torch::tensor(cols, torch::kInt64)});
   auto As = torch::sparse_coo_tensor(ind, torch::tensor(val, torch::kFloat64), {n_, n_})
-                .to(X.scalar_type())
+                .to(X.device(), X.scalar_type())
                 .coalesce();
   return torch::mm(As, X.t()).t();
 }

@@ -8,6 +8,7 @@
 
 #include "core/atomic_file.hpp"
 #include "core/checked_file.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
 #include "core/progress.hpp"
@@ -267,7 +268,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   const torch::Dtype dtype = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
   // Every tensor of the run is made with these options: the run's dtype on
   // the run's device (RunContext::device, validated by the CLI).
-  const torch::TensorOptions dt = torch::TensorOptions().dtype(dtype).device(torch::Device(ctx.device));
+  const torch::TensorOptions dt = run_options(ctx, dtype);
   const bool value = dom.model.problem == reduction::ProblemKind::value;
   const auto scale = pde::residual_scale_from_string(sum.residual);
   if ((sum.data_loss == "relative" || sum.output == "value_exp") && sum.data_loss != "log_weighted")
@@ -285,7 +286,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
         throw InputError(data.where(r) + ": V = -log phi is not finite (phi = " + sci(data.rows[r].value) +
                          "), which train.data_loss = \"log_weighted\" fits");
   models::PinnField field(field_options(dom, o, ctx.seed));
-  const models::JetFunction jet_fn = models::jet_function(o.derivatives, field->net()->options(), k, ctx.log);
+  const models::JetFunction jet_fn = models::jet_function(o.derivatives, field->net()->options(), k, ctx.log, dt.device());
   field->to(dt.device(), dtype);
   res.field = field;
   for (const auto& p : field->parameters()) sum.parameters += p.numel();
@@ -810,7 +811,7 @@ EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& t
   Accum test, unseen;
   for (double t : dom.t_axis) {
     auto tt = torch::full({np, 1}, t, dt);
-    auto pred = field->forward(Xt, tt).to(torch::kFloat64).contiguous();
+    auto pred = field->forward(Xt, tt).to(torch::kCPU, torch::kFloat64).contiguous();
     const double* pp = pred.data_ptr<double>();
     Accum slice;
     const bool tst = is_test(t);
@@ -830,7 +831,7 @@ EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& t
     for (double ta : dom.t_axis) on_axis = on_axis || near(t, ta, dom.T);
     if (on_axis) continue;
     auto tt = torch::full({np, 1}, t, dt);
-    auto pred = field->forward(Xt, tt).to(torch::kFloat64).contiguous();
+    auto pred = field->forward(Xt, tt).to(torch::kCPU, torch::kFloat64).contiguous();
     const double* pp = pred.data_ptr<double>();
     Accum slice;
     for (int64_t i = 0; i < np; ++i) {

@@ -267,12 +267,13 @@ TEST(Device, CudaIsRejectedOnACpuOnlyBuild) {
   auto cfg = test::write_config(dir, "c.json", tiny_train_config());
   auto bad = test::run_pirl_in_process({"train", cfg, "--data", "exact", "--device", "tpu", "--out", (dir / "t").string()});
   EXPECT_EQ(bad.exit_code, 2);
-  EXPECT_NE(bad.err.find("--device: expected cpu, cuda or cuda:<index>, got 'tpu'"), std::string::npos) << bad.err;
+  EXPECT_NE(bad.err.find("--device: expected \"cpu\", \"cuda\" or \"cuda:<index>\", got \"tpu\""), std::string::npos)
+      << bad.err;
   if (torch::cuda::is_available()) GTEST_SKIP() << "this LibTorch build has CUDA";
   for (std::string d : {"cuda", "cuda:1"}) {
     auto r = test::run_pirl_in_process({"train", cfg, "--data", "exact", "--device", d, "--out", (dir / "o").string()});
     EXPECT_EQ(r.exit_code, 2) << r.err;
-    EXPECT_NE(r.err.find("--device " + d + ": this LibTorch build (or machine) has no CUDA device"), std::string::npos)
+    EXPECT_NE(r.err.find("--device: \"" + d + "\": this LibTorch build (or machine) has no CUDA device"), std::string::npos)
         << r.err;
     EXPECT_FALSE(std::filesystem::exists(dir / "o"));
   }
