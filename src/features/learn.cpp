@@ -39,6 +39,25 @@ at::Tensor cross_term(const reduction::FeatureCoefficients& co, const at::Tensor
   return total / double(pairs);
 }
 
+// (1/k) Σ_i Var(a_i)/ā_i² over the batch.
+at::Tensor unit_term(const reduction::FeatureCoefficients& co) {
+  const int64_t k = co.a.size(1);
+  at::Tensor total = torch::zeros({}, co.a.options());
+  for (int64_t i = 0; i < k; ++i) {
+    const at::Tensor a = co.a.select(1, i);
+    total = total + (a - a.mean()).pow(2).mean() / a.mean().pow(2).clamp_min(1e-30);
+  }
+  return total / double(k);
+}
+
+// The optional terms added to a comparison-theorem loss.
+at::Tensor with_terms(at::Tensor total, const reduction::FeatureCoefficients& co, const at::Tensor& sigma,
+                      const CtTerms& t) {
+  if (t.w_cross > 0) total = total + t.w_cross * cross_term(co, sigma);
+  if (t.w_unit > 0) total = total + t.w_unit * unit_term(co);
+  return total;
+}
+
 }  // namespace
 
 PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction) {
@@ -56,7 +75,7 @@ PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction) {
 }
 
 at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
-                            const at::Tensor& P, const PreimageBins& bins, double w_cross) {
+                            const at::Tensor& P, const PreimageBins& bins, const CtTerms& terms) {
   const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
   const int64_t k = P.size(1);
   at::Tensor total = torch::zeros({}, X.options());
@@ -90,12 +109,11 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
     total = total + within(a) / a.mean().pow(2) + within(d) / drift_scale(d);
   }
-  total = total / double(k);
-  return w_cross > 0 ? total + w_cross * cross_term(co, sigma) : total;
+  return with_terms(total / double(k), co, sigma, terms);
 }
 
 at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
-                              const at::Tensor& P, double length, double w_cross) {
+                              const at::Tensor& P, double length, const CtTerms& terms) {
   const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
   const int64_t k = P.size(1);
   at::Tensor total = torch::zeros({}, X.options());
@@ -113,8 +131,7 @@ at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, 
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
     total = total + perp2(a) / a.mean().pow(2) + perp2(d) / drift_scale(d);
   }
-  total = total / double(k);
-  return w_cross > 0 ? total + w_cross * cross_term(co, sigma) : total;
+  return with_terms(total / double(k), co, sigma, terms);
 }
 
 Representation representation_error(const Eigen::MatrixXd& L, const Eigen::MatrixXd& R) {
@@ -271,9 +288,9 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     at::Tensor ct = torch::zeros({}, X.options());
     if (o.loss == "preimage") {
       if (bins.empty() || step % o.refresh == 0) bins = preimage_bins(P, o.eps_fraction);
-      ct = ct_loss_preimage(sde, sigma, X, P, bins, o.w_cross);
+      ct = ct_loss_preimage(sde, sigma, X, P, bins, {o.w_cross, o.w_unit});
     } else if (o.loss == "tangential") {
-      ct = ct_loss_tangential(sde, sigma, X, P, length, o.w_cross);
+      ct = ct_loss_tangential(sde, sigma, X, P, length, {o.w_cross, o.w_unit});
     }
     const double ramp = o.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o.ct_warmup * double(total))) : 1.0;
     at::Tensor loss = o.w_rc * rc + ramp * o.w_ct * ct;

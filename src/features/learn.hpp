@@ -13,6 +13,13 @@
 // feature, so the loss cannot be lowered by shrinking p_i; both are zero
 // exactly when a_i and a_i b_i are constant on the level sets of p_i
 // (Assumption 1).
+//
+// With w_unit > 0 both add w_unit · (1/k) Σ_i Var(a_i)/ā_i² over the batch:
+// the diffusion of each feature must be constant, not only constant on level
+// sets. This loses nothing: a feature that satisfies Assumption 1 has a
+// constant-diffusion reparametrisation (the Lamperti transform
+// ∫ dξ/√a_i(ξ)). It pins the parametrisation that the reconstruction leaves
+// free: for linear analytic features it admits exactly their affine maps.
 #pragma once
 #include <array>
 #include <cstdint>
@@ -40,12 +47,19 @@ struct PreimageBins {
 // Recomputes the bins from the batch's feature values P (B×k).
 PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction);
 
+// The optional terms of L_CT: cross-diffusion and unit diffusion (above).
+struct CtTerms {
+  double w_cross = 0.0;
+  double w_unit = 0.0;
+  CtTerms(double cross = 0.0, double unit = 0.0) : w_cross(cross), w_unit(unit) {}  // NOLINT: implicit from w_cross
+};
+
 // L_CT for features P = p(X) of states X (which require grad); sigma is σ as
 // a dense n×m tensor of X's dtype; length = ℓ. Differentiable.
 at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
-                            const at::Tensor& P, const PreimageBins& bins, double w_cross = 0.0);
+                            const at::Tensor& P, const PreimageBins& bins, const CtTerms& terms = {});
 at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
-                              const at::Tensor& P, double length, double w_cross = 0.0);
+                              const at::Tensor& P, double length, const CtTerms& terms = {});
 
 // Relative RMS residual (%) of the best affine least-squares map from the
 // learned features L (N×k̂) to the reference features R (N×k), per reference

@@ -30,6 +30,10 @@ struct FeaturesOptions {
   // reduction to independent 1-D processes needs ∇p_iᵀσσᵀ∇p_j = 0. Without it
   // the features may collapse onto one direction.
   double w_cross = 1.0;
+  // Weight (inside L_CT) of the unit-diffusion term Var(a_i)/ā_i²
+  // (features/learn.hpp): picks the constant-diffusion parametrisation of
+  // each feature. 0 leaves the parametrisation to the reconstruction.
+  double w_unit = 0.0;
   // Training states: the box [lower, upper] (n entries each, or one for all),
   // as a grid of spacing grid_step (> 0; paper: 0.01) or `samples` uniform draws.
   std::vector<double> lower, upper;

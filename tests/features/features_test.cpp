@@ -85,6 +85,19 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
   // The cross-diffusion penalty alone flags the correlated pair.
   EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, mixed, 0.5, 0.0).item<double>(), 1e-20);
   EXPECT_GT(features::ct_loss_tangential(sde, sigma, X, mixed, 0.5, 1.0).item<double>(), 0.1);
+  // A monotone warp of a true feature satisfies Assumption 1 (a = 9ξ⁴|w|²
+  // is a function of ξ), so L_CT is zero; the unit-diffusion term flags its
+  // parametrisation, and is zero for the true (and scaled) features.
+  const at::Tensor warped = torch::stack({(x(0) + x(1)).pow(3), x(2)}, 1);
+  EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, warped, 0.5, {1.0, 0.0}).item<double>(), 1e-20);
+  const double unit_warped = features::ct_loss_tangential(sde, sigma, X, warped, 0.5, {1.0, 1.0}).item<double>();
+  // Var(a)/ā² of a ∝ s⁴, s = x1 + x2 triangular on [0, 2]: E s⁸/(E s⁴)² − 1 = 1.66, halved over k = 2.
+  EXPECT_GT(unit_warped, 0.5);
+  for (const auto* P : {&truth, &scaled}) {
+    EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, *P, 0.5, {1.0, 1.0}).item<double>(), 1e-20);
+    EXPECT_LT(features::ct_loss_preimage(sde, sigma, X, *P, features::preimage_bins(*P, 0.2), {1.0, 1.0}).item<double>(),
+              1e-20);
+  }
   // Differentiable: the loss has a gradient with respect to what made P.
   at::Tensor w = torch::tensor({1.0, 0.0}, torch::kFloat64).requires_grad_(true);
   at::Tensor P = torch::stack({x(0) + x(1) + w[1] * x(2).pow(2), x(2)}, 1);
