@@ -32,11 +32,18 @@ RunContext CommandArgs::context(const io::ExperimentConfig& cfg) const {
 
 io::Experiment CommandArgs::load_experiment() const {
   io::Experiment ex = io::load_experiment(config_path, sets);
-  // An unusable device is an input error before anything is written.
-  if (!device_given) {
-    validate_device(ex.base.device, "device");
-    for (const auto& p : ex.points) validate_device(p.config.device, "device");
-  }
+  // An unusable device is an input error before anything is written; a
+  // --device replaces the config's, also in what config.resolved.json records.
+  auto apply = [&](io::ExperimentConfig& c) {
+    if (device_given) {
+      c.device = device;
+      c.resolved["device"] = device;
+    } else {
+      validate_device(c.device, "device");
+    }
+  };
+  apply(ex.base);
+  for (auto& p : ex.points) apply(p.config);
   return ex;
 }
 

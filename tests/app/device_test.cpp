@@ -132,6 +132,7 @@ TEST(Device, ConfigKeyAndPrecedence) {
   // The flag overrides the config.
   auto over = test::run_pirl_in_process({"reduce", cuda_cfg, "--device", "cpu", "--out", (dir / "over").string()});
   EXPECT_EQ(over.exit_code, 0) << over.err;
+  EXPECT_EQ(test::read_json(dir / "over" / "config.resolved.json").value("device", ""), "cpu");  // what ran
   // The bench config has the same key.
   auto b = test::read_json(test::source_path("experiments/benchmarks/pinn_step.json"));
   b["device"] = "cuda";
