@@ -23,10 +23,7 @@ RunContext CommandArgs::context() const {
 
 RunContext CommandArgs::context(const io::ExperimentConfig& cfg) const {
   RunContext ctx = context();
-  if (!device_given) {
-    validate_device(cfg.device, "device");
-    ctx.device = cfg.device;
-  }
+  ctx.device = cfg.device;  // load() validated it, or put --device in its place
   return ctx;
 }
 

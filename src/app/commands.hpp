@@ -38,8 +38,9 @@ struct CommandArgs {
   int rank() const { return comm ? comm->rank() : 0; }
   bool writes() const { return rank() == 0; }  // only rank 0 writes files and prints
 
-  // The run context. The device is --device when given, else the config's
-  // "device" (validated here: exit 2 naming the key), else cpu.
+  // The run context of a config from load() / load_experiment(): its device
+  // is --device when given, else the config's "device" (validated by load),
+  // else cpu.
   RunContext context(const io::ExperimentConfig& cfg) const;
   RunContext context() const;  // for commands without a config: --device or cpu
   io::ExperimentConfig load() const;  // config + overrides, validated (a sweep is dropped, with a notice)

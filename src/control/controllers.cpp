@@ -5,17 +5,17 @@
 
 #include <torch/torch.h>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
 
 namespace pirl::control {
 
 namespace {
 
-// An n×B column-major matrix has the memory layout of a B×n row-major tensor,
-// created on `device` (the value model's: the run's).
+// The B×n tensor of the columns of an n×B matrix, created on `device` (the
+// value model's: the run's).
 torch::Tensor rows_tensor(const Eigen::Ref<const Eigen::MatrixXd>& M, c10::Device device = c10::kCPU) {
-  Eigen::MatrixXd c = M;  // contiguous copy
-  return torch::from_blob(c.data(), {c.cols(), c.rows()}, torch::kFloat64).clone().to(device);
+  return matrix_to_tensor(M.transpose(), torch::TensorOptions().dtype(torch::kFloat64).device(device));
 }
 
 Eigen::MatrixXd columns_matrix(const torch::Tensor& T) {
