@@ -24,8 +24,10 @@ struct JetShape {
   std::vector<int64_t> widths;  // hidden widths, then 1 (the output)
   // Per hidden layer, offsets inside a block's workspace of the
   // pre-activation jet A (width x S x kBlock), the activation's value V and
-  // first derivative D (width x kBlock each).
-  std::vector<int64_t> offset_a, offset_v, offset_d;
+  // first derivative D (width x kBlock each), and the post-activation jet H
+  // (width x S x kBlock), the next layer's input, which backward reads back
+  // rather than recomputing it.
+  std::vector<int64_t> offset_a, offset_v, offset_d, offset_h;
   int64_t block_stride = 0;
 };
 
@@ -53,6 +55,8 @@ JetShape make_shape(int64_t points, int64_t d, int64_t q, const std::vector<int6
     off += widths[l] * kBlock;
     sh.offset_d.push_back(off);
     off += widths[l] * kBlock;
+    sh.offset_h.push_back(off);
+    off += widths[l] * sh.streams * kBlock;
   }
   sh.block_stride = off;
   return sh;
@@ -97,7 +101,7 @@ namespace isa_avx2 {
 #pragma GCC target("avx512f,avx512vl,avx512dq,avx512bw,avx2,fma")
 namespace isa_avx512 {
 #define JET_VBYTES 64
-#define JET_MR 4
+#define JET_MR 8
 #define JET_NV 2
 #define JET_TR 4
 #define JET_TK 4

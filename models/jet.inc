@@ -429,8 +429,9 @@ inline void activate_values(const JetShape& sh, int64_t n, const T* Apre, T* Vou
 }
 
 // The post-activation jet from the pre-activation jet: h = s(a),
-// h_j = s'(a) a_j, h_jj = s''(a) a_j^2 + s'(a) a_jj. Cheap (no
-// transcendentals), so backward recomputes it instead of storing it.
+// h_j = s'(a) a_j, h_jj = s''(a) a_j^2 + s'(a) a_jj. Stored in the
+// workspace: backward reads it back (as cheap as recomputing it in cache
+// time, and it frees backward of one elementwise pass per layer).
 template <int A, typename T>
 inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vin, const T* D, T* H) {
   typedef VecT<T> V;
@@ -504,9 +505,7 @@ template <int A, typename T>
 void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, T* ws, T* value, T* grad, T* hess) {
   const int64_t S = sh.streams, d = sh.d, q = sh.q, C = S * kBlock;
   const int64_t hidden = int64_t(sh.widths.size()) - 1;
-  int64_t widest = 1;
-  for (int64_t w : sh.widths) widest = std::max(widest, w);
-  std::vector<T> input(static_cast<size_t>(d * C)), out(static_cast<size_t>(C)), hbuf(static_cast<size_t>(2 * widest * C));
+  std::vector<T> input(static_cast<size_t>(d * C)), out(static_cast<size_t>(C));
   for (int64_t b = 0; b < sh.blocks; ++b) {
     BlockIo<T> io{b * kBlock, std::min<int64_t>(kBlock, sh.points - b * kBlock)};
     build_input_jet(sh, z, io, input.data());
@@ -517,7 +516,7 @@ void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, T* 
       T* Apre = base + sh.offset_a[size_t(l)];
       T* Vv = base + sh.offset_v[size_t(l)];
       T* D = base + sh.offset_d[size_t(l)];
-      T* H = hbuf.data() + (l % 2) * widest * C;  // ping-pong: H_l must not overwrite H_{l-1}
+      T* H = base + sh.offset_h[size_t(l)];  // kept for backward
       gemm_nn(L.weight, L.out, L.in, in, C, Apre);
       add_bias(sh, L.out, L.bias, Apre);
       activate_values<A>(sh, L.out, Apre, Vv, D);
@@ -542,8 +541,8 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
   const int64_t hidden = int64_t(sh.widths.size()) - 1;
   int64_t widest = d;
   for (int64_t w : sh.widths) widest = std::max(widest, w);
-  std::vector<T> input(static_cast<size_t>(d * C)), g(static_cast<size_t>(C)), x(static_cast<size_t>(widest * C)), y(static_cast<size_t>(widest * C)),
-      hbuf(static_cast<size_t>(widest * C));
+  std::vector<T> input(static_cast<size_t>(d * C)), g(static_cast<size_t>(C)), x(static_cast<size_t>(widest * C)),
+      y(static_cast<size_t>(widest * C));
   // W^T of every layer, so that dL/dIn = W^T dL/dA is the same row-major GEMM.
   std::vector<std::vector<T>> wt(static_cast<size_t>(hidden + 1));
   for (int64_t l = 1; l <= hidden; ++l) {
@@ -572,12 +571,7 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
       for (int64_t j = 0; j < q; ++j) g[size_t((1 + d + j) * kBlock + p)] = ghess[n * q + j];
     }
     auto layer_input = [&](int64_t l) -> const T* {
-      if (l > 0) {
-        const JetLayer<T>& P = layers[l - 1];
-        expand_jet<A>(sh, P.out, base + sh.offset_a[size_t(l - 1)], base + sh.offset_v[size_t(l - 1)],
-                      base + sh.offset_d[size_t(l - 1)], hbuf.data());
-        return hbuf.data();
-      }
+      if (l > 0) return base + sh.offset_h[size_t(l - 1)];  // the forward pass's H
       build_input_jet(sh, z, io, input.data());
       return input.data();
     };

@@ -6,9 +6,13 @@
 //    "cases": [{"name": "...", "points": 1100, "data_points": 100, "k": 2,
 //               "hidden": [32, 32, 32], "activation": "tanh",
 //               "dtype": "float32", "steps": 100}, ...]}
-// A step is what the trainer does: the jet on the collocation points, the
-// value-PDE residual r u - u_t - sum drift_i u_i - 1/2 sum alpha_i u_ii, a
-// data MSE term, loss.backward() and an Adam step.
+// A step is what the trainer does: the jet on all `points` (collocation
+// points and, as with train.anchors, the trainer's default, the
+// `data_points` data points among them), the value-PDE residual
+// r u - u_t - sum drift_i u_i - 1/2 sum alpha_i u_ii on all of them, a data
+// MSE term on the jet's values at the data points, loss.backward() and an
+// Adam step (training::FusedAdam, the trainer's optimiser). Both paths take
+// the same step; only the jet differs.
 //
 // metrics.json: machine, isa, threads, and per case cases[i].autograd_ms,
 // cases[i].jet_ms (median ms/step over the repeats), cases[i].speedup
@@ -30,6 +34,7 @@
 #include "core/timer.hpp"
 #include "io/json_reader.hpp"
 #include "models/jet.hpp"
+#include "training/fused_adam.hpp"
 
 namespace pirl::app {
 namespace {
@@ -37,7 +42,7 @@ namespace {
 struct BenchCase {
   std::string name;
   int64_t points = 1100;     // collocation points of the residual
-  int64_t data_points = 100;  // points of the data term (plain forward)
+  int64_t data_points = 100;  // of `points`, those with a data term (anchors)
   int64_t k = 2;             // features; the network has k + 1 inputs
   std::vector<int64_t> hidden = {32, 32, 32};
   std::string activation = "tanh";
@@ -79,6 +84,9 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
     b.name = c.string("name", "case" + std::to_string(i));
     b.points = c.integer_in("points", b.points, 1, 10000000);
     b.data_points = c.integer_in("data_points", b.data_points, 0, 10000000);
+    if (b.data_points > b.points)
+      throw_input(c.path_of("data_points"), "the data points are among the " + std::to_string(b.points) +
+                                                " points (anchors), got " + std::to_string(b.data_points));
     b.k = c.integer_in("k", b.k, 1, 3);
     std::vector<long long> def(b.hidden.begin(), b.hidden.end());
     auto hidden = c.integers("hidden", def);
@@ -104,10 +112,10 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
 // One training setup: its own network, optimiser and (shared) data.
 struct Trainer {
   models::PinnMlp net{nullptr};
-  std::unique_ptr<torch::optim::Adam> adam;
+  std::unique_ptr<training::FusedAdam> adam;
   models::DerivativePath path = models::DerivativePath::autograd;
-  int64_t k = 0;
-  torch::Tensor z, zd, target, cost, drift, alpha;
+  int64_t k = 0, data_points = 0;
+  torch::Tensor z, target, cost, drift, alpha;  // z: the data points first, then collocation points
 
   double step() {
     adam->zero_grad();
@@ -116,7 +124,7 @@ struct Trainer {
     auto residual = cost * j.value - u_t - (drift * j.grad.narrow(1, 0, k)).sum(1, true) -
                     0.5 * (alpha * j.hess_diag).sum(1, true);
     auto loss = residual.pow(2).mean();
-    if (zd.size(0) > 0) loss = loss + (net->forward(zd) - target).pow(2).mean();
+    if (data_points > 0) loss = loss + (j.value.narrow(0, 0, data_points) - target).pow(2).mean();
     loss.backward();
     adam->step();
     double v = loss.item<double>();
@@ -141,15 +149,15 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed + 1);
   // Normalised inputs in [-1, 1]; value-3d-like coefficients: quadratic cost,
   // linear drift, constant diffusion per feature.
+  t.data_points = b.data_points;
   t.z = torch::rand({b.points, b.k + 1}, gen, opt) * 2 - 1;
-  t.zd = torch::rand({b.data_points, b.k + 1}, gen, opt) * 2 - 1;
-  t.target = t.zd.narrow(1, 0, b.k).pow(2).sum(1, true);
+  t.target = t.z.narrow(0, 0, b.data_points).narrow(1, 0, b.k).pow(2).sum(1, true);
   auto xi = t.z.narrow(1, 0, b.k);
   t.cost = 0.5 * xi.pow(2).sum(1, true);
   t.drift = xi.clone();
   t.alpha = torch::arange(1, b.k + 1, opt);
-  for (auto* x : {&t.z, &t.zd, &t.target, &t.cost, &t.drift, &t.alpha}) *x = x->to(device);
-  t.adam = std::make_unique<torch::optim::Adam>(t.net->parameters(), torch::optim::AdamOptions(1e-3));
+  for (auto* x : {&t.z, &t.target, &t.cost, &t.drift, &t.alpha}) *x = x->to(device);
+  t.adam = std::make_unique<training::FusedAdam>(t.net->parameters(), torch::optim::AdamOptions(1e-3));
   return t;
 }
 

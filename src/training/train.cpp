@@ -16,6 +16,7 @@
 #include "core/timer.hpp"
 #include "parallel/communicator.hpp"
 #include "pde/pde.hpp"
+#include "training/fused_adam.hpp"
 
 namespace pirl::training {
 
@@ -463,7 +464,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   int64_t step = 0;
   std::vector<HistoryRow>& hist = sum.history;
 
-  torch::optim::Adam adam(field->parameters(), torch::optim::AdamOptions(o.lr));
+  FusedAdam adam(field->parameters(), torch::optim::AdamOptions(o.lr));  // Adam, one fused loop per tensor
   auto lbfgs_opts = torch::optim::LBFGSOptions(1.0)
                         .max_iter(o.lbfgs_chunk)
                         .history_size(o.lbfgs_history)
