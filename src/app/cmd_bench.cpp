@@ -41,7 +41,7 @@ namespace {
 
 struct BenchCase {
   std::string name;
-  int64_t points = 1100;     // collocation points of the residual
+  int64_t points = 1100;     // points of the jet and the residual (data points included)
   int64_t data_points = 100;  // of `points`, those with a data term (anchors)
   int64_t k = 2;             // features; the network has k + 1 inputs
   std::vector<int64_t> hidden = {32, 32, 32};

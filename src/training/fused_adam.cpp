@@ -49,28 +49,23 @@ torch::Tensor FusedAdam::step(LossClosure closure) {
   // Fused only when every parameter qualifies and already has its state
   // (Adam's own first step creates it, under its own keys): one path per step,
   // so the moments and the step count stay Adam's either way.
+  struct Update {
+    torch::Tensor p;
+    torch::optim::AdamParamState* state;
+    const torch::optim::AdamOptions* options;
+  };
+  std::vector<Update> updates;
   bool fused = true;
-  std::vector<torch::optim::AdamParamState*> states;
   for (auto& group : param_groups()) {
     const auto& o = static_cast<const torch::optim::AdamOptions&>(group.options());
-    if (o.amsgrad()) fused = false;
+    fused = fused && !o.amsgrad();
     for (auto& p : group.params()) {
       if (!fused) break;
-      if (!p.grad().defined()) {
-        states.push_back(nullptr);
-        continue;
-      }
+      if (!p.grad().defined()) continue;  // Adam leaves it alone too
       auto it = state_.find(c10::guts::to_string(p.unsafeGetTensorImpl()));
-      if (it == state_.end() || !fusable(p, p.grad())) {
-        fused = false;
-        break;
-      }
-      auto* st = static_cast<torch::optim::AdamParamState*>(it->second.get());
-      if (!fusable(p, st->exp_avg()) || !fusable(p, st->exp_avg_sq())) {
-        fused = false;
-        break;
-      }
-      states.push_back(st);
+      auto* st = it == state_.end() ? nullptr : static_cast<torch::optim::AdamParamState*>(it->second.get());
+      fused = st && fusable(p, p.grad()) && fusable(p, st->exp_avg()) && fusable(p, st->exp_avg_sq());
+      if (fused) updates.push_back({p, st, &o});
     }
   }
   last_fused_ = fused;
@@ -78,22 +73,16 @@ torch::Tensor FusedAdam::step(LossClosure closure) {
     torch::optim::Adam::step();  // the closure (if any) has run already
     return loss;
   }
-  size_t k = 0;
-  for (auto& group : param_groups()) {
-    const auto& o = static_cast<const torch::optim::AdamOptions&>(group.options());
-    const double b1 = std::get<0>(o.betas()), b2 = std::get<1>(o.betas());
-    for (auto& p : group.params()) {
-      torch::optim::AdamParamState* st = states[k++];
-      if (!st) continue;
-      st->step(st->step() + 1);
-      const double bc1 = 1 - std::pow(b1, double(st->step())), bc2 = 1 - std::pow(b2, double(st->step()));
-      const torch::Tensor& g = p.grad();
-      AT_DISPATCH_FLOATING_TYPES(p.scalar_type(), "fused_adam", [&] {
-        adam_update<scalar_t>(p.data_ptr<scalar_t>(), g.data_ptr<scalar_t>(), st->exp_avg().data_ptr<scalar_t>(),
-                              st->exp_avg_sq().data_ptr<scalar_t>(), p.numel(), b1, b2, o.weight_decay(), bc1,
-                              bc2, o.eps(), o.lr());
-      });
-    }
+  for (const Update& u : updates) {
+    const double b1 = std::get<0>(u.options->betas()), b2 = std::get<1>(u.options->betas());
+    u.state->step(u.state->step() + 1);
+    const double bc1 = 1 - std::pow(b1, double(u.state->step())), bc2 = 1 - std::pow(b2, double(u.state->step()));
+    const torch::Tensor& g = u.p.grad();
+    AT_DISPATCH_FLOATING_TYPES(u.p.scalar_type(), "fused_adam", [&] {
+      adam_update<scalar_t>(u.p.data_ptr<scalar_t>(), g.data_ptr<scalar_t>(), u.state->exp_avg().data_ptr<scalar_t>(),
+                            u.state->exp_avg_sq().data_ptr<scalar_t>(), u.p.numel(), b1, b2, u.options->weight_decay(),
+                            bc1, bc2, u.options->eps(), u.options->lr());
+    });
   }
   return loss;
 }
