@@ -9,6 +9,7 @@
 #include "app/commands.hpp"
 #include "core/device.hpp"
 #include "core/error.hpp"
+#include "core/threads.hpp"
 #include "parallel/options.hpp"
 
 namespace {
@@ -143,8 +144,9 @@ int run_cli(int argc, char** argv, std::ostream& err) {
       }
     }
     // Small networks train fastest on one intra-op thread; sampling uses
-    // its own workers (--threads).
-    at::set_num_threads(1);
+    // its own workers (--threads). The BLAS under LibTorch gets one too
+    // (core/threads.hpp).
+    set_compute_threads(1);
     return cmd->run(a);
   } catch (const pirl::Interrupted& e) {
     err << "pirl " << name << ": " << e.what() << "\n";

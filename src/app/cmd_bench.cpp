@@ -31,6 +31,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/machine.hpp"
+#include "core/threads.hpp"
 #include "core/timer.hpp"
 #include "io/json_reader.hpp"
 #include "models/jet.hpp"
@@ -180,18 +181,19 @@ int run_bench(const CommandArgs& a) {
   nlohmann::json resolved;
   BenchConfig cfg = read_bench_config(a, &resolved);
   io::RunDir dir(a.out_given ? a.out : std::filesystem::path("runs") / cfg.name / a.command);
-  at::set_num_threads(cfg.threads);
+  set_compute_threads(cfg.threads);  // LibTorch's pool and OpenBLAS's: both paths on `threads` cores
 
   const std::string machine = cpu_model_name();
   nlohmann::json metrics;
   metrics["machine"] = machine;
   metrics["isa"] = models::to_string(models::jet_isa_selected());
   metrics["threads"] = at::get_num_threads();
+  metrics["blas_threads"] = blas_threads();  // -1: not OpenBLAS
   metrics["device"] = cfg.device;
   metrics["repeats"] = cfg.repeats;
   metrics["cases"] = nlohmann::json::array();
-  std::printf("machine  %s (jet kernels: %s), %d intra-op thread(s)\n", machine.c_str(),
-              models::to_string(models::jet_isa_selected()).c_str(), at::get_num_threads());
+  std::printf("machine  %s (jet kernels: %s), %d intra-op thread(s), BLAS threads %d\n", machine.c_str(),
+              models::to_string(models::jet_isa_selected()).c_str(), at::get_num_threads(), blas_threads());
   std::printf("%-14s %6s %2s %-10s %-8s %7s | %11s %11s | %7s | %8s %8s\n", "case", "points", "k", "hidden", "dtype",
               "MFLOP", "autograd ms", "jet ms", "speedup", "AG GF/s", "jet GF/s");
 

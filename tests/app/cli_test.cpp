@@ -21,6 +21,35 @@ TEST(Cli, UsageAndHelp) {
   EXPECT_NE(r.out.find("--threads"), std::string::npos);
 }
 
+// pirl bench end to end on tiny cases: the metrics the issue names, both paths
+// computing the same first step, and the BLAS held to the bench's thread count
+// (OpenBLAS keeps a pool of its own otherwise; core/threads.hpp).
+TEST(Cli, BenchTimesBothPathsOnTheGivenThreads) {
+  auto dir = test::fresh_dir("bench");
+  nlohmann::json b = {{"name", "tiny"}, {"threads", 1}, {"repeats", 1}, {"warmup_steps", 1},
+                      {"cases", {{{"name", "a"}, {"points", 70}, {"data_points", 10}, {"k", 2}, {"hidden", {8, 8}},
+                                  {"steps", 2}},
+                                 {{"name", "b"}, {"points", 40}, {"data_points", 0}, {"k", 1}, {"hidden", {5}},
+                                  {"activation", "sin"}, {"dtype", "float64"}, {"steps", 2}}}}};
+  auto r = test::run_pirl({"bench", test::write_config(dir, "bench.json", b), "--out", (dir / "out").string()});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(dir / "out" / "metrics.json");
+  EXPECT_EQ(m["threads"].get<int>(), 1);
+  const int blas = m["blas_threads"].get<int>();
+  EXPECT_TRUE(blas == 1 || blas == -1) << blas;  // -1: a BLAS other than OpenBLAS
+  ASSERT_EQ(m["cases"].size(), 2u);
+  for (const auto& c : m["cases"]) {
+    for (const char* key : {"autograd_ms", "jet_ms", "speedup", "jet_gflops"}) {
+      ASSERT_TRUE(c.contains(key)) << key;
+      EXPECT_GT(c[key].get<double>(), 0.0) << key;
+    }
+    EXPECT_NEAR(c["speedup"].get<double>(), c["autograd_ms"].get<double>() / c["jet_ms"].get<double>(), 1e-12);
+    // Same network, same data: the first losses agree to rounding.
+    EXPECT_LT(c["first_loss_rel_diff"].get<double>(), c["dtype"] == "float64" ? 1e-12 : 1e-5);
+  }
+  EXPECT_NE(r.out.find("BLAS threads"), std::string::npos) << r.out;
+}
+
 TEST(Cli, ReduceThousandDimensionalSystem) {
   auto dir = test::fresh_dir("run");
   auto r = test::run_pirl({"reduce", test::source_path("experiments/value_1000d.json"), "--out", dir.string(), "-q"});
