@@ -6,6 +6,7 @@
 // Assumption-1 spread computed by the reduce machinery on the learned map.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -17,6 +18,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/machine.hpp"
+#include "core/progress.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
 #include "features/learn.hpp"
@@ -68,12 +70,13 @@ void add_features_options(cxxopts::Options& o) {
   o.add_options()("resume", "continue from <out>/checkpoint.pt");
 }
 
-int run_features(const CommandArgs& a) {
+namespace {
+
+// One feature-learning run of a validated config into `dir`; returns its
+// metrics.json.
+json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::RunDir& dir, bool resume) {
   Stopwatch total;
-  io::ExperimentConfig cfg = a.load();
   const auto& o = cfg.autoencoder;
-  a.check_resources(cfg);
-  const bool resume = a.parsed && a.parsed->count("resume") > 0;
   RunContext ctx = a.context(cfg);
   std::ostream& log = *ctx.log;
   const int n = cfg.n();
@@ -81,9 +84,9 @@ int run_features(const CommandArgs& a) {
   const systems::Sde sde = systems::Sde::from_options(cfg.system, safety);
   const auto truth = systems::make_features(cfg.features, n, run_device(ctx));
   const systems::FeatureCost cost(cfg.cost);
-  if (resume && !std::filesystem::exists(a.run_dir_path(cfg) / "checkpoint.pt") &&
-      !std::filesystem::exists(a.run_dir_path(cfg) / "checkpoint.prev.pt"))
-    throw InputError("--resume: no checkpoint in " + a.run_dir_path(cfg).string() + ": nothing to resume");
+  if (resume && !std::filesystem::exists(dir.path() / "checkpoint.pt") &&
+      !std::filesystem::exists(dir.path() / "checkpoint.prev.pt"))
+    throw InputError("--resume: no checkpoint in " + dir.path().string() + ": nothing to resume");
 
   // States, split into training and held-out by a seeded permutation.
   Eigen::MatrixXd X = box_states(o, n, a.seed);
@@ -117,7 +120,6 @@ int run_features(const CommandArgs& a) {
       << " dimensions; encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
       << json(o.decoder).dump() << ", loss " << o.loss << "\n";
 
-  io::RunDir dir = a.run_dir(cfg);
   features::FeaturesTrainResult res;
   try {
     res = features::train_features(sde, o, data, ctx, {dir.path(), resume, 100});
@@ -166,6 +168,10 @@ int run_features(const CommandArgs& a) {
   metrics["representation_err_pct"] = rep.pct;
   metrics["representation_err_pct_per_feature"] = rep.per_feature_pct;
   metrics["feature_mse"] = rep.mse;
+  metrics["per_feature"] = json::array();  // the same, one object per analytic feature (for reports)
+  for (size_t i = 0; i < rep.mse.size(); ++i)
+    metrics["per_feature"].push_back(
+        {{"feature", int(i) + 1}, {"mse", rep.mse[i]}, {"representation_err_pct", rep.per_feature_pct[i]}});
   metrics["reconstruction_err_pct"] = rec;
   metrics["assumption1_spread"] = spread;
   metrics["assumption1"] = {{"spread_a", json::array()}, {"spread_drift", json::array()},
@@ -295,6 +301,81 @@ int run_features(const CommandArgs& a) {
   std::cout << "representation error " << fmt(rep.pct) << "%, reconstruction error " << fmt(rec)
             << "%, Assumption-1 spread " << fmt(spread, 3) << " (train " << fmt(res.train_s, 3) << " s)\nwrote "
             << dir.path().string() << "/{encoder.pt,metrics.json,report.md,...}\n";
+  return metrics;
+}
+
+// A sweep (the paper's architecture tables: autoencoder.encoder over widths):
+// one run per point in dir/<point>/, the same seed for each, then sweep.csv,
+// metrics.json (points[*]) and report.md comparing them.
+void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& dir) {
+  Stopwatch total;
+  dir.write_resolved_config(ex.base.resolved, a.command, a.seed, a.threads);
+  json points = json::array();
+  std::string csv = "point";
+  for (const auto& ax : ex.axes) csv += "," + ax.key;
+  csv += ",representation_err_pct,reconstruction_err_pct,assumption1_spread,train_s\n";
+  std::ostream& log = a.log ? *a.log : std::cerr;
+  for (size_t i = 0; i < ex.points.size(); ++i) {
+    const auto& p = ex.points[i];
+    if (!a.quiet) log << "\n=== features sweep point " << i + 1 << "/" << ex.points.size() << ": " << p.label << "\n";
+    json m = learn_features(a, p.config, io::RunDir(dir.path() / p.slug), false);
+    json values = json::object();
+    for (const auto& [k, v] : p.assignment) values[k] = v;
+    points.push_back({{"label", p.label},
+                      {"dir", p.slug},
+                      {"values", values},
+                      {"representation_err_pct", m["representation_err_pct"]},
+                      {"reconstruction_err_pct", m["reconstruction_err_pct"]},
+                      {"assumption1_spread", m["assumption1_spread"]},
+                      {"train_s", m["train_s"]},
+                      {"wall_s", m["wall_s"]}});
+    csv += p.slug;
+    for (const auto& [k, v] : p.assignment) csv += ",\"" + (v.is_string() ? v.get<std::string>() : v.dump()) + "\"";
+    char buf[160];
+    std::snprintf(buf, sizeof buf, ",%.8g,%.8g,%.6g,%.4g\n", m["representation_err_pct"].get<double>(),
+                  m["reconstruction_err_pct"].get<double>(), m["assumption1_spread"].get<double>(),
+                  m["train_s"].get<double>());
+    csv += buf;
+  }
+  dir.write_text("sweep.csv", csv);
+  json axes = json::array();
+  for (const auto& ax : ex.axes) axes.push_back({{"key", ax.key}, {"values", ax.values}});
+  json metrics = {{"name", ex.base.name}, {"scale", ex.scale}, {"sweep", axes}, {"points", points},
+                  {"wall_s", total.seconds()}};
+  std::ostringstream r;
+  r << "# " << ex.base.name << ": feature-learning sweep\n\n"
+    << "Generated by `pirl features " << ex.base.source << "` on " << today_utc() << ", " << cpu_model_name()
+    << ", seed " << a.seed << " for every point, scale `" << ex.scale << "`. Wall time "
+    << format_duration(total.seconds()) << ".\n\n"
+    << "| point | representation error % | reconstruction error % | Assumption-1 spread | train s | run |\n"
+    << "|---|---|---|---|---|---|\n";
+  for (const auto& p : points)
+    r << "| " << p["label"].get<std::string>() << " | " << fmt(p["representation_err_pct"].get<double>(), 3) << " | "
+      << fmt(p["reconstruction_err_pct"].get<double>(), 3) << " | " << fmt(p["assumption1_spread"].get<double>(), 3)
+      << " | " << fmt(p["train_s"].get<double>(), 3) << " | [" << p["dir"].get<std::string>() << "]("
+      << p["dir"].get<std::string>() << "/report.md) |\n";
+  dir.write_text("report.md", r.str());
+  dir.write_json("metrics.json", metrics);
+  std::cout << "features sweep " << ex.base.name << ": " << points.size() << " points, "
+            << format_duration(total.seconds()) << "\nwrote " << dir.path().string()
+            << "/{sweep.csv,metrics.json,report.md,<point>/}\n";
+}
+
+}  // namespace
+
+int run_features(const CommandArgs& a) {
+  io::Experiment ex = a.load_experiment();
+  const bool resume = a.parsed && a.parsed->count("resume") > 0;
+  if (ex.is_sweep()) {
+    if (resume)
+      throw InputError("--resume continues one run, and this config is a sweep (" + std::to_string(ex.points.size()) +
+                       " points); resume a point with --out <sweep dir>/<point> and --set for its values");
+    for (const auto& p : ex.points) a.check_resources(p.config);  // every point must fit before the first starts
+    learn_features_sweep(a, ex, a.run_dir(ex.base));
+    return 0;
+  }
+  a.check_resources(ex.base);
+  learn_features(a, ex.base, a.run_dir(ex.base), resume);
   return 0;
 }
 

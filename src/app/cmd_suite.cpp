@@ -2,8 +2,8 @@
 // the paper's numbers beside ours.
 //
 // The suite file lists experiments; each names a config (relative to the
-// suite file), the command that runs it ("run", which expands sweeps, or
-// "sample_complexity"), extra assignments, optional variants (the paper's
+// suite file), the command that runs it ("run", which expands sweeps,
+// "sample_complexity", or "features", which expands sweeps too), extra assignments, optional variants (the paper's
 // way of measuring, where it differs) and the report rows: a metric path in
 // the run's metrics.json and the paper's number. A path with "[*]" expands
 // into one row per element (sweep points, time slices, path counts), with
@@ -96,7 +96,7 @@ Suite parse_suite(const std::string& path) {
       if (other.id == en.id) throw_input(e.path_of("id"), "duplicate id " + io::show(json(en.id)));
     en.figure = e.string("figure", "");
     en.title = e.string("title", en.id);
-    en.command = e.choice("command", "run", {"run", "sample_complexity"});
+    en.command = e.choice("command", "run", {"run", "sample_complexity", "features"});
     en.config = e.string("config");
     if (!fs::exists(s.dir / en.config))
       throw_input(e.path_of("config"), "no such file: " + (s.dir / en.config).string());
@@ -275,6 +275,15 @@ json run_sample_complexity_entry(const CommandArgs& a, const Entry& e, const fs:
   return m;
 }
 
+// "run" (the pipeline, which expands sweeps) or "features" (feature
+// learning, which does too).
+void run_command(const std::string& command, const CommandArgs& c) {
+  if (command == "features")
+    run_features(c);
+  else
+    run_pipeline(c);
+}
+
 std::vector<std::string> plots_of(const json& metrics) {
   std::vector<std::string> out;
   if (metrics.contains("plots"))
@@ -350,14 +359,15 @@ int run_suite(const CommandArgs& a) {
       if (e.command == "sample_complexity") {
         o.metrics = run_sample_complexity_entry(a, e, cfg, o.dir, full_scale);
       } else {
-        run_pipeline(child_args(a, "run", cfg, o.dir, e.sets));
+        run_command(e.command, child_args(a, e.command, cfg, o.dir, e.sets));
         o.metrics = read_metrics(o.dir);
       }
       for (size_t j = 0; j < e.variants.size(); ++j) {
         auto sets = e.sets;
         sets.insert(sets.end(), e.variants[j].sets.begin(), e.variants[j].sets.end());
         const fs::path vdir = o.dir / ("variant_" + std::to_string(j + 1));
-        run_pipeline(child_args(a, "run", cfg, vdir, sets));
+        const std::string command = e.command == "features" ? "features" : "run";
+        run_command(command, child_args(a, command, cfg, vdir, sets));
         o.variants.push_back(read_metrics(vdir));
       }
     } catch (const std::exception& err) {
@@ -431,8 +441,8 @@ int run_suite(const CommandArgs& a) {
     const Entry& e = *shown[i];
     const Outcome& o = shown_outcomes[i];
     r << "\n<a id=\"" << e.id << "\"></a>\n## " << e.figure << (e.figure.empty() ? "" : ": ") << e.title << "\n\n";
-    if (e.command == "run") {
-      r << "`pirl run " << (suite.dir / e.config).string();
+    if (e.command != "sample_complexity") {
+      r << "`pirl " << e.command << " " << (suite.dir / e.config).string();
       for (const auto& s : e.sets) r << " --set " << plain_assignment(s);
       r << "`";
     } else {

@@ -22,11 +22,18 @@ TEST(CliSuite, SmokeScaleRunsEveryExperiment) {
   auto m = test::read_json(dir / "metrics.json");
   EXPECT_EQ(m["scale"], "smoke");
   ASSERT_EQ(m["experiments"].size(), suite["experiments"].size());
-  for (const auto& e : m["experiments"]) {
+  for (size_t i = 0; i < m["experiments"].size(); ++i) {
+    const auto& e = m["experiments"][i];
     SCOPED_TRACE(e["id"].get<std::string>());
     EXPECT_TRUE(e["ok"].get<bool>()) << e["error"];
     auto em = test::read_json(dir / e["id"].get<std::string>() / "metrics.json");
-    if (em.contains("points")) {  // a sweep
+    if (suite["experiments"][i].value("command", "run") == "features") {  // feature learning, one run or a sweep
+      const auto runs = em.contains("points") ? em["points"] : nlohmann::json::array({em});
+      EXPECT_GE(runs.size(), 1u);
+      for (const auto& p : runs)
+        for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread"})
+          EXPECT_TRUE(finite_number(p[key])) << key;
+    } else if (em.contains("points")) {  // a sweep
       EXPECT_GE(em["points"].size(), 2u);
       for (const auto& p : em["points"]) EXPECT_TRUE(finite_number(p["test"]["pct_err"]));
       EXPECT_TRUE(std::filesystem::exists(dir / e["id"].get<std::string>() / "sweep.csv"));

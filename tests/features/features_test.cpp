@@ -2,6 +2,7 @@
 // forms, the two L_CT variants on features that satisfy / violate Assumption
 // 1, the representation metric's affine invariance, the TorchScript round
 // trip of the encoder (C++, the feature-map adapter, Python), and the CLI.
+#include <algorithm>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
@@ -255,6 +256,49 @@ TEST(FeaturesCli, TinyRunThenReduceOnTheLearnedEncoder) {
   auto re = test::run_pirl_in_process({"reduce", ep, "--out", (dir / "bad_k").string(), "-q"});
   EXPECT_EQ(re.exit_code, 2);
   EXPECT_NE(re.err.find("features.path"), std::string::npos) << re.err;
+}
+
+// A features config with a sweep (the paper's architecture tables): one run
+// per point, each the same as a single run with that point's values, and a
+// comparison; --resume on a sweep is a located input error.
+TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
+  auto dir = test::fresh_dir("features_sweep");
+  auto cfg = test::read_json(test::source_path("experiments/features_3d.json"));
+  cfg["autoencoder"]["grid_step"] = 0.1;
+  cfg["autoencoder"]["epochs"] = 2;
+  cfg["autoencoder"]["iterations"] = 4;
+  cfg["autoencoder"]["batch"] = 200;
+  cfg["autoencoder"]["decoder"] = {8};
+  cfg["sweep"] = {{"autoencoder.encoder", {{8}, {8, 8}}}};
+  auto path = test::write_config(dir, "sweep.json", cfg);
+  auto r = test::run_pirl({"features", path, "--out", (dir / "sweep").string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(dir / "sweep" / "metrics.json");
+  ASSERT_EQ(m["points"].size(), 2u);
+  EXPECT_EQ(m["points"][1]["label"], "autoencoder.encoder=[8,8]");
+  for (const auto& p : m["points"]) {
+    for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread", "train_s"})
+      EXPECT_TRUE(p[key].is_number()) << key;
+    EXPECT_TRUE(std::filesystem::exists(dir / "sweep" / p["dir"].get<std::string>() / "encoder.pt"));
+  }
+  const std::string csv = test::read_text(dir / "sweep" / "sweep.csv");
+  EXPECT_NE(csv.find("representation_err_pct"), std::string::npos);
+  EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 3);  // header and two points
+
+  // The second point is what a single run with its values gives.
+  auto one = cfg;
+  one.erase("sweep");
+  one["autoencoder"]["encoder"] = {8, 8};
+  auto op = test::write_config(dir, "one.json", one);
+  auto r1 = test::run_pirl({"features", op, "--out", (dir / "one").string(), "-q"});
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  auto m1 = test::read_json(dir / "one" / "metrics.json");
+  EXPECT_EQ(m1["representation_err_pct"].get<double>(), m["points"][1]["representation_err_pct"].get<double>());
+  EXPECT_EQ(m1["reconstruction_err_pct"].get<double>(), m["points"][1]["reconstruction_err_pct"].get<double>());
+
+  auto rr = test::run_pirl({"features", path, "--out", (dir / "sweep").string(), "-q", "--resume"});
+  EXPECT_EQ(rr.exit_code, 2);
+  EXPECT_NE(rr.err.find("--resume continues one run"), std::string::npos) << rr.err;
 }
 
 }  // namespace
