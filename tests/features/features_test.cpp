@@ -11,6 +11,7 @@
 #include <torch/script.h>
 #include <torch/torch.h>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "features/learn.hpp"
 #include "io/config.hpp"
@@ -104,6 +105,29 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
   at::Tensor P = torch::stack({x(0) + x(1) + w[1] * x(2).pow(2), x(2)}, 1);
   at::Tensor g = torch::autograd::grad({features::ct_loss_tangential(sde, sigma, X, P, 0.5)}, {w})[0];
   EXPECT_TRUE(std::isfinite(g[1].item<double>()));
+}
+
+// Why a symmetric box cannot identify the features of features_20d's system:
+// on [-1, 1]^20 the squares of the true features (block sums ξ_i) satisfy
+// Assumption 1 exactly (a = 40 ξ² and a b = 2.2 ξ² + 10 are functions of ξ²,
+// no cross-diffusion) and reconstruct the even cost c = 0.1 ξ1² + 0.05 ξ2²
+// linearly, so L_RC and L_CT are both zero for them; yet no affine map takes
+// ξ² to the odd ξ: the representation error is ~100 %. Only the
+// unit-diffusion term tells them apart, and on a box where ξ > 0 they are a
+// monotone warp that it rules out.
+TEST(FeatureLosses, SquaredFeaturesAreExactOnASymmetricBox) {
+  auto cfg = io::load_config(test::source_path("experiments/features_20d.json"));
+  const auto sde = systems::Sde::from_options(cfg.system, false);
+  const at::Tensor sigma = sigma_of(sde);
+  at::Tensor X = (box(2000, 20, 7) * 2 - 1).requires_grad_(true);
+  const at::Tensor xi = torch::stack({X.narrow(1, 0, 10).sum(1), X.narrow(1, 10, 10).sum(1)}, 1);
+  const at::Tensor sq = xi.pow(2);
+  EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, sq, 1.0, {1.0, 0.0}).item<double>(), 1e-20);
+  EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, xi, 1.0, {1.0, 1.0}).item<double>(), 1e-20);
+  EXPECT_GT(features::ct_loss_tangential(sde, sigma, X, sq, 1.0, {1.0, 1.0}).item<double>(), 0.5);
+  Eigen::MatrixXd L = tensor_to_matrix(sq.detach()), R = tensor_to_matrix(xi.detach());
+  EXPECT_GT(features::representation_error(L, R).pct, 90.0);
+  EXPECT_LT(features::representation_error(R, R).pct, 1e-9);
 }
 
 TEST(FeatureMetrics, InvariantToAffineReparametrisation) {
