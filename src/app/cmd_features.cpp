@@ -84,9 +84,16 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   const systems::Sde sde = systems::Sde::from_options(cfg.system, safety);
   const auto truth = systems::make_features(cfg.features, n, run_device(ctx));
   const systems::FeatureCost cost(cfg.cost);
-  if (resume && !std::filesystem::exists(dir.path() / "checkpoint.pt") &&
-      !std::filesystem::exists(dir.path() / "checkpoint.prev.pt"))
-    throw InputError("--resume: no checkpoint in " + dir.path().string() + ": nothing to resume");
+  // Each restart trains in a folder of its own (the run folder itself when
+  // there is one) and keeps its checkpoints there.
+  auto restart_dir = [&](int64_t r) {
+    return o.restarts == 1 ? dir.path() : dir.path() / ("restart_" + std::to_string(r + 1));
+  };
+  auto has_checkpoint = [&](const std::filesystem::path& d) {
+    return std::filesystem::exists(d / "checkpoint.pt") || std::filesystem::exists(d / "checkpoint.prev.pt");
+  };
+  if (resume && !has_checkpoint(restart_dir(0)))
+    throw InputError("--resume: no checkpoint in " + restart_dir(0).string() + ": nothing to resume");
 
   // States, split into training and held-out by a seeded permutation.
   Eigen::MatrixXd X = box_states(o, n, a.seed);
@@ -120,37 +127,10 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       << " dimensions; encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
       << json(o.decoder).dump() << ", loss " << o.loss << "\n";
 
-  features::FeaturesTrainResult res;
-  try {
-    res = features::train_features(sde, o, data, ctx, {dir.path(), resume, 100});
-  } catch (const Interrupted& e) {
-    throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line({"--resume"}));
-  }
-  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
-
-  // The encoder (written under a temporary name and renamed).
+  // Held-out measures of one trained model, through its exported
+  // TorchScript file (the object a config would load): the representation
+  // and reconstruction errors, and Assumption 1 by the reduce machinery.
   const auto enc_path = dir.file("encoder.pt");
-  models::export_encoder_torchscript(res.model, enc_path.string());
-
-  // What was learned, on the held-out states.
-  Stopwatch eval_clock;
-  const Eigen::MatrixXd L = features::encode(res.model, data.test);
-  const Eigen::VectorXd rhat = features::decode(res.model, L);
-  const auto rep = features::representation_error(L, data.xi_test);
-  const double rec = features::reconstruction_error_pct(rhat, data.c_test);
-
-  // Assumption 1 on the learned map, by the reduce machinery, through the
-  // exported TorchScript file (the same object a config would load).
-  systems::TorchScriptFeatures learned(enc_path.string(), n, int(o.k), "encoder.pt", run_device(ctx));
-  std::vector<std::vector<double>> levels(size_t(o.k));
-  for (int i = 0; i < o.k; ++i) {
-    std::vector<double> v(L.col(i).data(), L.col(i).data() + L.rows());
-    std::sort(v.begin(), v.end());
-    for (int64_t l = 0; l < o.reduce_levels; ++l) {
-      const double q = 0.1 + 0.8 * double(l) / double(o.reduce_levels - 1);
-      levels[size_t(i)].push_back(v[size_t(std::min<double>(double(v.size() - 1), q * double(v.size() - 1)))]);
-    }
-  }
   reduction::ReductionOptions ro = cfg.reduction;
   ro.method = reduction::ReductionOptions::Method::autograd;
   double half = 0.0;
@@ -159,10 +139,80 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   systems::CostSpec placeholder;  // the learned cost is the decoder; reduce only carries it along
   placeholder.kind = systems::CostSpec::Kind::quadratic;
   placeholder.weights = Eigen::VectorXd::Zero(o.k);
-  const auto red = reduction::reduce(sde, learned, systems::FeatureCost(placeholder), cfg.problem.kind, levels, ro, ctx);
-  double spread = 0.0;
-  for (const auto& f : red.features) spread = std::max({spread, f.spread_a, f.spread_drift});
-  const double eval_s = eval_clock.seconds();
+  struct Candidate {
+    features::FeaturesTrainResult res;
+    uint64_t seed = 0;
+    Eigen::MatrixXd L;
+    Eigen::VectorXd rhat;
+    features::Representation rep;
+    double rec = 0.0, spread = 0.0;
+    reduction::ReductionSummary red;
+  };
+  auto evaluate = [&](Candidate& c) {
+    models::export_encoder_torchscript(c.res.model, enc_path.string());  // written under a temporary name and renamed
+    c.L = features::encode(c.res.model, data.test);
+    c.rhat = features::decode(c.res.model, c.L);
+    c.rep = features::representation_error(c.L, data.xi_test);
+    c.rec = features::reconstruction_error_pct(c.rhat, data.c_test);
+    systems::TorchScriptFeatures learned(enc_path.string(), n, int(o.k), "encoder.pt", run_device(ctx));
+    std::vector<std::vector<double>> levels(size_t(o.k));
+    for (int i = 0; i < o.k; ++i) {
+      std::vector<double> v(c.L.col(i).data(), c.L.col(i).data() + c.L.rows());
+      std::sort(v.begin(), v.end());
+      for (int64_t l = 0; l < o.reduce_levels; ++l) {
+        const double q = 0.1 + 0.8 * double(l) / double(o.reduce_levels - 1);
+        levels[size_t(i)].push_back(v[size_t(std::min<double>(double(v.size() - 1), q * double(v.size() - 1)))]);
+      }
+    }
+    c.red = reduction::reduce(sde, learned, systems::FeatureCost(placeholder), cfg.problem.kind, levels, ro, ctx);
+    c.spread = 0.0;
+    for (const auto& f : c.red.features) c.spread = std::max({c.spread, f.spread_a, f.spread_drift});
+  };
+
+  // Training, once per restart; the smallest Assumption-1 spread is kept.
+  dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
+  Candidate best;
+  json restarts = json::array();
+  double train_total = 0.0, eval_total = 0.0;
+  int64_t kept = -1;
+  for (int64_t r = 0; r < o.restarts; ++r) {
+    Candidate c;
+    c.seed = a.seed + uint64_t(r);  // restart i (1-based) trains with seed + i - 1
+    RunContext rctx = ctx;
+    rctx.seed = c.seed;
+    const auto rdir = restart_dir(r);
+    if (o.restarts > 1) {
+      std::filesystem::create_directories(rdir);
+      log << "features: restart " << r + 1 << "/" << o.restarts << " (seed " << c.seed << ")\n";
+    }
+    try {
+      c.res = features::train_features(sde, o, data, rctx, {rdir, resume && has_checkpoint(rdir), 100});
+    } catch (const Interrupted& e) {
+      throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line({"--resume"}));
+    }
+    Stopwatch eval_clock;
+    evaluate(c);
+    eval_total += eval_clock.seconds();
+    train_total += c.res.train_s;
+    restarts.push_back({{"seed", c.seed}, {"assumption1_spread", c.spread},
+                        {"reconstruction_err_pct", c.rec}, {"representation_err_pct", c.rep.pct},
+                        {"train_s", c.res.train_s}});
+    if (o.restarts > 1)
+      log << "features: restart " << r + 1 << ": Assumption-1 spread " << fmt(c.spread, 3) << ", reconstruction "
+          << fmt(c.rec, 3) << "%\n";
+    if (kept < 0 || c.spread < best.spread) {
+      best = std::move(c);
+      kept = r;
+    }
+  }
+  if (o.restarts > 1) models::export_encoder_torchscript(best.res.model, enc_path.string());
+  const auto& res = best.res;
+  const Eigen::MatrixXd& L = best.L;
+  const Eigen::VectorXd& rhat = best.rhat;
+  const auto& rep = best.rep;
+  const double rec = best.rec, spread = best.spread;
+  const auto& red = best.red;
+  const double eval_s = eval_total;
 
   json metrics;
   metrics["representation_err_pct"] = rep.pct;
@@ -181,7 +231,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     metrics["assumption1"]["spread_a"].push_back(f.spread_a);
     metrics["assumption1"]["spread_drift"].push_back(f.spread_drift);
   }
-  metrics["train_s"] = res.train_s;
+  metrics["train_s"] = train_total;  // every restart's training
+  metrics["restarts"] = restarts;
+  metrics["restart_kept"] = kept + 1;  // 1-based, as in restart_<i>/
   metrics["steps"] = res.steps;
   metrics["steps_per_s"] = res.train_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / res.train_s : 0.0;
   if (res.resumed_from >= 0) metrics["resumed_from"] = res.resumed_from;
@@ -277,6 +329,22 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   }
 
   {
+    std::ostringstream restart_table;
+    if (o.restarts > 1) {
+      restart_table << "Restarts (kept: the smallest Assumption-1 spread; the representation error needs the analytic "
+                       "features and is not used to choose):\n\n"
+                    << "| restart | seed | Assumption-1 spread | reconstruction error % | representation error % | "
+                       "train s |\n|---|---|---|---|---|---|\n";
+      for (size_t i = 0; i < restarts.size(); ++i) {
+        const auto& x = restarts[i];
+        restart_table << "| " << i + 1 << (int64_t(i) == kept ? " (kept)" : "") << " | " << x["seed"].get<uint64_t>()
+                      << " | " << fmt(x["assumption1_spread"].get<double>(), 3) << " | "
+                      << fmt(x["reconstruction_err_pct"].get<double>(), 3) << " | "
+                      << fmt(x["representation_err_pct"].get<double>(), 3) << " | "
+                      << fmt(x["train_s"].get<double>(), 3) << " |\n";
+      }
+      restart_table << "\n";
+    }
     std::ostringstream r;
     r << "# " << cfg.name << ": learned features\n\n"
       << "Machine: " << cpu_model_name() << ", " << std::thread::hardware_concurrency() << " cores. Date: " << today_utc() << ".\n\n"
@@ -291,6 +359,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       << "| reconstruction error of c(x) | " << fmt(rec) << "% |\n"
       << "| Assumption-1 spread on the learned features (reduce machinery) | " << fmt(spread, 3) << " |\n"
       << "| cross-diffusion of the learned features | " << fmt(red.model.cross_diffusion, 3) << " |\n\n"
+      << restart_table.str()
       << "![features](features_scatter.png)\n\n![reconstruction](reconstruction.png)\n\n![loss](loss.png)\n\n"
       << "`encoder.pt` is the feature map: `torch.jit.load(\"encoder.pt\")(x)` gives xi_hat, `.decode(xi)` the "
          "cost; a config uses it as `\"features\": {\"type\": \"torchscript\", \"path\": \"encoder.pt\", \"k\": "
@@ -299,7 +368,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   }
   dir.write_json("metrics.json", metrics);
   std::cout << "representation error " << fmt(rep.pct) << "%, reconstruction error " << fmt(rec)
-            << "%, Assumption-1 spread " << fmt(spread, 3) << " (train " << fmt(res.train_s, 3) << " s)\nwrote "
+            << "%, Assumption-1 spread " << fmt(spread, 3) << " (train " << fmt(train_total, 3) << " s"
+            << (o.restarts > 1 ? ", restart " + std::to_string(kept + 1) + " of " + std::to_string(o.restarts) + " kept" : "")
+            << ")\nwrote "
             << dir.path().string() << "/{encoder.pt,metrics.json,report.md,...}\n";
   return metrics;
 }

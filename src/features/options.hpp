@@ -50,6 +50,13 @@ struct FeaturesOptions {
   int64_t refresh = 1;       // d: preimage groups are recomputed every d batches
   double eps_fraction = 0.2; // ε = eps_fraction × mean |ξ_{b+1} − ξ_b| over the batch (appendix: 1/5)
   std::string dtype = "float32";
+  // Independent trainings, restart i with seed + i - 1 (the first is the
+  // run's seed itself). The one kept has the smallest Assumption-1
+  // spread on held-out states (the reduce machinery's check, which needs no
+  // analytic features); the others are reported. Different initialisations
+  // end in different minima of L_AE, and the loss does not rank them by how
+  // exact the reduction is.
+  int64_t restarts = 1;
   // Assumption-1 check of the learned features by the reduce machinery.
   int64_t reduce_levels = 9;   // level sets per feature, at quantiles of ξ̂ on held-out states
   double reduce_scale = 0.25;  // sampling spread on a level set, as a fraction of the box half-width

@@ -76,6 +76,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.refresh = r.integer_in("refresh", o.refresh, 1, 1LL << 24);
   o.eps_fraction = r.positive("eps_fraction", o.eps_fraction);
   o.dtype = r.choice("dtype", o.dtype, {"float32", "float64"});
+  o.restarts = r.integer_in("restarts", o.restarts, 1, 1000);
   o.reduce_levels = r.integer_in("reduce_levels", o.reduce_levels, 2, 1000);
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
 }

@@ -276,11 +276,12 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   const double passes = o.loss == "none" ? 3.0 : o.loss == "tangential" ? 2.0 * (n + 6) : n + 6;
   ResourceItem it;
   it.what = "autoencoder training";
-  it.detail = num(double(o.epochs * o.iterations)) + " steps x batch " + num(double(o.batch)) + " x " + num(passes) +
-              " passes";
+  it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs * o.iterations)) + " steps x batch " +
+              num(double(o.batch)) + " x " + num(passes) + " passes";
   it.bytes = double(o.batch) * (macs / std::max(1.0, n)) * passes * 8.0 * 4;
-  it.seconds = double(o.epochs * o.iterations) * double(o.batch) * macs * passes * 4e-9;
-  it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder"};
+  it.seconds = double(o.restarts * o.epochs * o.iterations) * double(o.batch) * macs * passes * 4e-9;
+  it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder",
+             "autoencoder.restarts"};
   items.push_back(it);
 }
 

@@ -325,5 +325,50 @@ TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
   EXPECT_NE(rr.err.find("--resume continues one run"), std::string::npos) << rr.err;
 }
 
+// Restarts: restart i trains with seed + i - 1 (restart 1 is the single run),
+// the kept one has the smallest Assumption-1 spread, and encoder.pt and the
+// metrics are that restart's.
+TEST(FeaturesCli, RestartsKeepTheSmallestAssumptionOneSpread) {
+  auto dir = test::fresh_dir("features_restarts");
+  auto cfg = test::read_json(test::source_path("experiments/features_3d.json"));
+  cfg["autoencoder"]["grid_step"] = 0.1;
+  cfg["autoencoder"]["epochs"] = 2;
+  cfg["autoencoder"]["iterations"] = 4;
+  cfg["autoencoder"]["batch"] = 200;
+  cfg["autoencoder"]["encoder"] = {8};
+  cfg["autoencoder"]["decoder"] = {8};
+  auto single = test::write_config(dir, "single.json", cfg);
+  cfg["autoencoder"]["restarts"] = 3;
+  auto multi = test::write_config(dir, "multi.json", cfg);
+  auto r1 = test::run_pirl({"features", single, "--out", (dir / "one").string(), "-q"});
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  auto r3 = test::run_pirl({"features", multi, "--out", (dir / "three").string(), "-q"});
+  ASSERT_EQ(r3.exit_code, 0) << r3.err;
+  auto m1 = test::read_json(dir / "one" / "metrics.json");
+  auto m3 = test::read_json(dir / "three" / "metrics.json");
+  ASSERT_EQ(m3["restarts"].size(), 3u);
+  EXPECT_EQ(m1["restarts"].size(), 1u);
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(m3["restarts"][i]["seed"].get<int>(), 1 + i);
+  EXPECT_EQ(m3["restarts"][0]["representation_err_pct"].get<double>(), m1["representation_err_pct"].get<double>());
+  const int kept = m3["restart_kept"].get<int>();
+  ASSERT_TRUE(kept >= 1 && kept <= 3) << kept;
+  for (const auto& x : m3["restarts"])
+    EXPECT_LE(m3["restarts"][kept - 1]["assumption1_spread"].get<double>(), x["assumption1_spread"].get<double>());
+  EXPECT_EQ(m3["assumption1_spread"].get<double>(), m3["restarts"][kept - 1]["assumption1_spread"].get<double>());
+  EXPECT_EQ(m3["representation_err_pct"].get<double>(), m3["restarts"][kept - 1]["representation_err_pct"].get<double>());
+  double train = 0;
+  for (const auto& x : m3["restarts"]) train += x["train_s"].get<double>();
+  EXPECT_NEAR(m3["train_s"].get<double>(), train, 1e-9);
+  // Each restart kept its checkpoints in a folder of its own.
+  for (int i = 1; i <= 3; ++i) EXPECT_TRUE(std::filesystem::exists(dir / "three" / ("restart_" + std::to_string(i)) / "checkpoint.pt"));
+  EXPECT_NE(test::read_text(dir / "three" / "report.md").find("(kept)"), std::string::npos);
+  // A resumed run retrains nothing and keeps the same restart.
+  auto rr = test::run_pirl({"features", multi, "--out", (dir / "three").string(), "-q", "--resume"});
+  ASSERT_EQ(rr.exit_code, 0) << rr.err;
+  auto mr = test::read_json(dir / "three" / "metrics.json");
+  EXPECT_EQ(mr["restart_kept"].get<int>(), kept);
+  EXPECT_EQ(mr["representation_err_pct"].get<double>(), m3["representation_err_pct"].get<double>());
+}
+
 }  // namespace
 }  // namespace pirl
