@@ -108,6 +108,10 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
     };
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
     total = total + within(a) / a.mean().pow(2) + within(d) / drift_scale(d);
+    if (terms.w_split > 0) {
+      at::Tensor v = co.advection.select(1, i);
+      total = total + terms.w_split * within(v) / drift_scale(v);
+    }
   }
   return with_terms(total / double(k), co, sigma, terms);
 }
@@ -130,6 +134,10 @@ at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, 
     };
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
     total = total + perp2(a) / a.mean().pow(2) + perp2(d) / drift_scale(d);
+    if (terms.w_split > 0) {
+      at::Tensor v = co.advection.select(1, i);
+      total = total + terms.w_split * perp2(v) / drift_scale(v);
+    }
   }
   return with_terms(total / double(k), co, sigma, terms);
 }
@@ -288,9 +296,9 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     at::Tensor ct = torch::zeros({}, X.options());
     if (o.loss == "preimage") {
       if (bins.empty() || step % o.refresh == 0) bins = preimage_bins(P, o.eps_fraction);
-      ct = ct_loss_preimage(sde, sigma, X, P, bins, {o.w_cross, o.w_unit});
+      ct = ct_loss_preimage(sde, sigma, X, P, bins, {o.w_cross, o.w_unit, o.w_split});
     } else if (o.loss == "tangential") {
-      ct = ct_loss_tangential(sde, sigma, X, P, length, {o.w_cross, o.w_unit});
+      ct = ct_loss_tangential(sde, sigma, X, P, length, {o.w_cross, o.w_unit, o.w_split});
     }
     const double ramp = o.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o.ct_warmup * double(total))) : 1.0;
     at::Tensor loss = o.w_rc * rc + ramp * o.w_ct * ct;

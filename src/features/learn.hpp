@@ -14,6 +14,15 @@
 // exactly when a_i and a_i b_i are constant on the level sets of p_i
 // (Assumption 1).
 //
+// With w_split > 0 both also penalise, with that weight and in the same way
+// as the drift, the variation of the drift's advection part ∇p_i · f alone
+// (and so, with the drift's own term, of its curvature part ½Tr(σᵀ∇²p_iσ)).
+// Assumption 1 needs only their sum constant on level sets; a network can
+// meet that with a curvature that cancels the advection's variation inside
+// the box (README, Feature learning). Features h(w·x) of linear systems
+// satisfy both parts separately, but not every valid feature of every
+// system does, so this is a choice of the config, off by default.
+//
 // With w_unit > 0 both add w_unit · (1/k) Σ_i Var(a_i)/ā_i² over the batch:
 // the diffusion of each feature must be constant, not only constant on level
 // sets. This loses nothing: a feature that satisfies Assumption 1 has a
@@ -51,7 +60,9 @@ PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction);
 struct CtTerms {
   double w_cross = 0.0;
   double w_unit = 0.0;
-  CtTerms(double cross = 0.0, double unit = 0.0) : w_cross(cross), w_unit(unit) {}  // NOLINT: implicit from w_cross
+  double w_split = 0.0;  // weight of the advection part's own variation (below)
+  CtTerms(double cross = 0.0, double unit = 0.0, double split = 0.0)  // NOLINT: implicit from w_cross
+      : w_cross(cross), w_unit(unit), w_split(split) {}
 };
 
 // L_CT for features P = p(X) of states X (which require grad); sigma is σ as

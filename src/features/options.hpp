@@ -34,6 +34,9 @@ struct FeaturesOptions {
   // (features/learn.hpp): picks the constant-diffusion parametrisation of
   // each feature. 0 leaves the parametrisation to the reconstruction.
   double w_unit = 0.0;
+  // Weight (inside L_CT) of the variation of the drift's advection part
+  // alone (features/learn.hpp); 0: only the drift as a whole.
+  double w_split = 0.0;
   // Training states: the box [lower, upper] (n entries each, or one for all),
   // as a grid of spacing grid_step (> 0; paper: 0.01) or `samples` uniform draws.
   std::vector<double> lower, upper;

@@ -48,6 +48,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.w_ct = r.nonnegative("w_ct", o.w_ct);
   o.w_cross = r.nonnegative("w_cross", o.w_cross);
   o.w_unit = r.nonnegative("w_unit", o.w_unit);
+  o.w_split = r.nonnegative("w_split", o.w_split);
   o.ct_warmup = r.nonnegative("ct_warmup", o.ct_warmup);
   if (o.ct_warmup > 1) throw_input(r.path_of("ct_warmup"), "expected a fraction of the steps in [0, 1], got " + show(o.ct_warmup));
   if (o.w_rc == 0) throw_input(r.path_of("w_rc"), "w_rc = 0 leaves nothing to identify the features with");

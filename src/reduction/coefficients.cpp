@@ -7,7 +7,7 @@ FeatureCoefficients feature_coefficients(const systems::Sde& sde, const at::Tens
   torch::AutoGradMode on(true);
   const int64_t B = X.size(0), k = P.size(1), m = sigma.size(1);
   FeatureCoefficients out;
-  std::vector<at::Tensor> a_cols, d_cols;
+  std::vector<at::Tensor> a_cols, d_cols, v_cols;
   const at::Tensor zero = torch::zeros({B}, X.options());
   const at::Tensor f = sde.drift_torch(X);  // (B×n)
   for (int64_t i = 0; i < k; ++i) {
@@ -20,11 +20,13 @@ FeatureCoefficients feature_coefficients(const systems::Sde& sde, const at::Tens
     if (only >= 0 && i != only) {
       a_cols.push_back(zero);
       d_cols.push_back(zero);
+      v_cols.push_back(zero);
       continue;
     }
     at::Tensor Gs = torch::mm(G, sigma);  // (B×m) = σᵀ∇p_i per state
     at::Tensor a = Gs.pow(2).sum(1);
     at::Tensor drift = (G * f).sum(1);
+    at::Tensor advection = drift;
     // ½ Tr(σᵀ H σ) = ½ Σ_c σ_cᵀ H σ_c, with H σ_c = ∇(∇p_i · σ_c).
     if (G.requires_grad()) {
       at::Tensor tr = zero;
@@ -38,12 +40,15 @@ FeatureCoefficients feature_coefficients(const systems::Sde& sde, const at::Tens
     if (!create_graph) {
       a = a.detach();
       drift = drift.detach();
+      advection = advection.detach();
     }
     a_cols.push_back(a);
     d_cols.push_back(drift);
+    v_cols.push_back(advection);
   }
   out.a = torch::stack(a_cols, 1);
   out.drift = torch::stack(d_cols, 1);
+  out.advection = torch::stack(v_cols, 1);
   return out;
 }
 

@@ -18,6 +18,7 @@ struct FeatureCoefficients {
   std::vector<at::Tensor> grad;  // ∇p_i (B×n), one per feature
   at::Tensor a;                  // (B×k); only column `only` is filled when only ≥ 0 (others 0)
   at::Tensor drift;              // (B×k), a_i b_i; likewise
+  at::Tensor advection;          // (B×k), the part ∇p_i · f of the drift (the rest is ½ Tr(σᵀ∇²p_iσ)); likewise
 };
 
 // X: (B×n) states that require grad; P = p(X) (B×k), computed from X.

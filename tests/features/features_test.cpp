@@ -60,6 +60,10 @@ TEST(FeatureCoefficients, MatchClosedForms) {
   EXPECT_LT((nl.a.select(1, 0) - 4 * xd.select(1, 0).pow(2)).abs().max().item<double>(), 1e-12);
   EXPECT_LT((nl.drift.select(1, 0) - (2 * xd.select(1, 0) * (xd.select(1, 0) + xd.select(1, 2)) + 1)).abs().max().item<double>(),
             1e-12);
+  // The advection part ∇p·f: the whole drift of a linear feature, the drift less ½Δp = 1 for x1².
+  EXPECT_LT((co.advection - drift).abs().max().item<double>(), 1e-12);
+  EXPECT_LT((nl.advection.select(1, 0) - 2 * xd.select(1, 0) * (xd.select(1, 0) + xd.select(1, 2))).abs().max().item<double>(),
+            1e-12);
 }
 
 TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
@@ -100,6 +104,24 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
     EXPECT_LT(features::ct_loss_preimage(sde, sigma, X, *P, features::preimage_bins(*P, 0.2), {1.0, 1.0}).item<double>(),
               1e-20);
   }
+  // The split term (the advection part's own variation) is zero for the true
+  // features too, and adds to the loss of a violating one.
+  for (const auto* P : {&truth, &scaled}) {
+    EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, *P, 0.5, {1.0, 0.0, 1.0}).item<double>(), 1e-20);
+    EXPECT_LT(features::ct_loss_preimage(sde, sigma, X, *P, features::preimage_bins(*P, 0.2), {1.0, 0.0, 1.0}).item<double>(),
+              1e-20);
+  }
+  // x1 - x2 has the advection x1 - x2 + 2x3 (and no curvature): the split term doubles its penalty.
+  const at::Tensor diff = torch::stack({x(0) - x(1), x(2)}, 1);
+  const double tan0 = features::ct_loss_tangential(sde, sigma, X, diff, 0.5).item<double>();
+  EXPECT_GT(tan0, 1e-2);
+  EXPECT_NEAR(features::ct_loss_tangential(sde, sigma, X, diff, 0.5, {0.0, 0.0, 1.0}).item<double>(), 2 * tan0,
+              1e-9 * tan0);
+  const auto bins = features::preimage_bins(diff, 0.2);
+  const double pre0 = features::ct_loss_preimage(sde, sigma, X, diff, bins).item<double>();
+  EXPECT_GT(pre0, 1e-3);
+  EXPECT_NEAR(features::ct_loss_preimage(sde, sigma, X, diff, bins, {0.0, 0.0, 1.0}).item<double>(), 2 * pre0,
+              1e-9 * pre0);
   // Differentiable: the loss has a gradient with respect to what made P.
   at::Tensor w = torch::tensor({1.0, 0.0}, torch::kFloat64).requires_grad_(true);
   at::Tensor P = torch::stack({x(0) + x(1) + w[1] * x(2).pow(2), x(2)}, 1);
@@ -216,6 +238,7 @@ TEST(FeaturesCli, TinyRunThenReduceOnTheLearnedEncoder) {
   cfg["autoencoder"]["batch"] = 200;
   cfg["autoencoder"]["encoder"] = {16};
   cfg["autoencoder"]["decoder"] = {16};
+  cfg["autoencoder"]["restarts"] = 1;
   auto path = test::write_config(dir, "tiny.json", cfg);
   auto out = dir / "out";
   auto r = test::run_pirl({"features", path, "--out", out.string(), "-q"});
@@ -293,6 +316,7 @@ TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
   cfg["autoencoder"]["iterations"] = 4;
   cfg["autoencoder"]["batch"] = 200;
   cfg["autoencoder"]["decoder"] = {8};
+  cfg["autoencoder"]["restarts"] = 1;
   cfg["sweep"] = {{"autoencoder.encoder", {{8}, {8, 8}}}};
   auto path = test::write_config(dir, "sweep.json", cfg);
   auto r = test::run_pirl({"features", path, "--out", (dir / "sweep").string(), "-q"});
@@ -337,6 +361,7 @@ TEST(FeaturesCli, RestartsKeepTheSmallestAssumptionOneSpread) {
   cfg["autoencoder"]["batch"] = 200;
   cfg["autoencoder"]["encoder"] = {8};
   cfg["autoencoder"]["decoder"] = {8};
+  cfg["autoencoder"]["restarts"] = 1;  // features_3d.json has 4
   auto single = test::write_config(dir, "single.json", cfg);
   cfg["autoencoder"]["restarts"] = 3;
   auto multi = test::write_config(dir, "multi.json", cfg);
