@@ -129,8 +129,8 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
   EXPECT_TRUE(std::isfinite(g[1].item<double>()));
 }
 
-// Why a symmetric box cannot identify the features of features_20d's system:
-// on [-1, 1]^20 the squares of the true features (block sums ξ_i) satisfy
+// Why a symmetric box cannot identify the features of features_20d's system
+// (which therefore samples [0, 1]^20): on [-1, 1]^20 the squares of the true features (block sums ξ_i) satisfy
 // Assumption 1 exactly (a = 40 ξ² and a b = 2.2 ξ² + 10 are functions of ξ²,
 // no cross-diffusion) and reconstruct the even cost c = 0.1 ξ1² + 0.05 ξ2²
 // linearly, so L_RC and L_CT are both zero for them; yet no affine map takes
