@@ -305,18 +305,26 @@ TEST(FeaturesCli, TinyRunThenReduceOnTheLearnedEncoder) {
   EXPECT_NE(re.err.find("features.path"), std::string::npos) << re.err;
 }
 
-// A features config with a sweep (the paper's architecture tables): one run
-// per point, each the same as a single run with that point's values, and a
-// comparison; --resume on a sweep is a located input error.
-TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
-  auto dir = test::fresh_dir("features_sweep");
+// features_3d.json at a tiny scale: a 0.1 grid, 8 steps of batch 200, an [8]
+// encoder and decoder, one training (the config has 4 restarts).
+nlohmann::json tiny_features_3d() {
   auto cfg = test::read_json(test::source_path("experiments/features_3d.json"));
   cfg["autoencoder"]["grid_step"] = 0.1;
   cfg["autoencoder"]["epochs"] = 2;
   cfg["autoencoder"]["iterations"] = 4;
   cfg["autoencoder"]["batch"] = 200;
+  cfg["autoencoder"]["encoder"] = {8};
   cfg["autoencoder"]["decoder"] = {8};
   cfg["autoencoder"]["restarts"] = 1;
+  return cfg;
+}
+
+// A features config with a sweep (the paper's architecture tables): one run
+// per point, each the same as a single run with that point's values, and a
+// comparison; --resume on a sweep is a located input error.
+TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
+  auto dir = test::fresh_dir("features_sweep");
+  auto cfg = tiny_features_3d();
   cfg["sweep"] = {{"autoencoder.encoder", {{8}, {8, 8}}}};
   auto path = test::write_config(dir, "sweep.json", cfg);
   auto r = test::run_pirl({"features", path, "--out", (dir / "sweep").string(), "-q"});
@@ -354,14 +362,7 @@ TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
 // metrics are that restart's.
 TEST(FeaturesCli, RestartsKeepTheSmallestAssumptionOneSpread) {
   auto dir = test::fresh_dir("features_restarts");
-  auto cfg = test::read_json(test::source_path("experiments/features_3d.json"));
-  cfg["autoencoder"]["grid_step"] = 0.1;
-  cfg["autoencoder"]["epochs"] = 2;
-  cfg["autoencoder"]["iterations"] = 4;
-  cfg["autoencoder"]["batch"] = 200;
-  cfg["autoencoder"]["encoder"] = {8};
-  cfg["autoencoder"]["decoder"] = {8};
-  cfg["autoencoder"]["restarts"] = 1;  // features_3d.json has 4
+  auto cfg = tiny_features_3d();
   auto single = test::write_config(dir, "single.json", cfg);
   cfg["autoencoder"]["restarts"] = 3;
   auto multi = test::write_config(dir, "multi.json", cfg);
