@@ -6,7 +6,6 @@
 // Assumption-1 spread computed by the reduce machinery on the learned map.
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
@@ -205,7 +204,8 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       kept = r;
     }
   }
-  if (o.restarts > 1) models::export_encoder_torchscript(best.res.model, enc_path.string());
+  // encoder.pt holds the last evaluated restart's network; the kept one's, if another.
+  if (kept != o.restarts - 1) models::export_encoder_torchscript(best.res.model, enc_path.string());
   const auto& res = best.res;
   const Eigen::MatrixXd& L = best.L;
   const Eigen::VectorXd& rhat = best.rhat;
@@ -381,32 +381,32 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
 void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& dir) {
   Stopwatch total;
   dir.write_resolved_config(ex.base.resolved, a.command, a.seed, a.threads);
+  // The measures compared across points: each point's metrics.json value, one
+  // column of sweep.csv and of report.md each.
+  static const char* const kMeasures[] = {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread",
+                                          "train_s"};
   json points = json::array();
   std::string csv = "point";
   for (const auto& ax : ex.axes) csv += "," + ax.key;
-  csv += ",representation_err_pct,reconstruction_err_pct,assumption1_spread,train_s\n";
+  for (const char* key : kMeasures) csv += std::string(",") + key;
+  csv += "\n";
   std::ostream& log = a.log ? *a.log : std::cerr;
   for (size_t i = 0; i < ex.points.size(); ++i) {
     const auto& p = ex.points[i];
     if (!a.quiet) log << "\n=== features sweep point " << i + 1 << "/" << ex.points.size() << ": " << p.label << "\n";
     json m = learn_features(a, p.config, io::RunDir(dir.path() / p.slug), false);
-    json values = json::object();
-    for (const auto& [k, v] : p.assignment) values[k] = v;
-    points.push_back({{"label", p.label},
-                      {"dir", p.slug},
-                      {"values", values},
-                      {"representation_err_pct", m["representation_err_pct"]},
-                      {"reconstruction_err_pct", m["reconstruction_err_pct"]},
-                      {"assumption1_spread", m["assumption1_spread"]},
-                      {"train_s", m["train_s"]},
-                      {"wall_s", m["wall_s"]}});
+    json point = {{"label", p.label}, {"dir", p.slug}, {"values", json::object()}, {"wall_s", m["wall_s"]}};
     csv += p.slug;
-    for (const auto& [k, v] : p.assignment) csv += ",\"" + (v.is_string() ? v.get<std::string>() : v.dump()) + "\"";
-    char buf[160];
-    std::snprintf(buf, sizeof buf, ",%.8g,%.8g,%.6g,%.4g\n", m["representation_err_pct"].get<double>(),
-                  m["reconstruction_err_pct"].get<double>(), m["assumption1_spread"].get<double>(),
-                  m["train_s"].get<double>());
-    csv += buf;
+    for (const auto& [k, v] : p.assignment) {
+      point["values"][k] = v;
+      csv += ",\"" + (v.is_string() ? v.get<std::string>() : v.dump()) + "\"";
+    }
+    for (const char* key : kMeasures) {
+      point[key] = m[key];
+      csv += "," + fmt(m[key].get<double>(), 8);
+    }
+    csv += "\n";
+    points.push_back(point);
   }
   dir.write_text("sweep.csv", csv);
   json axes = json::array();
@@ -420,11 +420,11 @@ void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const 
     << format_duration(total.seconds()) << ".\n\n"
     << "| point | representation error % | reconstruction error % | Assumption-1 spread | train s | run |\n"
     << "|---|---|---|---|---|---|\n";
-  for (const auto& p : points)
-    r << "| " << p["label"].get<std::string>() << " | " << fmt(p["representation_err_pct"].get<double>(), 3) << " | "
-      << fmt(p["reconstruction_err_pct"].get<double>(), 3) << " | " << fmt(p["assumption1_spread"].get<double>(), 3)
-      << " | " << fmt(p["train_s"].get<double>(), 3) << " | [" << p["dir"].get<std::string>() << "]("
-      << p["dir"].get<std::string>() << "/report.md) |\n";
+  for (const auto& p : points) {
+    r << "| " << p["label"].get<std::string>() << " | ";
+    for (const char* key : kMeasures) r << fmt(p[key].get<double>(), 3) << " | ";
+    r << "[" << p["dir"].get<std::string>() << "](" << p["dir"].get<std::string>() << "/report.md) |\n";
+  }
   dir.write_text("report.md", r.str());
   dir.write_json("metrics.json", metrics);
   std::cout << "features sweep " << ex.base.name << ": " << points.size() << " points, "

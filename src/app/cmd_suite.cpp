@@ -355,6 +355,8 @@ int run_suite(const CommandArgs& a) {
     o.dir = out / e.id;
     Stopwatch clock;
     const fs::path cfg = suite.dir / e.config;
+    // Variants rerun the entry's command; those of sample_complexity, the pipeline.
+    const std::string variant_command = e.command == "features" ? "features" : "run";
     try {
       if (e.command == "sample_complexity") {
         o.metrics = run_sample_complexity_entry(a, e, cfg, o.dir, full_scale);
@@ -366,8 +368,7 @@ int run_suite(const CommandArgs& a) {
         auto sets = e.sets;
         sets.insert(sets.end(), e.variants[j].sets.begin(), e.variants[j].sets.end());
         const fs::path vdir = o.dir / ("variant_" + std::to_string(j + 1));
-        const std::string command = e.command == "features" ? "features" : "run";
-        run_command(command, child_args(a, command, cfg, vdir, sets));
+        run_command(variant_command, child_args(a, variant_command, cfg, vdir, sets));
         o.variants.push_back(read_metrics(vdir));
       }
     } catch (const std::exception& err) {
