@@ -59,9 +59,12 @@ void mlp_source(std::ostringstream& src, torch::jit::Module& m, PinnMlp& net, co
 
 }  // namespace
 
-void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path) {
+void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path, const std::vector<double>& xi_lower,
+                                const std::vector<double>& xi_upper) {
   torch::NoGradGuard no_grad;
   const auto& o = ae->options();
+  TORCH_CHECK(xi_lower.size() == xi_upper.size() && (xi_lower.empty() || int64_t(xi_lower.size()) == o.k),
+              "export_encoder_torchscript: xi_lower and xi_upper need k entries each");
   torch::jit::Module m("FeatureEncoder");
   auto buffers = ae->named_buffers();
   // Saved on the CPU whatever the training device (portable files).
@@ -69,6 +72,11 @@ void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path)
   m.register_buffer("inv_half", buffers["inv_half"].detach().to(torch::kCPU).clone());
   m.register_attribute("n", c10::IntType::get(), o.n);
   m.register_attribute("k", c10::IntType::get(), o.k);
+  m.register_attribute("activation", c10::StringType::get(), o.activation);
+  if (!xi_lower.empty()) {
+    m.register_buffer("xi_lower", torch::tensor(xi_lower, torch::kFloat64));
+    m.register_buffer("xi_upper", torch::tensor(xi_upper, torch::kFloat64));
+  }
   const std::string act = activation_torchscript(o.activation);
   std::ostringstream src;
   src << "def forward(self, x: Tensor) -> Tensor:\n"

@@ -43,9 +43,13 @@ class FeatureAutoencoderImpl : public torch::nn::Module {
 TORCH_MODULE(FeatureAutoencoder);
 
 // TorchScript with forward(x: (B×n)) -> ξ̂ (B×k) (the feature map) and
-// decode(xi) -> r̂ (B×1); attributes n, k and the buffer `centre` (the box
-// centre, a start point for inverting p). Loadable with torch.jit.load and as
-// a `features.type = "torchscript"` feature map.
-void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path);
+// decode(xi) -> r̂ (B×1) (layers DW0, Db0, ...); attributes n, k, activation,
+// the buffer `centre` (the box centre, a start point for inverting p) and,
+// when given, the buffers xi_lower / xi_upper (float64, k entries: the range
+// of ξ̂ over the training states, the domain on which the decoder is a
+// cost). Loadable with torch.jit.load, as a `features.type = "torchscript"`
+// feature map and, with the range, as a `cost.type = "decoder"` cost.
+void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path,
+                                const std::vector<double>& xi_lower = {}, const std::vector<double>& xi_upper = {});
 
 }  // namespace pirl::models

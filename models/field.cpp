@@ -92,7 +92,52 @@ PinnFieldImpl::PinnFieldImpl(FieldOptions options) : options_(std::move(options)
   scale_ = register_buffer("scale", torch::tensor(sc, torch::kFloat64).view({1, d}).to(torch::kFloat32));
   if (options_.output == OutputTransform::value_exp && options_.terminal.kind == TerminalCost::Kind::quadratic)
     TORCH_CHECK(int(options_.terminal.weights.size()) == options_.k, "PinnField: terminal weights need k entries");
+  if (options_.terminal.kind == TerminalCost::Kind::mlp) {
+    const auto& tc = options_.terminal;
+    TORCH_CHECK(!tc.mlp_weights.empty() && tc.mlp_weights.size() == tc.mlp_biases.size(),
+                "PinnField: the mlp terminal cost needs one bias per weight matrix");
+    TORCH_CHECK(tc.mlp_weights.front().size(1) == options_.k && tc.mlp_weights.back().size(0) == 1,
+                "PinnField: the mlp terminal cost must map k features to one value");
+    TORCH_CHECK(int(tc.mlp_lower.size()) == options_.k && int(tc.mlp_upper.size()) == options_.k,
+                "PinnField: the mlp terminal cost needs a clamping box of k bounds");
+    for (size_t l = 0; l < tc.mlp_weights.size(); ++l) {
+      term_W_.push_back(register_buffer("tW" + std::to_string(l),
+                                        tc.mlp_weights[l].detach().to(torch::kCPU, torch::kFloat32).clone()));
+      term_b_.push_back(register_buffer("tb" + std::to_string(l),
+                                        tc.mlp_biases[l].detach().to(torch::kCPU, torch::kFloat32).reshape({1, -1}).clone()));
+    }
+    term_lo_ = register_buffer("t_lo", torch::tensor(tc.mlp_lower, torch::kFloat64).view({1, -1}).to(torch::kFloat32));
+    term_hi_ = register_buffer("t_hi", torch::tensor(tc.mlp_upper, torch::kFloat64).view({1, -1}).to(torch::kFloat32));
+  }
 }
+
+namespace {
+
+// An activation's value and first two derivatives at z.
+void activation_jet(const std::string& act, const torch::Tensor& z, torch::Tensor& a, torch::Tensor& a1,
+                    torch::Tensor& a2) {
+  if (act == "tanh") {
+    a = torch::tanh(z);
+    a1 = 1.0 - a * a;
+    a2 = -2.0 * a * a1;
+  } else if (act == "sin") {
+    a = torch::sin(z);
+    a1 = torch::cos(z);
+    a2 = -a;
+  } else if (act == "softplus") {
+    a = torch::softplus(z);
+    a1 = torch::sigmoid(z);
+    a2 = a1 * (1.0 - a1);
+  } else {  // gelu (exact): z Φ(z)
+    auto phi = torch::exp(-0.5 * z * z) / std::sqrt(2.0 * M_PI);
+    auto Phi = 0.5 * (1.0 + torch::erf(z / std::sqrt(2.0)));
+    a = z * Phi;
+    a1 = Phi + z * phi;
+    a2 = phi * (2.0 - z * z);
+  }
+}
+
+}  // namespace
 
 torch::Tensor PinnFieldImpl::normalise(const torch::Tensor& xi, const torch::Tensor& t) const {
   return (torch::cat({xi, t.reshape({-1, 1})}, 1) - lower_) * scale_ - 1.0;
@@ -125,6 +170,35 @@ void PinnFieldImpl::terminal_jet(const torch::Tensor& xi, torch::Tensor& r, torc
       r = std::get<0>(mn);
       r_x = C.index_select(0, std::get<1>(mn).view({-1}));
       r_xx = torch::zeros_like(xi);
+      return;
+    }
+    case TerminalCost::Kind::mlp: {
+      // Forward-mode jet through the decoder, one stream per feature
+      // direction (k×N×width); a clamped coordinate has zero derivatives.
+      torch::NoGradGuard ng;
+      auto lo = term_lo_.to(opts), hi = term_hi_.to(opts);
+      auto x = xi.detach();
+      auto inside = ((x >= lo) & (x <= hi)).to(opts.dtype());
+      torch::Tensor h = torch::max(torch::min(x, hi), lo);
+      const int64_t N = x.size(0), k = x.size(1);
+      torch::Tensor dh = torch::eye(k, opts).unsqueeze(1) * inside.unsqueeze(0);  // (k×N×k)
+      torch::Tensor d2h = torch::zeros_like(dh);
+      for (size_t l = 0; l < term_W_.size(); ++l) {
+        auto Wt = term_W_[l].to(opts).t();
+        auto z = torch::addmm(term_b_[l].to(opts), h, Wt);
+        auto dz = torch::matmul(dh, Wt), d2z = torch::matmul(d2h, Wt);
+        if (l + 1 == term_W_.size()) {
+          r = z;
+          r_x = dz.reshape({k, N}).t().contiguous();
+          r_xx = d2z.reshape({k, N}).t().contiguous();
+          return;
+        }
+        torch::Tensor a, a1, a2;
+        activation_jet(tc.mlp_activation, z, a, a1, a2);
+        h = a;
+        dh = a1 * dz;
+        d2h = a1 * d2z + a2 * dz * dz;
+      }
       return;
     }
   }
@@ -243,6 +317,24 @@ void export_torchscript(PinnField& field, const std::string& path) {
       m.register_buffer("d", torch::tensor(o.terminal.d, torch::kFloat64).to(topt).view({1, -1}));
       src << "    x = xi.to(self.lower.dtype)\n"
           << "    return torch.min(torch.mm(x, self.C.t()) + self.d, 1, True)[0]\n";
+      break;
+    }
+    case TerminalCost::Kind::mlp: {
+      auto bufs = field->named_buffers();
+      m.register_buffer("t_lo", bufs["t_lo"].detach().to(torch::kCPU, dtype).clone());
+      m.register_buffer("t_hi", bufs["t_hi"].detach().to(torch::kCPU, dtype).clone());
+      src << "    h = torch.max(torch.min(xi.to(self.lower.dtype), self.t_hi), self.t_lo)\n";
+      const std::string tact = activation_torchscript(o.terminal.mlp_activation);
+      for (size_t l = 0; l < o.terminal.mlp_weights.size(); ++l) {
+        const std::string w = "tW" + std::to_string(l), b = "tb" + std::to_string(l);
+        m.register_buffer(w, bufs[w].detach().to(torch::kCPU, dtype).clone());
+        m.register_buffer(b, bufs[b].detach().to(torch::kCPU, dtype).clone());
+        const std::string lin = "torch.addmm(self." + b + ", h, self." + w + ".t())";
+        if (l + 1 < o.terminal.mlp_weights.size())
+          src << "    h = " << tact << "(" << lin << ")\n";
+        else
+          src << "    return " << lin << "\n";
+      }
       break;
     }
   }

@@ -18,11 +18,16 @@ namespace pirl::models {
 
 // Terminal cost r_T(ξ) baked into the value transform.
 struct TerminalCost {
-  enum class Kind { none, quadratic, min_affine };
+  enum class Kind { none, quadratic, min_affine, mlp };
   Kind kind = Kind::none;
   std::vector<double> weights;           // quadratic: r_T = Σ_i w_i ξ_i²
   std::vector<std::vector<double>> C;    // min_affine: r_T = min_j (C_j · ξ + d_j)
   std::vector<double> d;
+  // mlp: r_T = g(clamp(ξ, lower, upper)), a learned decoder (systems/cost.hpp):
+  // layer l maps h to act(h W_lᵀ + b_l), the last without act; W_l is (out×in).
+  std::vector<torch::Tensor> mlp_weights, mlp_biases;
+  std::string mlp_activation = "tanh";
+  std::vector<double> mlp_lower, mlp_upper;  // clamping box, k entries each
 };
 
 // How the MLP output n(z) becomes the field u(ξ, t).
@@ -88,6 +93,10 @@ class PinnFieldImpl : public torch::nn::Module {
   FieldOptions options_;
   PinnMlp net_{nullptr};
   torch::Tensor lower_, scale_;  // buffers: z = (x − lower)·scale − 1
+  // mlp terminal cost: buffers (they follow the field's dtype and device, and
+  // are not parameters, so the optimiser never sees them).
+  std::vector<torch::Tensor> term_W_, term_b_;
+  torch::Tensor term_lo_, term_hi_;
 };
 TORCH_MODULE(PinnField);
 

@@ -21,6 +21,7 @@
 #include "core/rng.hpp"
 #include "core/timer.hpp"
 #include "features/learn.hpp"
+#include "io/config.hpp"
 #include "io/plot.hpp"
 #include "io/reduced_model_json.hpp"
 #include "reduction/reduce.hpp"
@@ -61,6 +62,42 @@ std::string fmt(double v, int digits = 4) {
   std::ostringstream s;
   s << std::setprecision(digits) << v;
   return s.str();
+}
+
+// Closing the loop (autoencoder.pipeline): the run configs of the two
+// pipelines, from the features config with every default filled in.
+//   learned:  features = encoder.pt (TorchScript), cost = its decoder, the
+//             feature grid spanning the held-out states' ξ̂ with as many
+//             points per axis as the analytic grid; the truth for the state
+//             evaluation is the config's analytic features and cost.
+//   analytic: the config's own features and cost.
+// Both evaluate at the same states of the autoencoder's box, unless the
+// config names its own evaluate.states.
+json pipeline_config(const io::ExperimentConfig& cfg, bool learned, const std::filesystem::path& encoder,
+                     const Eigen::VectorXd& lo, const Eigen::VectorXd& hi, double sample_scale) {
+  const auto& o = cfg.autoencoder;
+  json c = cfg.resolved;
+  c.erase("autoencoder");
+  c["name"] = cfg.name + (learned ? "_learned" : "_analytic");
+  if (!cfg.resolved.contains("evaluate") || !cfg.resolved["evaluate"].contains("states"))
+    c["evaluate"]["states"] = {{"count", 2000}, {"lower", o.lower}, {"upper", o.upper}};
+  if (!learned) return c;
+  c["evaluate"]["truth"] = {{"features", cfg.resolved["features"]}, {"cost", cfg.resolved["cost"]}};
+  c["features"] = {{"type", "torchscript"}, {"path", encoder.string()}, {"k", o.k}};
+  c["cost"] = {{"type", "decoder"}, {"path", encoder.string()}};
+  json axes = json::array();
+  for (int i = 0; i < o.k; ++i) {
+    const size_t points = size_t(i) < cfg.grid.xi.size() ? std::max<size_t>(2, cfg.grid.xi[size_t(i)].size()) : 9;
+    std::vector<double> v(points);
+    for (size_t q = 0; q < points; ++q) v[q] = lo[i] + (hi[i] - lo[i]) * double(q) / double(points - 1);
+    axes.push_back({{"values", v}});
+  }
+  c["grid"]["xi"] = axes;
+  // The learned map is reduced by autograd, on level sets sampled within the
+  // box's scale (it was never fitted outside the box).
+  c["reduction"]["method"] = "autograd";
+  c["reduction"]["sample_scale"] = sample_scale;
+  return c;
 }
 
 }  // namespace
@@ -147,9 +184,15 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     double rec = 0.0, spread = 0.0;
     reduction::ReductionSummary red;
   };
+  // The range of ξ̂ over the held-out states: the decoder's domain as a cost.
+  auto export_encoder = [&](Candidate& c) {
+    const Eigen::VectorXd lo = c.L.colwise().minCoeff(), hi = c.L.colwise().maxCoeff();
+    models::export_encoder_torchscript(c.res.model, enc_path.string(), {lo.data(), lo.data() + lo.size()},
+                                       {hi.data(), hi.data() + hi.size()});  // written under a temporary name and renamed
+  };
   auto evaluate = [&](Candidate& c) {
-    models::export_encoder_torchscript(c.res.model, enc_path.string());  // written under a temporary name and renamed
     c.L = features::encode(c.res.model, data.test);
+    export_encoder(c);
     c.rhat = features::decode(c.res.model, c.L);
     c.rep = features::representation_error(c.L, data.xi_test);
     c.rec = features::reconstruction_error_pct(c.rhat, data.c_test);
@@ -205,7 +248,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     }
   }
   // encoder.pt holds the last evaluated restart's network; the kept one's, if another.
-  if (kept != o.restarts - 1) models::export_encoder_torchscript(best.res.model, enc_path.string());
+  if (kept != o.restarts - 1) export_encoder(best);
   const auto& res = best.res;
   const Eigen::MatrixXd& L = best.L;
   const Eigen::VectorXd& rhat = best.rhat;
@@ -244,6 +287,54 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   metrics["loss"] = o.loss;
   metrics["eval_s"] = eval_s;
   metrics["wall_s"] = total.seconds();
+
+  // Closing the loop: both pipelines, compared at the same states.
+  std::ostringstream loop_report;
+  if (o.pipeline) {
+    Stopwatch loop_clock;
+    const Eigen::VectorXd lo = L.colwise().minCoeff(), hi = L.colwise().maxCoeff();
+    json cmp = json::object();
+    loop_report << "## The pipeline on learned features\n\n"
+                << "`pirl run` on the learned features (encoder.pt, with its decoder as the cost) and on the analytic "
+                   "ones, both evaluated at the same states of the box against the analytic reduction's exact "
+                   "solution (`evaluate.states`).\n\n"
+                << "| pipeline | Assumption 1 | % error of phi at states, t = " << fmt(cfg.evaluate.test_t.front())
+                << " | abs error of V at states | PINN % error on its own grid | MC data % error | train s | run |\n"
+                << "|---|---|---|---|---|---|---|---|\n";
+    for (bool learned : {true, false}) {
+      const std::string name = learned ? "learned" : "analytic";
+      const auto cfg_path = dir.file("pipeline_" + name + ".json");
+      dir.write_json("pipeline_" + name + ".json", pipeline_config(cfg, learned, enc_path, lo, hi, ro.sample_scale));
+      if (!a.quiet) log << "\n=== pipeline on the " << name << " features: pirl run " << cfg_path.string() << "\n";
+      const io::ExperimentConfig pc = io::load_config(cfg_path.string());
+      a.check_resources(pc);
+      json m = run_experiment(a, pc, io::RunDir(dir.path() / ("pipeline_" + name)));
+      const json& st = m["state_eval"]["test"];
+      cmp[name] = {{"config", cfg_path.filename().string()},
+                   {"dir", "pipeline_" + name},
+                   {"exact", m["exact"]},
+                   {"state_eval", m["state_eval"]},
+                   {"states_pct_err", st["pct_err"]},
+                   {"states_v_abs_err", st["v_abs_err"]},
+                   {"test", m["test"]},
+                   {"mc_test", m["mc"].contains("test") ? m["mc"]["test"] : json()},
+                   {"train_s", m["train_s"]},
+                   {"wall_s", m["wall_s"]}};
+      loop_report << "| " << name << " | " << (m["exact"].get<bool>() ? "holds" : "fails") << " | "
+                  << fmt(st["pct_err"].get<double>(), 3) << " | " << fmt(st["v_abs_err"].get<double>(), 3) << " | "
+                  << fmt(m["test"]["pct_err"].get<double>(), 3) << " | "
+                  << (m["mc"].contains("test") ? fmt(m["mc"]["test"]["pct_err"].get<double>(), 3) : std::string("-"))
+                  << " | " << fmt(m["train_s"].get<double>(), 3) << " | [pipeline_" << name << "](pipeline_" << name
+                  << "/report.md) |\n";
+    }
+    cmp["states_pct_err_ratio"] = cmp["learned"]["states_pct_err"].get<double>() /
+                                  std::max(1e-300, cmp["analytic"]["states_pct_err"].get<double>());
+    cmp["wall_s"] = loop_clock.seconds();
+    metrics["pipeline"] = cmp;
+    metrics["wall_s"] = total.seconds();
+    loop_report << "\nThe learned pipeline's own grid error is against the finite-difference solution of its fitted "
+                   "reduced model; the state errors of both are against the same ground truth.\n\n";
+  }
 
   json reduced = io::to_json(red.model);
   reduced["cost"] = "the decoder of encoder.pt (its decode method), r(xi) learned from c(x)";
@@ -359,7 +450,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       << "| reconstruction error of c(x) | " << fmt(rec) << "% |\n"
       << "| Assumption-1 spread on the learned features (reduce machinery) | " << fmt(spread, 3) << " |\n"
       << "| cross-diffusion of the learned features | " << fmt(red.model.cross_diffusion, 3) << " |\n\n"
-      << restart_table.str()
+      << restart_table.str() << loop_report.str()
       << "![features](features_scatter.png)\n\n![reconstruction](reconstruction.png)\n\n![loss](loss.png)\n\n"
       << "`encoder.pt` is the feature map: `torch.jit.load(\"encoder.pt\")(x)` gives xi_hat, `.decode(xi)` the "
          "cost; a config uses it as `\"features\": {\"type\": \"torchscript\", \"path\": \"encoder.pt\", \"k\": "

@@ -16,6 +16,7 @@
 #include <torch/torch.h>
 
 #include "app/commands.hpp"
+#include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/machine.hpp"
 #include "core/progress.hpp"
@@ -30,6 +31,7 @@
 #include "reference/exact_solution.hpp"
 #include "sampling/sampler.hpp"
 #include "sampling/start_points.hpp"
+#include "training/state_eval.hpp"
 #include "training/train.hpp"
 
 namespace pirl::app {
@@ -196,6 +198,35 @@ nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& 
     metrics["mc"]["test"] = {{"t", te.t}, {"abs_err", te.abs_err}, {"pct_err", te.pct_err}};
   }
 
+  // End-to-end errors at states of the full system (evaluate.states).
+  nlohmann::json state_eval;
+  if (cfg.evaluate.states > 0) {
+    training::StateEvalOptions so;
+    so.count = cfg.evaluate.states;
+    so.lower = cfg.evaluate.states_lower;
+    so.upper = cfg.evaluate.states_upper;
+    so.times = cfg.evaluate.test_t;
+    so.T = cfg.problem.T;
+    so.problem = cfg.problem.kind;
+    so.reference = cfg.reference;
+    so.reduction = cfg.reduction;
+    for (const auto& ax : cfg.grid.xi) so.field_box.emplace_back(ax.front(), ax.back());
+    std::unique_ptr<systems::FeatureMap> tf;
+    std::unique_ptr<systems::FeatureCost> tc;
+    if (cfg.evaluate.has_truth) {
+      tf = systems::make_features(cfg.evaluate.truth_features, cfg.n(), run_device(ctx));
+      tc = std::make_unique<systems::FeatureCost>(cfg.evaluate.truth_cost);
+      so.reduction = reduction::ReductionOptions{};  // the truth's own (analytic) reduction
+      so.reduction.tolerance = cfg.reduction.tolerance;
+    }
+    auto se = training::evaluate_at_states(res.field, problem.sde, *problem.features, tf ? *tf : *problem.features,
+                                           tc ? *tc : problem.cost, so, ctx);
+    state_eval = training::to_json(se);
+    metrics["state_eval"] = state_eval;
+    log << "  at " << se.states << " states: " << quantity << " pct_err " << fmt(se.all.pct_err, 3) << "% against "
+        << se.truth_method << (cfg.evaluate.has_truth ? " of the truth's features" : "") << "\n";
+  }
+
   // 6. Plots and report.
   log << "[6/6 plots + report]\n";
   std::vector<std::string> plots, plot_notes;
@@ -329,7 +360,26 @@ nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& 
   r << "\nTest slice(s): PINN abs " << fmt(ev.test.abs_err, 3) << ", pct " << fmt(ev.test.pct_err, 3) << "%";
   if (!safety) r << ", |V error| " << fmt(ev.test.v_abs_err, 3);
   r << "; on test points never used as data: pct " << fmt(ev.test_unseen.pct_err, 3) << "% ("
-    << ev.test_unseen.points << " points).\n\n## Plots\n\n";
+    << ev.test_unseen.points << " points).\n\n";
+  if (state_eval.is_object()) {
+    r << "## Errors at states of the full system\n\n"
+      << state_eval["states"].get<int64_t>() << " states x uniform in the box evaluate.states; the PINN at (p(x), t) "
+      << "against the exact " << state_eval["truth"]["method"].get<std::string>() << " solution at (xi(x), t) of "
+      << (cfg.evaluate.has_truth ? "the truth's features (" + state_eval["truth"]["features"].get<std::string>() + ")"
+                                 : std::string("the config's own features"))
+      << ". " << state_eval["outside_field_box"].get<int64_t>()
+      << " of the states map outside the PINN's feature grid.\n\n| slice | horizon | % error | abs error |"
+      << (safety ? "" : " abs error of V |") << "\n|---|---|---|---|" << (safety ? "" : "---|") << "\n";
+    for (const auto& e : state_eval["slices"]) {
+      const double t = e["t"].get<double>();
+      r << "| t = " << fmt(t) << " | " << fmt(safety ? t : cfg.problem.T - t) << " | "
+        << fmt(e["pct_err"].get<double>(), 3) << " | " << fmt(e["abs_err"].get<double>(), 3) << " |";
+      if (!safety) r << " " << fmt(e["v_abs_err"].get<double>(), 3) << " |";
+      r << "\n";
+    }
+    r << "\n";
+  }
+  r << "## Plots\n\n";
   for (const auto& p : plots) r << "![" << p << "](" << p << ")\n\n";
   for (const auto& n : plot_notes) r << "- not drawn: " << n << "\n";
   dir.write_text("report.md", r.str());

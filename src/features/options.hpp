@@ -63,6 +63,10 @@ struct FeaturesOptions {
   // Assumption-1 check of the learned features by the reduce machinery.
   int64_t reduce_levels = 9;   // level sets per feature, at quantiles of ξ̂ on held-out states
   double reduce_scale = 0.25;  // sampling spread on a level set, as a fraction of the box half-width
+  // Closing the loop: after learning, run the whole pipeline (`pirl run`) on
+  // the learned features with the decoder as the cost, and on the config's
+  // analytic features, and compare both at states of the box (app/cmd_features.cpp).
+  bool pipeline = false;
 };
 
 // Grid points along coordinate j of the box (grid_step > 0), and their

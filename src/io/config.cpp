@@ -115,22 +115,8 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
   section("reference", parse_reference);
   section("train", parse_train);
   section("control", parse_control);
-  section("autoencoder", parse_autoencoder);
-  {
-    static const json empty = json::object();
-    json* sub = &resolved["evaluate"];
-    ObjectReader e = r.has("evaluate") ? r.object("evaluate") : ObjectReader(empty, "evaluate", sub);
-    cfg.evaluate.test_t = e.numbers("test_t", {});
-    for (size_t i = 0; i < cfg.evaluate.test_t.size(); ++i) {
-      double t = cfg.evaluate.test_t[i];
-      if (t < 0 || t > cfg.problem.T + 1e-12) {
-        std::ostringstream s;
-        s << "test slice t = " << t << " is outside the domain [0, " << cfg.problem.T << "]";
-        throw_input("evaluate.test_t[" + std::to_string(i) + "]", s.str());
-      }
-    }
-    e.finish();
-  }
+  section("evaluate", parse_evaluate);
+  section("autoencoder", parse_autoencoder);  // after evaluate: its pipeline needs the test slices
   r.finish();
   cfg.resolved = resolved;
   return cfg;

@@ -36,6 +36,18 @@ struct GridOptions {
 
 struct EvaluateOptions {
   std::vector<double> test_t;  // time slices reported as test errors (on the t grid)
+  // End-to-end errors at states: `states` draws x uniform in [states_lower,
+  // states_upper] (seeded), and the PINN at (p(x), t) is compared with an
+  // exact reference at (ξ(x), t), ξ the truth's features. This covers what
+  // the grid errors cannot: a learned feature map, whose own grid and
+  // reduced model are not the ground truth. 0: off.
+  int64_t states = 0;
+  std::vector<double> states_lower, states_upper;  // n entries each
+  // The truth: features and cost of the same system whose reduction is exact
+  // (analytic). Absent: the config's own features and cost.
+  bool has_truth = false;
+  systems::FeatureSpec truth_features;
+  systems::CostSpec truth_cost;
 };
 
 struct ExperimentConfig {
@@ -76,6 +88,10 @@ void parse_reference(ObjectReader& r, ExperimentConfig& cfg);
 void parse_train(ObjectReader& r, ExperimentConfig& cfg);
 void parse_control(ObjectReader& r, ExperimentConfig& cfg);
 void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg);
+void parse_evaluate(ObjectReader& r, ExperimentConfig& cfg);
+
+// n numbers, or one number for every coordinate (a box's bound).
+std::vector<double> box_bound(ObjectReader& r, const std::string& key, int n, double def);
 
 // Number of features a spec defines.
 int feature_count(const systems::FeatureSpec& f);

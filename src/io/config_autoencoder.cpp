@@ -18,8 +18,9 @@ std::vector<int64_t> widths(ObjectReader& r, const std::string& key, const std::
   return std::vector<int64_t>(v.begin(), v.end());
 }
 
-// n entries, or one entry for every coordinate.
-std::vector<double> bound(ObjectReader& r, const std::string& key, int n, double def) {
+}  // namespace
+
+std::vector<double> box_bound(ObjectReader& r, const std::string& key, int n, double def) {
   std::vector<double> v;
   if (r.has(key) && r.raw(key).is_number()) {
     v = {as_number(r.raw(key), r.path_of(key))};
@@ -33,8 +34,6 @@ std::vector<double> bound(ObjectReader& r, const std::string& key, int n, double
                                     std::to_string(v.size()));
   return v;
 }
-
-}  // namespace
 
 void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.autoencoder;
@@ -52,8 +51,8 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.ct_warmup = r.nonnegative("ct_warmup", o.ct_warmup);
   if (o.ct_warmup > 1) throw_input(r.path_of("ct_warmup"), "expected a fraction of the steps in [0, 1], got " + show(o.ct_warmup));
   if (o.w_rc == 0) throw_input(r.path_of("w_rc"), "w_rc = 0 leaves nothing to identify the features with");
-  o.lower = bound(r, "lower", n, 0.0);
-  o.upper = bound(r, "upper", n, 1.0);
+  o.lower = box_bound(r, "lower", n, 0.0);
+  o.upper = box_bound(r, "upper", n, 1.0);
   for (int j = 0; j < n; ++j)
     if (!(o.upper[size_t(j)] > o.lower[size_t(j)]))
       throw_input(r.path_of("upper"), "coordinate " + std::to_string(j) + ": upper = " + show(o.upper[size_t(j)]) + " must exceed lower = " + show(o.lower[size_t(j)]));
@@ -80,6 +79,12 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.restarts = r.integer_in("restarts", o.restarts, 1, 1000);
   o.reduce_levels = r.integer_in("reduce_levels", o.reduce_levels, 2, 1000);
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
+  o.pipeline = r.boolean("pipeline", o.pipeline);
+  if (o.pipeline && cfg.problem.kind != reduction::ProblemKind::value)
+    throw_input(r.path_of("pipeline"), "the learned cost (the decoder) serves value problems; a safety problem's "
+                                       "barrier is not learned");
+  if (o.pipeline && cfg.evaluate.test_t.empty())
+    throw_input(r.path_of("pipeline"), "the pipelines are compared at the test slices: give evaluate.test_t");
 }
 
 }  // namespace pirl::io

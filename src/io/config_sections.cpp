@@ -164,4 +164,50 @@ void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
   if (o.adam_steps + o.lbfgs_steps == 0) throw_input(r.path_of("adam_steps"), "adam_steps + lbfgs_steps must be > 0");
 }
 
+void parse_evaluate(ObjectReader& e, ExperimentConfig& cfg) {
+  auto& o = cfg.evaluate;
+  o.test_t = e.numbers("test_t", {});
+  for (size_t i = 0; i < o.test_t.size(); ++i) {
+    double t = o.test_t[i];
+    if (t < 0 || t > cfg.problem.T + 1e-12) {
+      std::ostringstream s;
+      s << "test slice t = " << t << " is outside the domain [0, " << cfg.problem.T << "]";
+      throw_input("evaluate.test_t[" + std::to_string(i) + "]", s.str());
+    }
+  }
+  if (e.has("states")) {
+    auto s = e.object("states");
+    o.states = s.integer_in("count", 2000, 1, 1 << 24);
+    o.states_lower = box_bound(s, "lower", cfg.n(), 0.0);
+    o.states_upper = box_bound(s, "upper", cfg.n(), 1.0);
+    for (int j = 0; j < cfg.n(); ++j)
+      if (!(o.states_upper[size_t(j)] > o.states_lower[size_t(j)]))
+        throw_input(s.path_of("upper"), "coordinate " + std::to_string(j) + ": upper = " +
+                                            show(o.states_upper[size_t(j)]) + " must exceed lower = " +
+                                            show(o.states_lower[size_t(j)]));
+    s.finish();
+    if (o.test_t.empty())
+      throw_input(e.path_of("states"), "the state evaluation reports the test slices: give evaluate.test_t");
+  }
+  if (e.has("truth")) {
+    if (!e.has("states")) throw_input(e.path_of("truth"), "the truth is used by the state evaluation: give evaluate.states");
+    auto tr = e.object("truth");
+    ExperimentConfig tmp = cfg;  // the truth's sections, parsed by the same rules as the config's own
+    {
+      auto f = tr.object("features");
+      parse_features(f, tmp);
+      f.finish();
+    }
+    {
+      auto c = tr.object("cost");
+      parse_cost(c, tmp);
+      c.finish();
+    }
+    tr.finish();
+    o.has_truth = true;
+    o.truth_features = tmp.features;
+    o.truth_cost = tmp.cost;
+  }
+}
+
 }  // namespace pirl::io

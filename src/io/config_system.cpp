@@ -5,6 +5,7 @@
 
 #include "core/error.hpp"
 #include "io/config.hpp"
+#include "systems/cost.hpp"
 
 namespace pirl::io {
 
@@ -135,6 +136,19 @@ void parse_system(ObjectReader& r, ExperimentConfig& cfg) {
   }
 }
 
+// A file named by a config: a relative path is relative to the config file's
+// folder. Returns the resolved path (the run may start from another folder)
+// and records it.
+static std::string resolve_config_file(ObjectReader& r, const std::string& key, const ExperimentConfig& cfg) {
+  const std::string given = r.string(key);
+  std::filesystem::path fp(given);
+  if (fp.is_relative() && !cfg.source.empty()) fp = std::filesystem::path(cfg.source).parent_path() / fp;
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(fp, ec))
+    throw_input(r.path_of(key), "cannot open file \"" + given + "\" (looked for " + fp.string() + ")");
+  return fp.string();
+}
+
 void parse_features(ObjectReader& r, ExperimentConfig& cfg) {
   auto& f = cfg.features;
   const int n = cfg.system.dim;
@@ -170,15 +184,8 @@ void parse_features(ObjectReader& r, ExperimentConfig& cfg) {
     r.record("ranges", rg);
   } else {
     f.kind = FeatureSpec::Kind::torchscript;
-    f.path = r.string("path");
-    // A relative path is relative to the config file's folder.
-    std::filesystem::path fp(f.path);
-    if (fp.is_relative() && !cfg.source.empty()) fp = std::filesystem::path(cfg.source).parent_path() / fp;
-    std::error_code ec;
-    if (!std::filesystem::is_regular_file(fp, ec))
-      throw_input(r.path_of("path"), "cannot open file \"" + f.path + "\" (looked for " + fp.string() + ")");
+    f.path = resolve_config_file(r, "path", cfg);
     f.k = int(r.integer_in("k", 1, 1, 64));
-    f.path = fp.string();  // resolved: the run may start from another folder
   }
 }
 
@@ -186,8 +193,15 @@ void parse_cost(ObjectReader& r, ExperimentConfig& cfg) {
   auto& c = cfg.cost;
   const int k = feature_count(cfg.features);
   bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
-  std::string type = r.choice("type", safety ? "min_affine" : "quadratic", {"quadratic", "min_affine"});
-  if (type == "quadratic") {
+  std::string type = r.choice("type", safety ? "min_affine" : "quadratic", {"quadratic", "min_affine", "decoder"});
+  if (type == "decoder") {
+    if (safety)
+      throw_input(r.path_of("type"), "a learned decoder cost serves value problems; a safety problem needs a "
+                                     "\"min_affine\" barrier");
+    c.kind = CostSpec::Kind::decoder;
+    c.path = resolve_config_file(r, "path", cfg);
+    systems::DecoderNet::load(c.path, k, r.path_of("path"));  // validated here, where the input enters
+  } else if (type == "quadratic") {
     if (safety)
       throw_input(r.path_of("type"), "a safety problem needs a barrier: use \"min_affine\"");
     c.kind = CostSpec::Kind::quadratic;

@@ -40,6 +40,7 @@ static std::vector<double> vec(const Eigen::VectorXd& v) { return {v.data(), v.d
 json to_json(const systems::CostSpec& c) {
   if (c.kind == systems::CostSpec::Kind::quadratic)
     return {{"type", "quadratic"}, {"weights", vec(c.weights)}, {"terminal_weights", vec(c.terminal_weights)}};
+  if (c.kind == systems::CostSpec::Kind::decoder) return {{"type", "decoder"}, {"path", c.path}};
   json C = json::array();
   for (int i = 0; i < c.C.rows(); ++i) C.push_back(vec(c.C.row(i).transpose()));
   return {{"type", "min_affine"}, {"C", C}, {"d", vec(c.d)}};

@@ -116,7 +116,10 @@ class CostLanes {
   explicit CostLanes(const systems::FeatureCost& cost) {
     const auto& s = cost.spec();
     quadratic_ = cost.is_quadratic();
-    if (quadratic_) {
+    if (cost.decoder()) {
+      build_table(*cost.decoder());
+      quadratic_ = false;
+    } else if (quadratic_) {
       w_ = s.weights;
       wT_ = s.terminal_weights.size() ? s.terminal_weights : s.weights;
       k_ = int(w_.size());
@@ -127,7 +130,7 @@ class CostLanes {
     }
   }
   int k() const { return k_; }
-  int pieces() const { return quadratic_ ? 0 : int(C_.rows()); }
+  int pieces() const { return quadratic_ || decoder_ ? 0 : int(C_.rows()); }
   const Eigen::MatrixXd& C() const { return C_; }
 
   void running(const double* xi, double* out) const { eval(xi, out, w_); }
@@ -147,7 +150,72 @@ class CostLanes {
   }
 
  private:
+  // A learned decoder cost (systems/cost.hpp): g is tabulated once over its
+  // clamping box, where r̂ = g(clamp(ξ)) varies, and interpolated
+  // multilinearly (error ~ h²|g''|/8, about 1e-5 of the cost's range at
+  // these sizes); beyond the box the table's edge is r̂ itself. A network
+  // evaluation per path step would cost ~100x more. k > 3 evaluates g directly.
+  void build_table(const systems::DecoderNet& d) {
+    decoder_ = true;
+    k_ = d.k();
+    net_ = &d;
+    if (k_ > 3) return;
+    points_ = k_ == 1 ? 2049 : k_ == 2 ? 257 : 65;
+    lo_ = d.clamp_lo();
+    h_ = (d.clamp_hi() - lo_) / double(points_ - 1);
+    int64_t total = 1;
+    for (int i = 0; i < k_; ++i) total *= points_;
+    table_.resize(size_t(total));
+    Eigen::VectorXd xi(k_);
+    for (int64_t q = 0; q < total; ++q) {
+      int64_t r = q;
+      for (int i = k_ - 1; i >= 0; --i) {  // last feature fastest
+        xi[i] = lo_[i] + double(r % points_) * h_[i];
+        r /= points_;
+      }
+      table_[size_t(q)] = d.net(xi);
+    }
+  }
+  void eval_decoder(const double* xi, double* out) const {
+    if (table_.empty()) {
+      Eigen::VectorXd x(k_);
+      for (int l = 0; l < kLanes; ++l) {
+        for (int i = 0; i < k_; ++i) x[i] = xi[i * kLanes + l];
+        out[l] = (*net_)(x);
+      }
+      return;
+    }
+    for (int l = 0; l < kLanes; ++l) {
+      int64_t base = 0;
+      int64_t stride[3] = {0, 0, 0};
+      double f[3] = {0, 0, 0};
+      for (int i = 0; i < k_; ++i) {
+        double u = (xi[i * kLanes + l] - lo_[i]) / h_[i];
+        u = std::min(std::max(u, 0.0), double(points_ - 1));
+        const int64_t c = std::min<int64_t>(int64_t(u), points_ - 2);
+        f[i] = u - double(c);
+        int64_t st = 1;
+        for (int j = i + 1; j < k_; ++j) st *= points_;
+        stride[i] = st;
+        base += c * st;
+      }
+      double v = 0.0;
+      for (int corner = 0; corner < (1 << k_); ++corner) {
+        double w = 1.0;
+        int64_t idx = base;
+        for (int i = 0; i < k_; ++i) {
+          const bool up = (corner >> i) & 1;
+          w *= up ? f[i] : 1.0 - f[i];
+          idx += up ? stride[i] : 0;
+        }
+        v += w * table_[size_t(idx)];
+      }
+      out[l] = v;
+    }
+  }
+
   void eval(const double* xi, double* out, const Eigen::VectorXd& w) const {
+    if (decoder_) return eval_decoder(xi, out);
     if (quadratic_) {
       for (int l = 0; l < kLanes; ++l) out[l] = 0.0;
       for (int i = 0; i < k_; ++i) {
@@ -170,6 +238,11 @@ class CostLanes {
   }
 
   bool quadratic_ = true;
+  bool decoder_ = false;
+  const systems::DecoderNet* net_ = nullptr;  // decoder: owned by the FeatureCost, which outlives the sampling
+  int64_t points_ = 0;                         // decoder table: nodes per feature
+  Eigen::VectorXd lo_, h_;
+  std::vector<double> table_;
   int k_ = 0;
   Eigen::VectorXd w_, wT_, d_;
   Eigen::MatrixXd C_;

@@ -1,6 +1,8 @@
 // r(ξ): running and terminal cost (value problems) or barrier (safety), on features.
 #pragma once
+#include <memory>
 #include <string>
+#include <vector>
 
 #include <Eigen/Dense>
 
@@ -12,6 +14,33 @@ class Tensor;
 
 namespace pirl::systems {
 
+// The decoder g of a learned feature map (the `decode` method of the
+// encoder.pt that `pirl features` exports): an MLP R^k -> R with a smooth
+// activation, and the box of ξ̂ values of the states it was trained on.
+// Outside that box g was never fitted, so the cost it defines is
+//   r̂(ξ) = g(clamp(ξ, lower − span/2, upper + span/2)),  span = upper − lower,
+// constant beyond half a box width past the data (where a tanh decoder
+// saturates anyway). Evaluated in double precision.
+struct DecoderNet {
+  std::vector<Eigen::MatrixXd> W;  // layer l: (out × in)
+  std::vector<Eigen::VectorXd> b;
+  std::string activation;          // "tanh" | "sin" | "softplus" | "gelu"
+  Eigen::VectorXd lower, upper;    // ξ̂ range of the training states (buffers xi_lower, xi_upper)
+  std::string path;
+
+  int k() const { return int(W.front().cols()); }
+  Eigen::VectorXd clamp_lo() const { return lower - 0.5 * (upper - lower); }
+  Eigen::VectorXd clamp_hi() const { return upper + 0.5 * (upper - lower); }
+  // g(ξ) itself (no clamping).
+  double net(const Eigen::Ref<const Eigen::VectorXd>& xi) const;
+  // r̂(ξ) = g(clamp(ξ)).
+  double operator()(const Eigen::Ref<const Eigen::VectorXd>& xi) const;
+  // Throws InputError naming `where` when the file does not load, has no
+  // decode method or no xi_lower / xi_upper buffers, or decodes from other
+  // than k features.
+  static DecoderNet load(const std::string& path, int k, const std::string& where);
+};
+
 class FeatureCost {
  public:
   FeatureCost() = default;
@@ -20,6 +49,8 @@ class FeatureCost {
   const CostSpec& spec() const { return spec_; }
   int dim() const;
   bool is_quadratic() const { return spec_.kind == CostSpec::Kind::quadratic; }
+  // The learned cost's network (decoder kind), else nullptr.
+  const DecoderNet* decoder() const { return decoder_.get(); }
 
   double running(const Eigen::Ref<const Eigen::VectorXd>& xi) const;
   double terminal(const Eigen::Ref<const Eigen::VectorXd>& xi) const;
@@ -34,6 +65,7 @@ class FeatureCost {
 
  private:
   CostSpec spec_;
+  std::shared_ptr<const DecoderNet> decoder_;  // decoder kind: loaded once, shared by copies
 };
 
 }  // namespace pirl::systems

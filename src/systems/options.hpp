@@ -69,12 +69,13 @@ struct FeatureSpec {
 
 // r(ξ): the running cost (value problems) or the barrier (safety problems).
 struct CostSpec {
-  enum class Kind { quadratic, min_affine };
+  enum class Kind { quadratic, min_affine, decoder };
   Kind kind = Kind::quadratic;
   Eigen::VectorXd weights;           // quadratic: r(ξ) = Σ_i w_i ξ_i²
   Eigen::VectorXd terminal_weights;  // quadratic: r_T(ξ) = Σ_i w_T,i ξ_i² (defaults to weights)
   Eigen::MatrixXd C;                 // min_affine: r(ξ) = min_j (C_j · ξ + d_j)
   Eigen::VectorXd d;
+  std::string path;                  // decoder: TorchScript file with decode(xi) (pirl features' encoder.pt)
 };
 
 }  // namespace pirl::systems

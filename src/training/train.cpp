@@ -206,7 +206,22 @@ models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uin
   }
   const auto& spec = dom.model.cost.spec();
   if (f.output == models::OutputTransform::value_exp) {
-    if (spec.kind == systems::CostSpec::Kind::quadratic) {
+    if (const systems::DecoderNet* dec = dom.model.cost.decoder()) {
+      f.terminal.kind = models::TerminalCost::Kind::mlp;
+      f.terminal.mlp_activation = dec->activation;
+      for (size_t l = 0; l < dec->W.size(); ++l) {
+        const Eigen::MatrixXd& W = dec->W[l];
+        auto t = torch::empty({W.rows(), W.cols()}, torch::kFloat64);
+        for (Eigen::Index i = 0; i < W.rows(); ++i)
+          for (Eigen::Index j = 0; j < W.cols(); ++j) t[i][j] = W(i, j);
+        f.terminal.mlp_weights.push_back(t);
+        f.terminal.mlp_biases.push_back(
+            torch::tensor(std::vector<double>(dec->b[l].data(), dec->b[l].data() + dec->b[l].size()), torch::kFloat64));
+      }
+      const Eigen::VectorXd lo = dec->clamp_lo(), hi = dec->clamp_hi();
+      f.terminal.mlp_lower.assign(lo.data(), lo.data() + lo.size());
+      f.terminal.mlp_upper.assign(hi.data(), hi.data() + hi.size());
+    } else if (spec.kind == systems::CostSpec::Kind::quadratic) {
       f.terminal.kind = models::TerminalCost::Kind::quadratic;
       const auto& w = spec.terminal_weights.size() ? spec.terminal_weights : spec.weights;
       f.terminal.weights.assign(w.data(), w.data() + w.size());

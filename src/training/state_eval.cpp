@@ -1,0 +1,120 @@
+#include "training/state_eval.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include <torch/torch.h>
+
+#include "core/rng.hpp"
+#include "reference/exact_solution.hpp"
+
+namespace pirl::training {
+
+namespace {
+
+Eigen::MatrixXd features_of(const systems::FeatureMap& p, const Eigen::MatrixXd& X) {
+  torch::NoGradGuard ng;
+  at::Tensor Xt = torch::from_blob(const_cast<double*>(X.data()), {X.cols(), X.rows()}, torch::kFloat64).t().contiguous();
+  at::Tensor P = p.forward(Xt).to(torch::kCPU, torch::kFloat64).contiguous();
+  Eigen::MatrixXd out(X.rows(), P.size(1));
+  const double* d = P.data_ptr<double>();
+  for (Eigen::Index r = 0; r < out.rows(); ++r)
+    for (Eigen::Index c = 0; c < out.cols(); ++c) out(r, c) = d[r * out.cols() + c];
+  return out;
+}
+
+void accumulate(SliceError& e, double pred, double truth, bool value) {
+  const double a = std::abs(pred - truth);
+  e.abs_err += a;
+  e.pct_err += std::abs(truth) > 0 ? a / std::abs(truth) * 100.0 : 0.0;
+  e.max_abs_err = std::max(e.max_abs_err, a);
+  if (value) e.v_abs_err += std::abs(-std::log(std::max(pred, 1e-300)) + std::log(std::max(truth, 1e-300)));
+  ++e.points;
+}
+
+void finish(SliceError& e) {
+  if (e.points == 0) return;
+  e.abs_err /= double(e.points);
+  e.pct_err /= double(e.points);
+  e.v_abs_err /= double(e.points);
+}
+
+}  // namespace
+
+StateEvalSummary evaluate_at_states(models::PinnField& field, const systems::Sde& sde,
+                                    const systems::FeatureMap& features, const systems::FeatureMap& truth_features,
+                                    const systems::FeatureCost& truth_cost, const StateEvalOptions& o,
+                                    const RunContext& ctx) {
+  const int n = sde.dim();
+  TORCH_CHECK(int(o.lower.size()) == n && int(o.upper.size()) == n, "evaluate_at_states: the box needs n bounds");
+  StateEvalSummary s;
+  s.states = o.count;
+  s.seed = ctx.seed;
+  s.truth_features = truth_features.describe();
+  const bool value = o.problem == reduction::ProblemKind::value;
+
+  Eigen::MatrixXd X(o.count, n);
+  RandomStream rng(ctx.seed, 0x57A7Eu);
+  for (int64_t r = 0; r < o.count; ++r)
+    for (int j = 0; j < n; ++j) X(r, j) = o.lower[size_t(j)] + (o.upper[size_t(j)] - o.lower[size_t(j)]) * rng.uniform();
+  const Eigen::MatrixXd P = features_of(features, X), XI = features_of(truth_features, X);
+
+  for (int64_t r = 0; r < o.count; ++r)
+    for (size_t i = 0; i < o.field_box.size() && i < size_t(P.cols()); ++i)
+      if (P(r, Eigen::Index(i)) < o.field_box[i].first - 1e-9 || P(r, Eigen::Index(i)) > o.field_box[i].second + 1e-9) {
+        ++s.outside_field_box;
+        break;
+      }
+
+  // The truth: its reduction on level sets spanning the states' ξ range, and
+  // an exact solution over that range.
+  std::vector<std::vector<double>> region(size_t(XI.cols()));
+  for (Eigen::Index i = 0; i < XI.cols(); ++i) {
+    const double lo = XI.col(i).minCoeff(), hi = XI.col(i).maxCoeff();
+    const int L = 9;
+    for (int l = 0; l < L; ++l) region[size_t(i)].push_back(hi > lo ? lo + (hi - lo) * l / (L - 1) : lo + l);
+  }
+  const auto red = reduction::reduce(sde, truth_features, truth_cost, o.problem, region, o.reduction, ctx);
+  s.truth_exact = red.model.exact;
+  const auto truth = reference::make_exact_solution(red.model, o.T, region, o.times, o.reference);
+  s.truth_method = truth->method();
+
+  torch::NoGradGuard ng;
+  const auto opts = field->parameters().front().options();
+  at::Tensor Pt = torch::from_blob(const_cast<double*>(P.data()), {P.cols(), P.rows()}, torch::kFloat64).t().contiguous();
+  for (double t : o.times) {
+    at::Tensor u = field->forward(Pt.to(opts), torch::full({o.count, 1}, t, opts)).to(torch::kCPU, torch::kFloat64).contiguous();
+    const double* up = u.data_ptr<double>();
+    SliceError e;
+    e.t = t;
+    for (int64_t r = 0; r < o.count; ++r) {
+      const double tv = truth->value(XI.row(r).transpose(), t);
+      accumulate(e, up[r], tv, value);
+      accumulate(s.all, up[r], tv, value);
+    }
+    finish(e);
+    s.slices.push_back(e);
+  }
+  finish(s.all);
+  return s;
+}
+
+nlohmann::json to_json(const StateEvalSummary& s) {
+  auto slice = [](const SliceError& e) {
+    return nlohmann::json{{"t", e.t},           {"points", e.points},   {"pct_err", e.pct_err},
+                          {"abs_err", e.abs_err}, {"max_abs_err", e.max_abs_err}, {"v_abs_err", e.v_abs_err}};
+  };
+  nlohmann::json sl = nlohmann::json::array();
+  for (const auto& e : s.slices) sl.push_back(slice(e));
+  nlohmann::json all = slice(s.all);
+  all.erase("t");
+  return {{"states", s.states},
+          {"outside_field_box", s.outside_field_box},
+          {"truth", {{"method", s.truth_method}, {"exact", s.truth_exact}, {"features", s.truth_features}}},
+          {"slices", sl},
+          {"test", s.slices.empty() ? nlohmann::json() : slice(s.slices.front())},
+          {"all", all},
+          {"seed", s.seed}};
+}
+
+}  // namespace pirl::training

@@ -1,0 +1,326 @@
+// Closing the loop: the learned decoder as a cost (its clamped domain, the
+// samplers' table against finite differences), as the PINN's terminal cost
+// (jet and TorchScript export), the state evaluation that compares a
+// pipeline with the ground truth at states x, and `pirl features` with
+// autoencoder.pipeline end to end.
+#include <cmath>
+#include <cstdlib>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <torch/script.h>
+#include <torch/torch.h>
+
+#include "core/error.hpp"
+#include "models/autoencoder.hpp"
+#include "models/field.hpp"
+#include "reference/exact_solution.hpp"
+#include "sampling/sampler.hpp"
+#include "systems/cost.hpp"
+#include "systems/features.hpp"
+#include "systems/sde.hpp"
+#include "training/state_eval.hpp"
+#include "support/test_support.hpp"
+
+namespace pirl {
+namespace {
+
+RunContext quiet(uint64_t seed, int threads = 2) {
+  RunContext c;
+  c.seed = seed;
+  c.threads = threads;
+  c.progress = false;
+  static std::ostringstream sink;
+  c.log = &sink;
+  return c;
+}
+
+// A random autoencoder (n = 3, k = 2, tanh) exported with a ξ̂ range.
+std::string export_random_decoder(const std::filesystem::path& dir, const std::vector<double>& lo,
+                                  const std::vector<double>& hi, bool with_range = true) {
+  models::AutoencoderOptions o;
+  o.n = 3;
+  o.k = 2;
+  o.encoder = {8};
+  o.decoder = {12, 6};
+  o.lower = {-1, -1, -1};
+  o.upper = {1, 1, 1};
+  torch::manual_seed(11);
+  models::FeatureAutoencoder ae(o);
+  ae->to(torch::kFloat64);
+  const std::string path = (dir / (with_range ? "encoder.pt" : "encoder_norange.pt")).string();
+  if (with_range)
+    models::export_encoder_torchscript(ae, path, lo, hi);
+  else
+    models::export_encoder_torchscript(ae, path);
+  return path;
+}
+
+systems::CostSpec decoder_spec(const std::string& path) {
+  systems::CostSpec s;
+  s.kind = systems::CostSpec::Kind::decoder;
+  s.path = path;
+  return s;
+}
+
+// r̂ = decode(ξ) inside the box the decoder was fitted on, and the value at
+// the clamping box's edge beyond it (half a box width past the data).
+TEST(DecoderCost, MatchesDecodeInsideAndIsConstantBeyondItsClampingBox) {
+  auto dir = test::fresh_dir("decoder_cost");
+  const auto path = export_random_decoder(dir, {-1.0, 0.0}, {1.0, 2.0});
+  systems::FeatureCost cost(decoder_spec(path));
+  ASSERT_NE(cost.decoder(), nullptr);
+  EXPECT_EQ(cost.dim(), 2);
+  auto m = torch::jit::load(path);
+  torch::manual_seed(3);
+  at::Tensor XI = torch::rand({40, 2}, torch::kFloat64) * torch::tensor({2.0, 2.0}, torch::kFloat64) -
+                  torch::tensor({1.0, 0.0}, torch::kFloat64);
+  at::Tensor ts = m.get_method("decode")({XI}).toTensor();
+  at::Tensor ours = cost.running_torch(XI);
+  EXPECT_LT((ts - ours).abs().max().item<double>(), 1e-12);
+  for (int r = 0; r < 40; ++r) {
+    Eigen::Vector2d xi(XI[r][0].item<double>(), XI[r][1].item<double>());
+    EXPECT_NEAR(cost.running(xi), ts[r][0].item<double>(), 1e-12);
+    EXPECT_EQ(cost.terminal(xi), cost.running(xi));  // the learned c(x) serves as both
+  }
+  // Clamping box: [-2, 2] x [-1, 3].
+  const auto& d = *cost.decoder();
+  EXPECT_NEAR(d.clamp_lo()[0], -2.0, 1e-15);
+  EXPECT_NEAR(d.clamp_hi()[1], 3.0, 1e-15);
+  Eigen::Vector2d far(10.0, -7.0), edge(2.0, -1.0);
+  EXPECT_EQ(cost.running(far), d.net(edge));
+  EXPECT_NE(cost.running(far), d.net(far));
+}
+
+TEST(DecoderCost, NeedsTheExportedRangeAndADecodeMethod) {
+  auto dir = test::fresh_dir("decoder_cost_bad");
+  const auto path = export_random_decoder(dir, {}, {}, /*with_range=*/false);
+  try {
+    systems::FeatureCost cost(decoder_spec(path));
+    FAIL() << "a decoder without xi_lower / xi_upper was accepted";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("xi_lower"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("cost.path"), std::string::npos) << e.what();
+  }
+  const auto good = export_random_decoder(dir, {0.0, 0.0}, {1.0, 1.0});
+  EXPECT_THROW(systems::DecoderNet::load(good, 3, "cost.path"), InputError);  // k mismatch
+  EXPECT_NO_THROW(systems::DecoderNet::load(good, 2, "cost.path"));
+}
+
+// The value transform with a learned terminal cost: at t = T the field is
+// exp(−g(ξ)) and its jet is g's, by forward mode through the decoder; the
+// TorchScript export computes the same field.
+TEST(DecoderTerminal, FieldJetMatchesAutogradAndTheExport) {
+  auto dir = test::fresh_dir("decoder_terminal");
+  const auto path = export_random_decoder(dir, {-1.0, -1.0}, {1.0, 1.0});
+  const auto dec = systems::DecoderNet::load(path, 2, "cost.path");
+  models::FieldOptions fo;
+  fo.k = 2;
+  fo.net.hidden = {8, 8};
+  fo.output = models::OutputTransform::value_exp;
+  fo.T = 1.0;
+  fo.seed = 5;
+  fo.terminal.kind = models::TerminalCost::Kind::mlp;
+  fo.terminal.mlp_activation = dec.activation;
+  for (size_t l = 0; l < dec.W.size(); ++l) {
+    auto W = torch::empty({dec.W[l].rows(), dec.W[l].cols()}, torch::kFloat64);
+    for (int i = 0; i < dec.W[l].rows(); ++i)
+      for (int j = 0; j < dec.W[l].cols(); ++j) W[i][j] = dec.W[l](i, j);
+    fo.terminal.mlp_weights.push_back(W);
+    fo.terminal.mlp_biases.push_back(
+        torch::tensor(std::vector<double>(dec.b[l].data(), dec.b[l].data() + dec.b[l].size()), torch::kFloat64));
+  }
+  fo.terminal.mlp_lower = {-2.0, -2.0};
+  fo.terminal.mlp_upper = {2.0, 2.0};
+  models::PinnField field(fo);
+  field->to(torch::kFloat64);
+
+  torch::manual_seed(8);
+  at::Tensor xi = torch::rand({30, 2}, torch::kFloat64) * 3.0 - 1.5;  // inside the clamping box
+  at::Tensor t = torch::full({30, 1}, 1.0, torch::kFloat64);
+  auto j = field->jet(xi, t);
+  // g's derivatives by autograd through the TorchScript decode.
+  auto m = torch::jit::load(path);
+  at::Tensor x = xi.clone().requires_grad_(true);
+  at::Tensor g = m.get_method("decode")({x}).toTensor();
+  at::Tensor gx = torch::autograd::grad({g.sum()}, {x}, {}, true, true)[0];
+  at::Tensor gxx = torch::zeros_like(xi);
+  for (int i = 0; i < 2; ++i)
+    gxx.select(1, i).copy_(torch::autograd::grad({gx.select(1, i).sum()}, {x}, {}, true)[0].select(1, i));
+  EXPECT_LT((j.g - g.detach()).abs().max().item<double>(), 1e-10);
+  EXPECT_LT((j.g_x - gx.detach()).abs().max().item<double>(), 1e-10);
+  EXPECT_LT((j.g_xx - gxx.detach()).abs().max().item<double>(), 1e-10);
+  EXPECT_LT((j.u - torch::exp(-g.detach())).abs().max().item<double>(), 1e-10);
+
+  // Outside the clamping box r_T is constant: zero derivatives there.
+  at::Tensor out = torch::tensor({{5.0, 0.3}}, torch::kFloat64);
+  auto jo = field->jet(out, torch::full({1, 1}, 1.0, torch::kFloat64));
+  EXPECT_EQ(jo.g_x[0][0].item<double>(), 0.0);
+  EXPECT_NE(jo.g_x[0][1].item<double>(), 0.0);
+
+  const std::string mp = (dir / "model.pt").string();
+  models::export_torchscript(field, mp);
+  auto mm = torch::jit::load(mp);
+  at::Tensor tt = torch::rand({30, 1}, torch::kFloat64);
+  at::Tensor a = mm.forward({xi, tt}).toTensor(), b = field->forward(xi, tt).detach();
+  EXPECT_LT((a - b).abs().max().item<double>(), 1e-12);
+}
+
+// The samplers evaluate the decoder from a table: reduced Monte Carlo with a
+// decoder cost agrees with the finite-difference solution of the same
+// reduced problem (which evaluates the decoder itself) within its standard
+// error.
+TEST(DecoderCost, ReducedMonteCarloMatchesFiniteDifferences) {
+  auto dir = test::fresh_dir("decoder_mc");
+  const auto path = export_random_decoder(dir, {-1.0, -1.0}, {1.0, 1.0});
+  reduction::ReducedModel model;
+  model.problem = reduction::ProblemKind::value;
+  model.cost = systems::FeatureCost(decoder_spec(path));
+  reduction::ReducedFeature f1, f2;
+  f1.alpha = reduction::Fit1D::constant_fit(0.5);
+  f1.drift = reduction::Fit1D::affine_fit(-0.5, 0.0);
+  f2.alpha = reduction::Fit1D::constant_fit(0.3);
+  f2.drift = reduction::Fit1D::constant_fit(0.2);
+  model.features = {f1, f2};
+  model.exact = true;
+  const double T = 1.0;
+  const std::vector<std::vector<double>> region = {{-0.5, 0.0, 0.5}, {-0.5, 0.0, 0.5}};
+  reference::ReferenceOptions ro;
+  ro.fd_points = 201;
+  const std::vector<double> times = {0.0, 0.5};
+  auto fd = reference::make_exact_solution(model, T, region, times, ro);
+  EXPECT_EQ(fd->method(), "fd_2d_adi");
+  sampling::SimulateOptions so;
+  so.paths = 20000;
+  so.dt_sim = 0.005;
+  std::vector<Eigen::VectorXd> starts = {Eigen::Vector2d(-0.5, 0.5), Eigen::Vector2d(0.0, 0.0),
+                                         Eigen::Vector2d(0.5, -0.5)};
+  auto data = sampling::simulate_reduced(model, model.problem, T, starts, times, so, quiet(7));
+  int checked = 0;
+  for (const auto& r : data.rows) {
+    Eigen::VectorXd xi = Eigen::Map<const Eigen::VectorXd>(r.xi.data(), 2);
+    const double exact = fd->value(xi, r.t);
+    // 4 standard errors, plus the O(dt²) quadrature and table errors (~1e-4 relative).
+    EXPECT_NEAR(r.value, exact, 4.0 * r.stderr_value + 2e-4 * exact) << "xi = " << xi.transpose() << ", t = " << r.t;
+    ++checked;
+  }
+  EXPECT_EQ(checked, 6);
+}
+
+// At t = T a field with a zero network is exactly exp(−r_T(p(x))): with the
+// field's features equal to the truth's the state errors vanish; with the
+// field's features off by a factor they do not.
+TEST(StateEval, ExactAtTheTerminalTimeForAZeroNetworkOnTheTruthsFeatures) {
+  systems::SystemOptions so;
+  so.dim = 3;
+  so.drift.A.dense = (Eigen::Matrix3d() << 1, 0, 1, 0, 1, -1, 0, 0, 1).finished();
+  so.sigma.scalar = 1.0;
+  const auto sde = systems::Sde::from_options(so, false);
+  Eigen::MatrixXd W(2, 3);
+  W << 1, 1, 0, 0, 0, 1;
+  systems::LinearFeatures truth(W.sparseView());
+  systems::LinearFeatures twice((2.0 * W).sparseView());
+  systems::CostSpec cs;
+  cs.weights = Eigen::Vector2d(0.5, 0.5);
+  systems::FeatureCost cost(cs);
+
+  models::FieldOptions fo;
+  fo.k = 2;
+  fo.net.hidden = {8};
+  fo.output = models::OutputTransform::value_exp;
+  fo.T = 1.0;
+  fo.terminal.kind = models::TerminalCost::Kind::quadratic;
+  fo.terminal.weights = {0.5, 0.5};
+  models::PinnField field(fo);
+  field->to(torch::kFloat64);
+  {
+    torch::NoGradGuard g;
+    for (auto& p : field->parameters()) p.zero_();
+  }
+  training::StateEvalOptions eo;
+  eo.count = 500;
+  eo.lower = {-1, -1, -1};
+  eo.upper = {1, 1, 1};
+  eo.times = {1.0, 0.5};
+  eo.T = 1.0;
+  eo.field_box = {{-2.0, 2.0}, {-1.0, 1.0}};
+  auto s = training::evaluate_at_states(field, sde, truth, truth, cost, eo, quiet(3));
+  EXPECT_EQ(s.truth_method, "riccati");
+  EXPECT_TRUE(s.truth_exact);
+  ASSERT_EQ(s.slices.size(), 2u);
+  EXPECT_EQ(s.slices[0].points, 500);
+  EXPECT_LT(s.slices[0].pct_err, 1e-9);
+  EXPECT_LT(s.slices[0].v_abs_err, 1e-9);
+  EXPECT_GT(s.slices[1].pct_err, 1.0);  // a zero network is not the solution at horizon 0.5
+  EXPECT_EQ(s.outside_field_box, 0);
+  auto off = training::evaluate_at_states(field, sde, twice, truth, cost, eo, quiet(3));
+  EXPECT_GT(off.slices[0].pct_err, 10.0);
+  EXPECT_GT(off.outside_field_box, 0);  // 2ξ leaves the field's grid
+  // The same seed draws the same states.
+  auto again = training::evaluate_at_states(field, sde, twice, truth, cost, eo, quiet(3, 1));
+  EXPECT_EQ(again.slices[0].pct_err, off.slices[0].pct_err);
+}
+
+// `pirl features` with autoencoder.pipeline: both pipelines run, their run
+// configs are written (and rerun by pirl run), and the comparison is in
+// metrics.json and report.md; located errors for the new keys.
+TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
+  auto dir = test::fresh_dir("features_pipeline");
+  auto cfg = test::read_json(test::source_path("experiments/features_loop_3d.json"));
+  cfg["autoencoder"]["grid_step"] = 0.2;
+  cfg["autoencoder"]["epochs"] = 2;
+  cfg["autoencoder"]["iterations"] = 10;
+  cfg["autoencoder"]["batch"] = 200;
+  cfg["autoencoder"]["encoder"] = {16};
+  cfg["autoencoder"]["decoder"] = {16};
+  cfg["autoencoder"]["restarts"] = 1;
+  cfg["train"]["adam_steps"] = 100;
+  cfg["train"]["lbfgs_steps"] = 0;
+  cfg["simulate"]["paths"] = 200;
+  cfg["evaluate"]["states"]["count"] = 300;
+  cfg["reference"] = {{"fd_points", 101}, {"fd_dt", 0.01}};
+  cfg.erase("scales");
+  auto path = test::write_config(dir, "loop.json", cfg);
+  auto out = dir / "out";
+  auto r = test::run_pirl({"features", path, "--out", out.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(out / "metrics.json");
+  ASSERT_TRUE(m.contains("pipeline")) << m.dump();
+  for (const char* p : {"learned", "analytic"}) {
+    const auto& x = m["pipeline"][p];
+    EXPECT_TRUE(std::isfinite(x["states_pct_err"].get<double>())) << p;
+    EXPECT_EQ(x["state_eval"]["states"].get<int64_t>(), 300) << p;
+    EXPECT_EQ(x["state_eval"]["truth"]["method"], "riccati") << p;
+    EXPECT_TRUE(std::filesystem::exists(out / ("pipeline_" + std::string(p)) / "model.pt")) << p;
+  }
+  EXPECT_EQ(m["pipeline"]["analytic"]["exact"], true);
+  EXPECT_EQ(m["pipeline"]["analytic"]["state_eval"]["outside_field_box"].get<int64_t>(), 0);
+  auto lc = test::read_json(out / "pipeline_learned.json");
+  EXPECT_EQ(lc["features"]["type"], "torchscript");
+  EXPECT_EQ(lc["cost"]["type"], "decoder");
+  EXPECT_TRUE(lc["evaluate"].contains("truth"));
+  EXPECT_NE(test::read_text(out / "report.md").find("The pipeline on learned features"), std::string::npos);
+  // The written config reruns with pirl run, to the same state errors.
+  auto rr = test::run_pirl({"run", (out / "pipeline_learned.json").string(), "--out", (dir / "rerun").string(), "-q"});
+  ASSERT_EQ(rr.exit_code, 0) << rr.err;
+  auto rm = test::read_json(dir / "rerun" / "metrics.json");
+  EXPECT_EQ(rm["state_eval"]["test"]["pct_err"], m["pipeline"]["learned"]["state_eval"]["test"]["pct_err"]);
+
+  // Located input errors: exit 2, nothing written.
+  auto bad = lc;
+  bad["evaluate"].erase("states");
+  auto bp = test::write_config(dir, "bad_truth.json", bad);
+  auto rb = test::run_pirl_in_process({"run", bp, "--out", (dir / "bad").string(), "-q"});
+  EXPECT_EQ(rb.exit_code, 2);
+  EXPECT_NE(rb.err.find("evaluate.truth"), std::string::npos) << rb.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "bad" / "metrics.json"));
+  auto nodec = lc;
+  nodec["cost"]["path"] = (dir / "loop.json").string();  // not TorchScript
+  auto np = test::write_config(dir, "bad_decoder.json", nodec);
+  auto rn = test::run_pirl_in_process({"run", np, "--out", (dir / "bad2").string(), "-q"});
+  EXPECT_EQ(rn.exit_code, 2);
+  EXPECT_NE(rn.err.find("cost.path"), std::string::npos) << rn.err;
+}
+
+}  // namespace
+}  // namespace pirl
