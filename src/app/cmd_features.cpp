@@ -183,6 +183,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     features::Representation rep;
     double rec = 0.0, spread = 0.0;
     reduction::ReductionSummary red;
+    features::RefitSummary refit;
   };
   // The range of ξ̂ over the held-out states: the decoder's domain as a cost.
   auto export_encoder = [&](Candidate& c) {
@@ -191,6 +192,11 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
                                        {hi.data(), hi.data() + hi.size()});  // written under a temporary name and renamed
   };
   auto evaluate = [&](Candidate& c) {
+    if (o.refit_steps > 0) {
+      c.refit = features::refit_decoder(c.res.model, o, data, ctx);
+      log << "features: decoder refit, " << c.refit.steps << " steps: L_RC " << fmt(c.refit.rc_before, 3) << " -> "
+          << fmt(c.refit.rc_after, 3) << " (" << fmt(c.refit.train_s, 3) << " s)\n";
+    }
     c.L = features::encode(c.res.model, data.test);
     export_encoder(c);
     c.rhat = features::decode(c.res.model, c.L);
@@ -266,6 +272,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     metrics["per_feature"].push_back(
         {{"feature", int(i) + 1}, {"mse", rep.mse[i]}, {"representation_err_pct", rep.per_feature_pct[i]}});
   metrics["reconstruction_err_pct"] = rec;
+  if (o.refit_steps > 0)
+    metrics["refit"] = {{"steps", best.refit.steps}, {"rc_before", best.refit.rc_before},
+                        {"rc_after", best.refit.rc_after}, {"train_s", best.refit.train_s}};
   metrics["assumption1_spread"] = spread;
   metrics["assumption1"] = {{"spread_a", json::array()}, {"spread_drift", json::array()},
                             {"cross_diffusion", red.model.cross_diffusion}, {"tolerance", ro.tolerance},

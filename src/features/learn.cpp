@@ -330,4 +330,51 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   return res;
 }
 
+RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOptions& o, const FeaturesData& data,
+                           const RunContext& ctx) {
+  RefitSummary s;
+  Stopwatch clock;
+  const auto opts = model->parameters().front().options().requires_grad(false);
+  const at::Tensor Call = matrix_to_tensor(data.c_train, opts).reshape({-1, 1});
+  at::Tensor Pall;
+  {
+    torch::NoGradGuard g;
+    Pall = model->encode(matrix_to_tensor(data.train, opts)).detach();
+  }
+  auto full_rc = [&] {
+    torch::NoGradGuard g;
+    return (model->decode(Pall) - Call).pow(2).mean().item<double>();
+  };
+  s.rc_before = full_rc();
+  torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));
+  const int64_t N = Pall.size(0), B = std::min<int64_t>(o.batch, N), per_epoch = std::max<int64_t>(1, N / B);
+  Progress progress("refit", o.refit_steps, "steps", *ctx.log, 1.0, ctx.progress);
+  std::vector<int64_t> perm;
+  for (int64_t step = 0; step < o.refit_steps; ++step) {
+    const int64_t epoch = step / per_epoch, it = step % per_epoch;
+    if (it == 0) perm = shuffled_indices(N, ctx.seed, 0x2EF17u + uint64_t(epoch));
+    at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone().to(Pall.device());
+    const double lr = o.refit_lr * std::pow(1e-2, o.refit_steps > 1 ? double(step) / double(o.refit_steps - 1) : 0.0);
+    for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    opt.zero_grad();
+    at::Tensor rc = (model->decode(Pall.index_select(0, idx)) - Call.index_select(0, idx)).pow(2).mean();
+    rc.backward();
+    opt.step();
+    if (const int sig = ctx.interrupted())
+      throw Interrupted(sig, "features: decoder refit interrupted by " + signal_name(sig) + " at step " +
+                                 std::to_string(step + 1));
+    if ((step + 1) % 50 == 0 || step + 1 == o.refit_steps) {
+      std::ostringstream extra;
+      extra.precision(3);
+      extra << "L_RC " << rc.item<double>();
+      progress.update(step + 1, extra.str());
+    }
+  }
+  progress.finish();
+  s.steps = o.refit_steps;
+  s.rc_after = full_rc();
+  s.train_s = clock.seconds();
+  return s;
+}
+
 }  // namespace pirl::features

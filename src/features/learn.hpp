@@ -111,6 +111,16 @@ struct FeaturesTrainControl {
 FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
                                    const RunContext& ctx, const FeaturesTrainControl& control = {});
 
+// The decoder refit (FeaturesOptions::refit_steps): L_RC alone, the encoder
+// frozen, minibatches of data.train by a seeded permutation per epoch.
+struct RefitSummary {
+  int64_t steps = 0;
+  double rc_before = 0.0, rc_after = 0.0;  // L_RC over the training states
+  double train_s = 0.0;
+};
+RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOptions& o, const FeaturesData& data,
+                           const RunContext& ctx);
+
 // ξ̂ and r̂ of states X (rows), in float64.
 Eigen::MatrixXd encode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& X);
 Eigen::VectorXd decode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& XI);

@@ -63,6 +63,13 @@ struct FeaturesOptions {
   // Assumption-1 check of the learned features by the reduce machinery.
   int64_t reduce_levels = 9;   // level sets per feature, at quantiles of ξ̂ on held-out states
   double reduce_scale = 0.25;  // sampling spread on a level set, as a fraction of the box half-width
+  // Decoder refit: after training, the encoder is frozen and the decoder alone
+  // is fitted to c(x) for this many Adam steps (lr decaying geometrically
+  // from refit_lr to refit_lr / 100). The features, and so every
+  // Assumption-1 measure, are unchanged; the reconstruction is no longer
+  // traded against L_CT. 0: off.
+  int64_t refit_steps = 0;
+  double refit_lr = 1e-3;
   // Closing the loop: after learning, run the whole pipeline (`pirl run`) on
   // the learned features with the decoder as the cost, and on the config's
   // analytic features, and compare both at states of the box (app/cmd_features.cpp).

@@ -12,6 +12,7 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "features/learn.hpp"
 #include "models/autoencoder.hpp"
 #include "models/field.hpp"
 #include "reference/exact_solution.hpp"
@@ -105,6 +106,40 @@ TEST(DecoderCost, NeedsTheExportedRangeAndADecodeMethod) {
   const auto good = export_random_decoder(dir, {0.0, 0.0}, {1.0, 1.0});
   EXPECT_THROW(systems::DecoderNet::load(good, 3, "cost.path"), InputError);  // k mismatch
   EXPECT_NO_THROW(systems::DecoderNet::load(good, 2, "cost.path"));
+}
+
+// The refit trains the decoder alone: the encoder (the features) is
+// untouched, and L_RC falls.
+TEST(DecoderRefit, FitsTheDecoderAloneAndLowersTheReconstructionLoss) {
+  models::AutoencoderOptions ao;
+  ao.n = 3;
+  ao.k = 2;
+  ao.encoder = {8};
+  ao.decoder = {16};
+  ao.lower = {0, 0, 0};
+  ao.upper = {1, 1, 1};
+  torch::manual_seed(2);
+  models::FeatureAutoencoder ae(ao);
+  features::FeaturesData data;
+  data.train.resize(2000, 3);
+  {
+    at::Tensor X = torch::rand({2000, 3}, torch::kFloat64);  // seeded above
+    for (int r = 0; r < 2000; ++r)
+      for (int j = 0; j < 3; ++j) data.train(r, j) = X[r][j].item<double>();
+  }
+  data.c_train = 0.5 * (data.train.col(0) + data.train.col(1)).array().square() + 0.5 * data.train.col(2).array().square();
+  std::vector<at::Tensor> before;
+  for (const auto& p : ae->encoder()->parameters()) before.push_back(p.detach().clone());
+  features::FeaturesOptions o;
+  o.batch = 200;
+  o.refit_steps = 300;
+  o.refit_lr = 1e-2;
+  auto s = features::refit_decoder(ae, o, data, quiet(1));
+  EXPECT_EQ(s.steps, 300);
+  EXPECT_LT(s.rc_after, 0.5 * s.rc_before);
+  auto after = ae->encoder()->parameters();
+  ASSERT_EQ(after.size(), before.size());
+  for (size_t i = 0; i < after.size(); ++i) EXPECT_TRUE(torch::equal(after[i], before[i])) << "encoder tensor " << i;
 }
 
 // The value transform with a learned terminal cost: at t = T the field is
@@ -274,6 +309,7 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   cfg["autoencoder"]["encoder"] = {16};
   cfg["autoencoder"]["decoder"] = {16};
   cfg["autoencoder"]["restarts"] = 1;
+  cfg["autoencoder"]["refit_steps"] = 40;
   cfg["train"]["adam_steps"] = 100;
   cfg["train"]["lbfgs_steps"] = 0;
   cfg["simulate"]["paths"] = 200;
@@ -286,6 +322,9 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto m = test::read_json(out / "metrics.json");
   ASSERT_TRUE(m.contains("pipeline")) << m.dump();
+  // The decoder refit lowers L_RC over the training states (the encoder is frozen).
+  EXPECT_EQ(m["refit"]["steps"].get<int64_t>(), 40);
+  EXPECT_LT(m["refit"]["rc_after"].get<double>(), m["refit"]["rc_before"].get<double>());
   for (const char* p : {"learned", "analytic"}) {
     const auto& x = m["pipeline"][p];
     EXPECT_TRUE(std::isfinite(x["states_pct_err"].get<double>())) << p;
