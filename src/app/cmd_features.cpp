@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <fstream>
 #include <iomanip>
+#include <limits>
 #include <numeric>
 #include <sstream>
 #include <thread>
@@ -83,8 +84,10 @@ json pipeline_config(const io::ExperimentConfig& cfg, bool learned, const std::f
     c["evaluate"]["states"] = {{"count", 2000}, {"lower", o.lower}, {"upper", o.upper}};
   if (!learned) return c;
   c["evaluate"]["truth"] = {{"features", cfg.resolved["features"]}, {"cost", cfg.resolved["cost"]}};
-  c["features"] = {{"type", "torchscript"}, {"path", encoder.string()}, {"k", o.k}};
-  c["cost"] = {{"type", "decoder"}, {"path", encoder.string()}};
+  // Relative to the config, which is written beside encoder.pt: the run
+  // folder stays relocatable.
+  c["features"] = {{"type", "torchscript"}, {"path", encoder.filename().string()}, {"k", o.k}};
+  c["cost"] = {{"type", "decoder"}, {"path", encoder.filename().string()}};
   json axes = json::array();
   for (int i = 0; i < o.k; ++i) {
     const size_t points = size_t(i) < cfg.grid.xi.size() ? std::max<size_t>(2, cfg.grid.xi[size_t(i)].size()) : 9;
@@ -184,6 +187,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     double rec = 0.0, spread = 0.0;
     reduction::ReductionSummary red;
     features::RefitSummary refit;
+    std::string reduce_error;  // why the reduce check failed (spread = inf), if it did
   };
   // The range of ξ̂ over the held-out states: the decoder's domain as a cost.
   auto export_encoder = [&](Candidate& c) {
@@ -212,9 +216,17 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
         levels[size_t(i)].push_back(v[size_t(std::min<double>(double(v.size() - 1), q * double(v.size() - 1)))]);
       }
     }
-    c.red = reduction::reduce(sde, learned, systems::FeatureCost(placeholder), cfg.problem.kind, levels, ro, ctx);
-    c.spread = 0.0;
-    for (const auto& f : c.red.features) c.spread = std::max({c.spread, f.spread_a, f.spread_drift});
+    // A restart whose features the reduce machinery cannot sample (a level
+    // set the lift does not reach) is ranked last, not fatal: another may do.
+    try {
+      c.red = reduction::reduce(sde, learned, systems::FeatureCost(placeholder), cfg.problem.kind, levels, ro, ctx);
+      c.spread = 0.0;
+      for (const auto& f : c.red.features) c.spread = std::max({c.spread, f.spread_a, f.spread_drift});
+    } catch (const RuntimeFailure& e) {
+      c.reduce_error = e.what();
+      c.spread = std::numeric_limits<double>::infinity();
+      log << "features: the reduce check failed on these features: " << c.reduce_error << "\n";
+    }
   };
 
   // Training, once per restart; the smallest Assumption-1 spread is kept.
@@ -242,9 +254,10 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     evaluate(c);
     eval_total += eval_clock.seconds();
     train_total += c.res.train_s;
-    restarts.push_back({{"seed", c.seed}, {"assumption1_spread", c.spread},
+    restarts.push_back({{"seed", c.seed}, {"assumption1_spread", std::isfinite(c.spread) ? json(c.spread) : json()},
                         {"reconstruction_err_pct", c.rec}, {"representation_err_pct", c.rep.pct},
                         {"train_s", c.res.train_s}});
+    if (!c.reduce_error.empty()) restarts.back()["reduce_error"] = c.reduce_error;
     if (o.restarts > 1)
       log << "features: restart " << r + 1 << ": Assumption-1 spread " << fmt(c.spread, 3) << ", reconstruction "
           << fmt(c.rec, 3) << "%\n";
@@ -253,6 +266,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       kept = r;
     }
   }
+  if (!best.reduce_error.empty())
+    throw RuntimeFailure("features: the reduce check failed on the learned features of every restart (" +
+                         best.reduce_error + "); the training did not converge: see loss_history.csv");
   // encoder.pt holds the last evaluated restart's network; the kept one's, if another.
   if (kept != o.restarts - 1) export_encoder(best);
   const auto& res = best.res;
@@ -438,7 +454,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       for (size_t i = 0; i < restarts.size(); ++i) {
         const auto& x = restarts[i];
         restart_table << "| " << i + 1 << (int64_t(i) == kept ? " (kept)" : "") << " | " << x["seed"].get<uint64_t>()
-                      << " | " << fmt(x["assumption1_spread"].get<double>(), 3) << " | "
+                      << " | " << (x["assumption1_spread"].is_number() ? fmt(x["assumption1_spread"].get<double>(), 3) : std::string("reduce check failed")) << " | "
                       << fmt(x["reconstruction_err_pct"].get<double>(), 3) << " | "
                       << fmt(x["representation_err_pct"].get<double>(), 3) << " | "
                       << fmt(x["train_s"].get<double>(), 3) << " |\n";

@@ -318,7 +318,8 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   cfg.erase("scales");
   auto path = test::write_config(dir, "loop.json", cfg);
   auto out = dir / "out";
-  auto r = test::run_pirl({"features", path, "--out", out.string(), "-q"});
+  // A relative --out, as the suite gives: the written configs must find encoder.pt.
+  auto r = test::run_pirl({"features", path, "--out", std::filesystem::relative(out, std::filesystem::current_path()).string(), "-q"});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto m = test::read_json(out / "metrics.json");
   ASSERT_TRUE(m.contains("pipeline")) << m.dump();
@@ -336,6 +337,7 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   EXPECT_EQ(m["pipeline"]["analytic"]["state_eval"]["outside_field_box"].get<int64_t>(), 0);
   auto lc = test::read_json(out / "pipeline_learned.json");
   EXPECT_EQ(lc["features"]["type"], "torchscript");
+  EXPECT_EQ(lc["features"]["path"], "encoder.pt");
   EXPECT_EQ(lc["cost"]["type"], "decoder");
   EXPECT_TRUE(lc["evaluate"].contains("truth"));
   EXPECT_NE(test::read_text(out / "report.md").find("The pipeline on learned features"), std::string::npos);
@@ -348,14 +350,14 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   // Located input errors: exit 2, nothing written.
   auto bad = lc;
   bad["evaluate"].erase("states");
-  auto bp = test::write_config(dir, "bad_truth.json", bad);
+  auto bp = test::write_config(out, "bad_truth.json", bad);  // beside encoder.pt
   auto rb = test::run_pirl_in_process({"run", bp, "--out", (dir / "bad").string(), "-q"});
   EXPECT_EQ(rb.exit_code, 2);
   EXPECT_NE(rb.err.find("evaluate.truth"), std::string::npos) << rb.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "bad" / "metrics.json"));
   auto nodec = lc;
   nodec["cost"]["path"] = (dir / "loop.json").string();  // not TorchScript
-  auto np = test::write_config(dir, "bad_decoder.json", nodec);
+  auto np = test::write_config(out, "bad_decoder.json", nodec);
   auto rn = test::run_pirl_in_process({"run", np, "--out", (dir / "bad2").string(), "-q"});
   EXPECT_EQ(rn.exit_code, 2);
   EXPECT_NE(rn.err.find("cost.path"), std::string::npos) << rn.err;
