@@ -347,6 +347,25 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   auto rm = test::read_json(dir / "rerun" / "metrics.json");
   EXPECT_EQ(rm["state_eval"]["test"]["pct_err"], m["pipeline"]["learned"]["state_eval"]["test"]["pct_err"]);
 
+  // Python loads the learned pipeline's model (its terminal cost is the
+  // decoder) and the encoder, and they compose: φ(p(x), T) = exp(−decode(p(x))).
+  if (std::system("/usr/bin/python3 -c 'import torch' >/dev/null 2>&1") == 0) {
+    std::ofstream(dir / "check.py") << "import sys, torch\n"
+                                       "m = torch.jit.load(sys.argv[1]); e = torch.jit.load(sys.argv[2])\n"
+                                       "x = torch.tensor([[0.2, -0.3, 0.5], [-0.6, 0.1, 0.0]], dtype=torch.float64)\n"
+                                       "xi = e(x).double()\n"
+                                       "phi = m(xi, torch.full((2, 1), float(m.T), dtype=torch.float64)).double()\n"
+                                       "print('%.9e' % (phi - torch.exp(-e.decode(xi).double())).abs().max().item())\n";
+    const std::string cmd = "/usr/bin/python3 " + (dir / "check.py").string() + " " +
+                            (out / "pipeline_learned" / "model.pt").string() + " " + (out / "encoder.pt").string() +
+                            " > " + (dir / "py.txt").string() + " 2>&1";
+    ASSERT_EQ(std::system(cmd.c_str()), 0) << test::read_text(dir / "py.txt");
+    std::ifstream in(dir / "py.txt");
+    double diff = 1.0;
+    ASSERT_TRUE(in >> diff) << test::read_text(dir / "py.txt");
+    EXPECT_LT(diff, 1e-5);  // float32 model and encoder
+  }
+
   // Located input errors: exit 2, nothing written.
   auto bad = lc;
   bad["evaluate"].erase("states");
