@@ -266,9 +266,15 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       kept = r;
     }
   }
-  if (!best.reduce_error.empty())
+  if (!best.reduce_error.empty()) {
+    std::ostringstream s;
+    s << "step,loss,rc,ct\n" << std::setprecision(10);
+    for (const auto& h : best.res.history) s << int64_t(h[0]) << "," << h[1] << "," << h[2] << "," << h[3] << "\n";
+    dir.write_text("loss_history.csv", s.str());
     throw RuntimeFailure("features: the reduce check failed on the learned features of every restart (" +
-                         best.reduce_error + "); the training did not converge: see loss_history.csv");
+                         best.reduce_error + "); the first restart's losses are in " +
+                         dir.file("loss_history.csv").string());
+  }
   // encoder.pt holds the last evaluated restart's network; the kept one's, if another.
   if (kept != o.restarts - 1) export_encoder(best);
   const auto& res = best.res;
