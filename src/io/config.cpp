@@ -65,6 +65,13 @@ static void parse_grid(ObjectReader r, ExperimentConfig& cfg) {
   r.finish();
 }
 
+void parse_required_section(ObjectReader& r, const std::string& key, void (*fn)(ObjectReader&, ExperimentConfig&),
+                            ExperimentConfig& cfg) {
+  auto s = r.object(key);
+  fn(s, cfg);
+  s.finish();
+}
+
 ExperimentConfig parse_config(const json& root, const std::string& source) {
   ExperimentConfig cfg;
   cfg.source = source;
@@ -81,16 +88,8 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
     cfg.problem.T = p.positive("T");
     p.finish();
   }
-  {
-    auto s = r.object("system");
-    parse_system(s, cfg);
-    s.finish();
-  }
-  {
-    auto f = r.object("features");
-    parse_features(f, cfg);
-    f.finish();
-  }
+  parse_required_section(r, "system", parse_system, cfg);
+  parse_required_section(r, "features", parse_features, cfg);
   {
     auto g = r.object("grid");
     parse_grid(std::move(g), cfg);

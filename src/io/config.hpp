@@ -93,6 +93,10 @@ void parse_evaluate(ObjectReader& r, ExperimentConfig& cfg);
 // n numbers, or one number for every coordinate (a box's bound).
 std::vector<double> box_bound(ObjectReader& r, const std::string& key, int n, double def);
 
+// Parses the required object `key` of r with `fn`, then rejects its unknown keys.
+void parse_required_section(ObjectReader& r, const std::string& key, void (*fn)(ObjectReader&, ExperimentConfig&),
+                            ExperimentConfig& cfg);
+
 // Number of features a spec defines.
 int feature_count(const systems::FeatureSpec& f);
 

@@ -193,16 +193,8 @@ void parse_evaluate(ObjectReader& e, ExperimentConfig& cfg) {
     if (!e.has("states")) throw_input(e.path_of("truth"), "the truth is used by the state evaluation: give evaluate.states");
     auto tr = e.object("truth");
     ExperimentConfig tmp = cfg;  // the truth's sections, parsed by the same rules as the config's own
-    {
-      auto f = tr.object("features");
-      parse_features(f, tmp);
-      f.finish();
-    }
-    {
-      auto c = tr.object("cost");
-      parse_cost(c, tmp);
-      c.finish();
-    }
+    parse_required_section(tr, "features", parse_features, tmp);
+    parse_required_section(tr, "cost", parse_cost, tmp);
     tr.finish();
     o.has_truth = true;
     o.truth_features = tmp.features;
