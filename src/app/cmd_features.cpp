@@ -103,6 +103,14 @@ json pipeline_config(const io::ExperimentConfig& cfg, bool learned, const std::f
   return c;
 }
 
+// loss_history.csv: step, total loss, L_RC, L_CT.
+std::string loss_history_csv(const std::vector<std::array<double, 4>>& history) {
+  std::ostringstream s;
+  s << "step,loss,rc,ct\n" << std::setprecision(10);
+  for (const auto& h : history) s << int64_t(h[0]) << "," << h[1] << "," << h[2] << "," << h[3] << "\n";
+  return s.str();
+}
+
 }  // namespace
 
 void add_features_options(cxxopts::Options& o) {
@@ -267,10 +275,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     }
   }
   if (!best.reduce_error.empty()) {
-    std::ostringstream s;
-    s << "step,loss,rc,ct\n" << std::setprecision(10);
-    for (const auto& h : best.res.history) s << int64_t(h[0]) << "," << h[1] << "," << h[2] << "," << h[3] << "\n";
-    dir.write_text("loss_history.csv", s.str());
+    dir.write_text("loss_history.csv", loss_history_csv(best.res.history));
     throw RuntimeFailure("features: the reduce check failed on the learned features of every restart (" +
                          best.reduce_error + "); the first restart's losses are in " +
                          dir.file("loss_history.csv").string());
@@ -372,12 +377,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   dir.write_json("reduced_model.json", reduced);
 
   // loss_history.csv and a sample of the held-out states.
-  {
-    std::ostringstream s;
-    s << "step,loss,rc,ct\n" << std::setprecision(10);
-    for (const auto& h : res.history) s << int64_t(h[0]) << "," << h[1] << "," << h[2] << "," << h[3] << "\n";
-    dir.write_text("loss_history.csv", s.str());
-  }
+  dir.write_text("loss_history.csv", loss_history_csv(res.history));
   const int64_t shown = std::min<int64_t>(n_test, 2000);
   {
     std::ostringstream s;

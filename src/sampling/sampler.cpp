@@ -164,7 +164,10 @@ class CostLanes {
     lo_ = d.clamp_lo();
     h_ = (d.clamp_hi() - lo_) / double(points_ - 1);
     int64_t total = 1;
-    for (int i = 0; i < k_; ++i) total *= points_;
+    for (int i = k_ - 1; i >= 0; --i) {  // last feature fastest
+      stride_[i] = total;
+      total *= points_;
+    }
     table_.resize(size_t(total));
     Eigen::VectorXd xi(k_);
     for (int64_t q = 0; q < total; ++q) {
@@ -187,17 +190,13 @@ class CostLanes {
     }
     for (int l = 0; l < kLanes; ++l) {
       int64_t base = 0;
-      int64_t stride[3] = {0, 0, 0};
       double f[3] = {0, 0, 0};
       for (int i = 0; i < k_; ++i) {
         double u = (xi[i * kLanes + l] - lo_[i]) / h_[i];
         u = std::min(std::max(u, 0.0), double(points_ - 1));
         const int64_t c = std::min<int64_t>(int64_t(u), points_ - 2);
         f[i] = u - double(c);
-        int64_t st = 1;
-        for (int j = i + 1; j < k_; ++j) st *= points_;
-        stride[i] = st;
-        base += c * st;
+        base += c * stride_[i];
       }
       double v = 0.0;
       for (int corner = 0; corner < (1 << k_); ++corner) {
@@ -206,7 +205,7 @@ class CostLanes {
         for (int i = 0; i < k_; ++i) {
           const bool up = (corner >> i) & 1;
           w *= up ? f[i] : 1.0 - f[i];
-          idx += up ? stride[i] : 0;
+          idx += up ? stride_[i] : 0;
         }
         v += w * table_[size_t(idx)];
       }
@@ -241,6 +240,7 @@ class CostLanes {
   bool decoder_ = false;
   const systems::DecoderNet* net_ = nullptr;  // decoder: owned by the FeatureCost, which outlives the sampling
   int64_t points_ = 0;                         // decoder table: nodes per feature
+  int64_t stride_[3] = {0, 0, 0};              // decoder table: index step of each feature
   Eigen::VectorXd lo_, h_;
   std::vector<double> table_;
   int k_ = 0;

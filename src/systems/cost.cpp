@@ -7,22 +7,15 @@
 #include <torch/script.h>
 #include <torch/torch.h>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
 
 namespace pirl::systems {
 
 namespace {
 
-Eigen::MatrixXd to_matrix(const at::Tensor& t) {
-  at::Tensor c = t.detach().to(torch::kCPU, torch::kFloat64).contiguous();
-  const int64_t r = c.dim() == 2 ? c.size(0) : c.numel(), k = c.dim() == 2 ? c.size(1) : 1;
-  Eigen::MatrixXd m(r, k);
-  at::Tensor v = c.view({r, k});
-  auto a = v.accessor<double, 2>();
-  for (int64_t i = 0; i < r; ++i)
-    for (int64_t j = 0; j < k; ++j) m(i, j) = a[i][j];
-  return m;
-}
+// A parameter or buffer as a column-shaped matrix (1-D tensors become one column).
+Eigen::MatrixXd to_matrix(const at::Tensor& t) { return tensor_to_matrix(t.dim() == 2 ? t : t.reshape({-1, 1})); }
 
 void activate(Eigen::VectorXd& h, const std::string& act) {
   if (act == "tanh") {
@@ -135,13 +128,10 @@ namespace {
 // Row-wise evaluation of a decoder cost (network-independent coefficients:
 // evaluated once per point set, so plain loops suffice).
 at::Tensor decoder_torch(const DecoderNet& d, const at::Tensor& XI) {
-  at::Tensor X = XI.detach().to(torch::kCPU, torch::kFloat64).contiguous();
-  const int64_t N = X.size(0), k = X.size(1);
-  at::Tensor out = torch::empty({N, 1}, torch::kFloat64);
-  const double* x = X.data_ptr<double>();
-  double* o = out.data_ptr<double>();
-  for (int64_t r = 0; r < N; ++r) o[r] = d(Eigen::Map<const Eigen::VectorXd>(x + r * k, k));
-  return out.to(XI.options());
+  const Eigen::MatrixXd X = tensor_to_matrix(XI);
+  Eigen::VectorXd out(X.rows());
+  for (Eigen::Index r = 0; r < X.rows(); ++r) out[r] = d(X.row(r).transpose());
+  return matrix_to_tensor(out, XI.options());
 }
 }  // namespace
 

@@ -5,6 +5,7 @@
 
 #include <torch/torch.h>
 
+#include "core/device.hpp"
 #include "core/rng.hpp"
 #include "reference/exact_solution.hpp"
 
@@ -14,13 +15,7 @@ namespace {
 
 Eigen::MatrixXd features_of(const systems::FeatureMap& p, const Eigen::MatrixXd& X) {
   torch::NoGradGuard ng;
-  at::Tensor Xt = torch::from_blob(const_cast<double*>(X.data()), {X.cols(), X.rows()}, torch::kFloat64).t().contiguous();
-  at::Tensor P = p.forward(Xt).to(torch::kCPU, torch::kFloat64).contiguous();
-  Eigen::MatrixXd out(X.rows(), P.size(1));
-  const double* d = P.data_ptr<double>();
-  for (Eigen::Index r = 0; r < out.rows(); ++r)
-    for (Eigen::Index c = 0; c < out.cols(); ++c) out(r, c) = d[r * out.cols() + c];
-  return out;
+  return tensor_to_matrix(p.forward(matrix_to_tensor(X, torch::kFloat64)));
 }
 
 void accumulate(SliceError& e, double pred, double truth, bool value) {
@@ -81,10 +76,10 @@ StateEvalSummary evaluate_at_states(models::PinnField& field, const systems::Sde
 
   torch::NoGradGuard ng;
   const auto opts = field->parameters().front().options();
-  at::Tensor Pt = torch::from_blob(const_cast<double*>(P.data()), {P.cols(), P.rows()}, torch::kFloat64).t().contiguous();
+  const at::Tensor Pt = matrix_to_tensor(P, opts);
   for (double t : o.times) {
-    at::Tensor u = field->forward(Pt.to(opts), torch::full({o.count, 1}, t, opts)).to(torch::kCPU, torch::kFloat64).contiguous();
-    const double* up = u.data_ptr<double>();
+    const Eigen::MatrixXd u = tensor_to_matrix(field->forward(Pt, torch::full({o.count, 1}, t, opts)));
+    const double* up = u.data();
     SliceError e;
     e.t = t;
     for (int64_t r = 0; r < o.count; ++r) {

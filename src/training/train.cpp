@@ -207,20 +207,7 @@ models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uin
   const auto& spec = dom.model.cost.spec();
   if (f.output == models::OutputTransform::value_exp) {
     if (const systems::DecoderNet* dec = dom.model.cost.decoder()) {
-      f.terminal.kind = models::TerminalCost::Kind::mlp;
-      f.terminal.mlp_activation = dec->activation;
-      for (size_t l = 0; l < dec->W.size(); ++l) {
-        const Eigen::MatrixXd& W = dec->W[l];
-        auto t = torch::empty({W.rows(), W.cols()}, torch::kFloat64);
-        for (Eigen::Index i = 0; i < W.rows(); ++i)
-          for (Eigen::Index j = 0; j < W.cols(); ++j) t[i][j] = W(i, j);
-        f.terminal.mlp_weights.push_back(t);
-        f.terminal.mlp_biases.push_back(
-            torch::tensor(std::vector<double>(dec->b[l].data(), dec->b[l].data() + dec->b[l].size()), torch::kFloat64));
-      }
-      const Eigen::VectorXd lo = dec->clamp_lo(), hi = dec->clamp_hi();
-      f.terminal.mlp_lower.assign(lo.data(), lo.data() + lo.size());
-      f.terminal.mlp_upper.assign(hi.data(), hi.data() + hi.size());
+      f.terminal = decoder_terminal(*dec);
     } else if (spec.kind == systems::CostSpec::Kind::quadratic) {
       f.terminal.kind = models::TerminalCost::Kind::quadratic;
       const auto& w = spec.terminal_weights.size() ? spec.terminal_weights : spec.weights;
@@ -236,6 +223,21 @@ models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uin
     }
   }
   return f;
+}
+
+models::TerminalCost decoder_terminal(const systems::DecoderNet& d) {
+  models::TerminalCost t;
+  t.kind = models::TerminalCost::Kind::mlp;
+  t.mlp_activation = d.activation;
+  const auto f64 = torch::TensorOptions().dtype(torch::kFloat64);
+  for (size_t l = 0; l < d.W.size(); ++l) {
+    t.mlp_weights.push_back(matrix_to_tensor(d.W[l], f64));
+    t.mlp_biases.push_back(matrix_to_tensor(d.b[l], f64).reshape({-1}));
+  }
+  const Eigen::VectorXd lo = d.clamp_lo(), hi = d.clamp_hi();
+  t.mlp_lower.assign(lo.data(), lo.data() + lo.size());
+  t.mlp_upper.assign(hi.data(), hi.data() + hi.size());
+  return t;
 }
 
 void write_history_csv(const std::vector<HistoryRow>& h, const std::filesystem::path& path) {

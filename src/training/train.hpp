@@ -21,6 +21,7 @@
 #include "models/field.hpp"
 #include "reduction/reduced_model.hpp"
 #include "sampling/dataset.hpp"
+#include "systems/cost.hpp"
 #include "training/options.hpp"
 
 namespace pirl::training {
@@ -93,6 +94,10 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
 
 // Builds the (untrained) field exactly as train() does; useful for loading.
 models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uint64_t seed);
+
+// A learned decoder cost (systems/cost.hpp) as the value transform's terminal
+// cost: its layers and clamping box, in float64.
+models::TerminalCost decoder_terminal(const systems::DecoderNet& d);
 
 // ---- evaluation against an exact reference
 

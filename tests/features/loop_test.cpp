@@ -21,6 +21,7 @@
 #include "systems/features.hpp"
 #include "systems/sde.hpp"
 #include "training/state_eval.hpp"
+#include "training/train.hpp"
 #include "support/test_support.hpp"
 
 namespace pirl {
@@ -155,18 +156,7 @@ TEST(DecoderTerminal, FieldJetMatchesAutogradAndTheExport) {
   fo.output = models::OutputTransform::value_exp;
   fo.T = 1.0;
   fo.seed = 5;
-  fo.terminal.kind = models::TerminalCost::Kind::mlp;
-  fo.terminal.mlp_activation = dec.activation;
-  for (size_t l = 0; l < dec.W.size(); ++l) {
-    auto W = torch::empty({dec.W[l].rows(), dec.W[l].cols()}, torch::kFloat64);
-    for (int i = 0; i < dec.W[l].rows(); ++i)
-      for (int j = 0; j < dec.W[l].cols(); ++j) W[i][j] = dec.W[l](i, j);
-    fo.terminal.mlp_weights.push_back(W);
-    fo.terminal.mlp_biases.push_back(
-        torch::tensor(std::vector<double>(dec.b[l].data(), dec.b[l].data() + dec.b[l].size()), torch::kFloat64));
-  }
-  fo.terminal.mlp_lower = {-2.0, -2.0};
-  fo.terminal.mlp_upper = {2.0, 2.0};
+  fo.terminal = training::decoder_terminal(dec);  // clamping box [-2, 2]^2: the range ± half its width
   models::PinnField field(fo);
   field->to(torch::kFloat64);
 
