@@ -314,7 +314,13 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   metrics["restarts"] = restarts;
   metrics["restart_kept"] = kept + 1;  // 1-based, as in restart_<i>/
   metrics["steps"] = res.steps;
-  metrics["steps_per_s"] = res.train_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / res.train_s : 0.0;
+  const double adam_s = res.train_s - res.polish_s;
+  metrics["steps_per_s"] = adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / adam_s : 0.0;
+  if (res.polish_steps > 0) {
+    metrics["polish"] = {{"iterations", res.polish_steps}, {"states", std::min<int64_t>(o.polish_states, n_train)},
+                         {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
+                         {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};
+  }
   if (res.resumed_from >= 0) metrics["resumed_from"] = res.resumed_from;
   if (!res.history.empty()) {
     metrics["final_loss"] = {{"total", res.history.back()[1]}, {"rc", res.history.back()[2]}, {"ct", res.history.back()[3]}};
@@ -467,6 +473,16 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       }
       restart_table << "\n";
     }
+    std::ostringstream polish_line;
+    if (res.polish_steps > 0)
+      polish_line << "- Polish: " << res.polish_steps << " L-BFGS iterations on "
+                  << std::min<int64_t>(o.polish_states, n_train) << " states (tangential L_CT): loss "
+                  << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in " << fmt(res.polish_s, 3)
+                  << " s\n";
+    if (o.refit_steps > 0)
+      polish_line << "- Decoder refit: " << best.refit.steps << " " << o.refit_optimizer << " steps: L_RC "
+                  << fmt(best.refit.rc_before, 3) << " -> " << fmt(best.refit.rc_after, 3) << " in "
+                  << fmt(best.refit.train_s, 3) << " s\n";
     std::ostringstream r;
     r << "# " << cfg.name << ": learned features\n\n"
       << "Machine: " << cpu_model_name() << ", " << std::thread::hardware_concurrency() << " cores. Date: " << today_utc() << ".\n\n"
@@ -475,7 +491,8 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       << json(o.decoder).dump() << ", " << o.activation << "; loss w_RC = " << o.w_rc << ", w_CT = " << o.w_ct
       << " (" << o.loss << ")\n"
       << "- States: " << n_train << " training, " << n_test << " held-out; " << res.steps << " Adam steps of batch "
-      << o.batch << " in " << fmt(res.train_s, 3) << " s\n\n"
+      << o.batch << " in " << fmt(res.train_s - res.polish_s, 3) << " s\n"
+      << polish_line.str() << "\n"
       << "| measure | value |\n|---|---|\n"
       << "| representation error (best affine map of learned to analytic features) | " << fmt(rep.pct) << "% |\n"
       << "| reconstruction error of c(x) | " << fmt(rec) << "% |\n"

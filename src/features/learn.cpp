@@ -272,9 +272,41 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     if (!ckpt.empty()) write_checked_file(ckpt, save_state(res.model, opt, step, res.history), prev);
   };
 
+  // The loss of states X (which require grad) with costs c; the preimage
+  // groups are recomputed from these states' features when refresh is set.
+  PreimageBins bins;
+  struct LossTerms {
+    at::Tensor total, rc, ct;
+  };
+  auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind) {
+    at::Tensor P = res.model->encode(X);
+    at::Tensor rc = (res.model->decode(P) - c).pow(2).mean();
+    at::Tensor ct = torch::zeros({}, X.options());
+    if (kind == "preimage") {
+      if (refresh) bins = preimage_bins(P, o.eps_fraction);
+      ct = ct_loss_preimage(sde, sigma, X, P, bins, {o.w_cross, o.w_unit, o.w_split});
+    } else if (kind == "tangential") {
+      ct = ct_loss_tangential(sde, sigma, X, P, length, {o.w_cross, o.w_unit, o.w_split});
+    }
+    return LossTerms{o.w_rc * rc + ramp * o.w_ct * ct, rc, ct};
+  };
+  auto check_finite = [](int64_t step, double lv, double rv, double cv, const char* hint) {
+    if (std::isfinite(lv)) return;
+    std::ostringstream m;
+    m << "features: non-finite loss at step " << step << " (L_RC = " << rv << ", L_CT = " << cv << "); " << hint;
+    throw RuntimeFailure(m.str());
+  };
+  auto interrupt_now = [&](int64_t step, const char* phase) {
+    if (const int sig = ctx.interrupted()) {
+      checkpoint(std::min(step, total));
+      throw Interrupted(sig, std::string("features: ") + phase + " interrupted by " + signal_name(sig) + " at step " +
+                                 std::to_string(step) +
+                                 (ckpt.empty() ? std::string() : "; checkpoint written, rerun with --resume to continue"));
+    }
+  };
+
   Progress progress("features", total, "steps", *ctx.log, 1.0, ctx.progress);
   Stopwatch clock;
-  PreimageBins bins;
   std::vector<int64_t> perm;
   int64_t perm_epoch = -1;
   for (int64_t step = start; step < total; ++step) {
@@ -291,42 +323,75 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
 
     opt.zero_grad();
-    at::Tensor P = res.model->encode(X);
-    at::Tensor rc = (res.model->decode(P) - c).pow(2).mean();
-    at::Tensor ct = torch::zeros({}, X.options());
-    if (o.loss == "preimage") {
-      if (bins.empty() || step % o.refresh == 0) bins = preimage_bins(P, o.eps_fraction);
-      ct = ct_loss_preimage(sde, sigma, X, P, bins, {o.w_cross, o.w_unit, o.w_split});
-    } else if (o.loss == "tangential") {
-      ct = ct_loss_tangential(sde, sigma, X, P, length, {o.w_cross, o.w_unit, o.w_split});
-    }
     const double ramp = o.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o.ct_warmup * double(total))) : 1.0;
-    at::Tensor loss = o.w_rc * rc + ramp * o.w_ct * ct;
-    const double lv = loss.item<double>(), rv = rc.item<double>(), cv = ct.item<double>();
-    if (!std::isfinite(lv)) {
-      std::ostringstream m;
-      m << "features: non-finite loss at step " << step + 1 << " (L_RC = " << rv << ", L_CT = " << cv
-        << "); lower autoencoder.lr or use float64";
-      throw RuntimeFailure(m.str());
-    }
-    loss.backward();
+    const bool refresh = bins.empty() || step % o.refresh == 0;
+    const LossTerms L = loss_of(X, c, refresh, ramp, o.loss);
+    const double lv = L.total.item<double>(), rv = L.rc.item<double>(), cv = L.ct.item<double>();
+    check_finite(step + 1, lv, rv, cv, "lower autoencoder.lr or use float64");
+    L.total.backward();
     opt.step();
     res.history.push_back({double(step + 1), lv, rv, cv});
     if (control.checkpoint_every > 0 && (step + 1) % control.checkpoint_every == 0) checkpoint(step + 1);
-    if (const int sig = ctx.interrupted()) {
-      checkpoint(step + 1);
-      throw Interrupted(sig, "features: interrupted by " + signal_name(sig) + " at step " + std::to_string(step + 1) +
-                                 (ckpt.empty() ? std::string() : "; checkpoint written, rerun with --resume to continue"));
-    }
+    interrupt_now(step + 1, "training");
     std::ostringstream extra;
     extra.precision(3);
     extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
     progress.update(step + 1, extra.str());
   }
   progress.finish();
-  res.steps = total;
-  res.train_s = clock.seconds();
   if (!ckpt.empty()) checkpoint(total);
+  res.steps = total;
+
+  // Polish: L-BFGS over one seeded subset of the training states (Adam's
+  // minibatch noise floor stops short of the minimum, where L_CT vanishes
+  // for exact features). Its comparison-theorem term is the tangential one
+  // whatever the Adam phase used (unless that was "none"): L-BFGS line-
+  // searches the function whose gradient it follows, and the preimage loss
+  // is piecewise in θ (states change groups) with a surrogate gradient (the
+  // groups' trends use detached features). A resumed run redoes the polish
+  // from the final Adam state.
+  const double adam_s = clock.seconds();
+  if (o.polish_steps > 0) {
+    const int64_t M = std::min<int64_t>(o.polish_states, N);
+    std::vector<int64_t> sub = shuffled_indices(N, ctx.seed, 0x9011u);
+    at::Tensor idx = torch::from_blob(sub.data(), {M}, torch::kLong).clone().to(Xall.device());
+    const at::Tensor X = Xall.index_select(0, idx).requires_grad_(true), c = Call.index_select(0, idx);
+    const std::string kind = o.loss == "none" ? "none" : "tangential";
+    torch::optim::LBFGS lbfgs(res.model->parameters(), torch::optim::LBFGSOptions(1.0)
+                                                           .history_size(50)
+                                                           .tolerance_grad(1e-12)
+                                                           .tolerance_change(1e-15)
+                                                           .line_search_fn("strong_wolfe"));
+    int64_t evaluations = 0;
+    Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
+    for (int64_t done = 0; done < o.polish_steps;) {
+      const int64_t iters = std::min<int64_t>(20, o.polish_steps - done);
+      static_cast<torch::optim::LBFGSOptions&>(lbfgs.param_groups()[0].options()).max_iter(iters);
+      double rv = 0.0, cv = 0.0, lv = 0.0;
+      lbfgs.step([&]() -> torch::Tensor {
+        lbfgs.zero_grad();
+        const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind);
+        lv = L.total.item<double>();
+        if (done == 0 && evaluations++ == 0) res.polish_before = lv;
+        rv = L.rc.item<double>();
+        cv = L.ct.item<double>();
+        if (std::isfinite(lv)) L.total.backward();
+        return L.total.detach();
+      });
+      done += iters;
+      check_finite(total + done, lv, rv, cv, "the polish diverged; lower autoencoder.polish_steps or use float64");
+      res.history.push_back({double(total + done), lv, rv, cv});
+      interrupt_now(total + done, "polish");
+      std::ostringstream extra;
+      extra.precision(3);
+      extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
+      polish.update(done, extra.str());
+    }
+    polish.finish();
+    res.polish_steps = o.polish_steps;
+  }
+  res.train_s = clock.seconds();
+  res.polish_s = res.train_s - adam_s;
   return res;
 }
 
@@ -346,28 +411,65 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     return (model->decode(Pall) - Call).pow(2).mean().item<double>();
   };
   s.rc_before = full_rc();
-  torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));
-  const int64_t N = Pall.size(0), B = std::min<int64_t>(o.batch, N), per_epoch = std::max<int64_t>(1, N / B);
-  Progress progress("refit", o.refit_steps, "steps", *ctx.log, 1.0, ctx.progress);
-  std::vector<int64_t> perm;
-  for (int64_t step = 0; step < o.refit_steps; ++step) {
-    const int64_t epoch = step / per_epoch, it = step % per_epoch;
-    if (it == 0) perm = shuffled_indices(N, ctx.seed, 0x2EF17u + uint64_t(epoch));
-    at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone().to(Pall.device());
-    const double lr = o.refit_lr * std::pow(1e-2, o.refit_steps > 1 ? double(step) / double(o.refit_steps - 1) : 0.0);
-    for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
-    opt.zero_grad();
-    at::Tensor rc = (model->decode(Pall.index_select(0, idx)) - Call.index_select(0, idx)).pow(2).mean();
-    rc.backward();
-    opt.step();
+  auto interrupted = [&](int64_t step) {
     if (const int sig = ctx.interrupted())
       throw Interrupted(sig, "features: decoder refit interrupted by " + signal_name(sig) + " at step " +
-                                 std::to_string(step + 1));
-    if ((step + 1) % 50 == 0 || step + 1 == o.refit_steps) {
+                                 std::to_string(step));
+  };
+  const int64_t N = Pall.size(0);
+  Progress progress("refit", o.refit_steps, "steps", *ctx.log, 1.0, ctx.progress);
+  if (o.refit_optimizer == "lbfgs") {
+    // One seeded subset, full batch: the k-dimensional fit is cheap, and
+    // L-BFGS runs it to convergence (chunks of 20 iterations between
+    // progress lines and interrupt checks).
+    const int64_t M = std::min<int64_t>(o.refit_states, N);
+    std::vector<int64_t> perm = shuffled_indices(N, ctx.seed, 0x2EF17u);
+    at::Tensor idx = torch::from_blob(perm.data(), {M}, torch::kLong).clone().to(Pall.device());
+    const at::Tensor P = Pall.index_select(0, idx), C = Call.index_select(0, idx);
+    torch::optim::LBFGS opt(model->decoder()->parameters(), torch::optim::LBFGSOptions(1.0)
+                                                                 .max_iter(20)
+                                                                 .history_size(50)
+                                                                 .tolerance_grad(1e-12)
+                                                                 .tolerance_change(1e-15)
+                                                                 .line_search_fn("strong_wolfe"));
+    for (int64_t step = 0; step < o.refit_steps;) {
+      const int64_t iters = std::min<int64_t>(20, o.refit_steps - step);
+      static_cast<torch::optim::LBFGSOptions&>(opt.param_groups()[0].options()).max_iter(iters);
+      at::Tensor rc = opt.step([&]() -> torch::Tensor {
+        opt.zero_grad();
+        at::Tensor l = (model->decode(P) - C).pow(2).mean();
+        l.backward();
+        return l;
+      });
+      step += iters;
+      interrupted(step);
       std::ostringstream extra;
       extra.precision(3);
       extra << "L_RC " << rc.item<double>();
-      progress.update(step + 1, extra.str());
+      progress.update(step, extra.str());
+    }
+  } else {
+    torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));
+    const int64_t B = std::min<int64_t>(o.batch, N), per_epoch = std::max<int64_t>(1, N / B);
+    std::vector<int64_t> perm;
+    for (int64_t step = 0; step < o.refit_steps; ++step) {
+      const int64_t epoch = step / per_epoch, it = step % per_epoch;
+      if (it == 0) perm = shuffled_indices(N, ctx.seed, 0x2EF17u + uint64_t(epoch));
+      at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone().to(Pall.device());
+      const double lr =
+          o.refit_lr * std::pow(1e-2, o.refit_steps > 1 ? double(step) / double(o.refit_steps - 1) : 0.0);
+      for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+      opt.zero_grad();
+      at::Tensor rc = (model->decode(Pall.index_select(0, idx)) - Call.index_select(0, idx)).pow(2).mean();
+      rc.backward();
+      opt.step();
+      interrupted(step + 1);
+      if ((step + 1) % 50 == 0 || step + 1 == o.refit_steps) {
+        std::ostringstream extra;
+        extra.precision(3);
+        extra << "L_RC " << rc.item<double>();
+        progress.update(step + 1, extra.str());
+      }
     }
   }
   progress.finish();

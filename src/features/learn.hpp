@@ -95,8 +95,11 @@ struct FeaturesData {
 struct FeaturesTrainResult {
   models::FeatureAutoencoder model{nullptr};
   std::vector<std::array<double, 4>> history;  // step, loss, L_RC, L_CT
-  double train_s = 0.0;
-  int64_t steps = 0;
+  double train_s = 0.0;      // Adam and polish
+  double polish_s = 0.0;
+  double polish_before = 0.0;  // the loss over the polish states before the polish
+  int64_t steps = 0;         // Adam steps
+  int64_t polish_steps = 0;  // L-BFGS iterations after them (rows of history beyond `steps`)
   int64_t resumed_from = -1;
 };
 
@@ -107,12 +110,14 @@ struct FeaturesTrainControl {
 };
 
 // Trains the autoencoder on data.train (Algorithm 1): Adam, batches drawn by
-// a seeded permutation per epoch, progress lines with losses, rate and ETA.
+// a seeded permutation per epoch, progress lines with losses, rate and ETA;
+// then, with polish_steps > 0, L-BFGS on the same loss over a seeded subset.
 FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
                                    const RunContext& ctx, const FeaturesTrainControl& control = {});
 
 // The decoder refit (FeaturesOptions::refit_steps): L_RC alone, the encoder
-// frozen, minibatches of data.train by a seeded permutation per epoch.
+// frozen; Adam on minibatches of data.train by a seeded permutation per
+// epoch, or L-BFGS on a seeded subset of refit_states of them (refit_optimizer).
 struct RefitSummary {
   int64_t steps = 0;
   double rc_before = 0.0, rc_after = 0.0;  // L_RC over the training states

@@ -63,6 +63,11 @@ struct FeaturesOptions {
   // Assumption-1 check of the learned features by the reduce machinery.
   int64_t reduce_levels = 9;   // level sets per feature, at quantiles of ξ̂ on held-out states
   double reduce_scale = 0.25;  // sampling spread on a level set, as a fraction of the box half-width
+  // Polish: after the Adam steps, this many L-BFGS iterations (strong Wolfe)
+  // on the whole loss, encoder and decoder, over one seeded subset of
+  // polish_states training states. 0: off.
+  int64_t polish_steps = 0;
+  int64_t polish_states = 5000;
   // Decoder refit: after training, the encoder is frozen and the decoder alone
   // is fitted to c(x) for this many Adam steps (lr decaying geometrically
   // from refit_lr to refit_lr / 100). The features, and so every
@@ -70,6 +75,13 @@ struct FeaturesOptions {
   // traded against L_CT. 0: off.
   int64_t refit_steps = 0;
   double refit_lr = 1e-3;
+  // "adam": minibatches of the training states, lr decaying as above;
+  // "lbfgs": L-BFGS (strong Wolfe line search) on one seeded subset of
+  // refit_states training states, refit_steps iterations. The decoder's
+  // input is only k-dimensional, so the full-batch fit converges to the
+  // features' information limit where Adam's noise floor stops short.
+  std::string refit_optimizer = "adam";
+  int64_t refit_states = 20000;
   // Closing the loop: after learning, run the whole pipeline (`pirl run`) on
   // the learned features with the decoder as the cost, and on the config's
   // analytic features, and compare both at states of the box (app/cmd_features.cpp).

@@ -79,8 +79,12 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.restarts = r.integer_in("restarts", o.restarts, 1, 1000);
   o.reduce_levels = r.integer_in("reduce_levels", o.reduce_levels, 2, 1000);
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
+  o.polish_steps = r.integer_in("polish_steps", o.polish_steps, 0, 1LL << 24);
+  o.polish_states = r.integer_in("polish_states", o.polish_states, 16, 1LL << 26);
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);
   o.refit_lr = r.positive("refit_lr", o.refit_lr);
+  o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs"});
+  o.refit_states = r.integer_in("refit_states", o.refit_states, 16, 1LL << 26);
   o.pipeline = r.boolean("pipeline", o.pipeline);
   if (o.pipeline && cfg.problem.kind != reduction::ProblemKind::value)
     throw_input(r.path_of("pipeline"), "the learned cost (the decoder) serves value problems; a safety problem's "

@@ -283,6 +283,20 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder",
              "autoencoder.restarts"};
   items.push_back(it);
+  if (o.polish_steps > 0) {
+    // Full-batch L-BFGS on the tangential loss: ~1.25 evaluations (value and
+    // gradient) per iteration, line search included.
+    const double M = std::min(states * (1.0 - o.held_out), double(o.polish_states));
+    const double tpasses = o.loss == "none" ? 3.0 : 2.0 * (n + 6);
+    ResourceItem pol;
+    pol.what = "autoencoder polish";
+    pol.detail = num(double(o.restarts)) + " x " + num(double(o.polish_steps)) + " L-BFGS iterations x " + num(M) +
+                 " states x " + num(tpasses) + " passes";
+    pol.bytes = M * (macs / std::max(1.0, n)) * tpasses * 8.0 * 4;
+    pol.seconds = double(o.restarts * o.polish_steps) * 1.25 * M * macs * tpasses * 4e-9;
+    pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
+    items.push_back(pol);
+  }
 }
 
 }  // namespace

@@ -239,6 +239,9 @@ TEST(FeaturesCli, TinyRunThenReduceOnTheLearnedEncoder) {
   cfg["autoencoder"]["encoder"] = {16};
   cfg["autoencoder"]["decoder"] = {16};
   cfg["autoencoder"]["restarts"] = 1;
+  cfg["autoencoder"]["polish_steps"] = 20;  // the config's L-BFGS polish and refit, shortened
+  cfg["autoencoder"]["polish_states"] = 400;
+  cfg["autoencoder"]["refit_steps"] = 40;
   auto path = test::write_config(dir, "tiny.json", cfg);
   auto out = dir / "out";
   auto r = test::run_pirl({"features", path, "--out", out.string(), "-q"});
@@ -248,6 +251,13 @@ TEST(FeaturesCli, TinyRunThenReduceOnTheLearnedEncoder) {
     ASSERT_TRUE(m.contains(key)) << key;
     EXPECT_TRUE(std::isfinite(m[key].get<double>())) << key;
   }
+  ASSERT_TRUE(m.contains("polish"));
+  EXPECT_EQ(m["polish"]["iterations"].get<int64_t>(), 20);
+  EXPECT_EQ(m["polish"]["states"].get<int64_t>(), 400);
+  EXPECT_LT(m["polish"]["loss_after"].get<double>(), m["polish"]["loss_before"].get<double>());
+  EXPECT_EQ(m["steps"].get<int64_t>(), 15);  // Adam steps; the polish's are counted apart
+  ASSERT_TRUE(m.contains("refit"));
+  EXPECT_LT(m["refit"]["rc_after"].get<double>(), m["refit"]["rc_before"].get<double>());
   EXPECT_EQ(m["steps"].get<int64_t>(), 15);
   for (const char* f : {"encoder.pt", "report.md", "loss_history.csv", "features.csv", "reduced_model.json"})
     EXPECT_TRUE(std::filesystem::exists(out / f)) << f;
@@ -316,6 +326,9 @@ nlohmann::json tiny_features_3d() {
   cfg["autoencoder"]["encoder"] = {8};
   cfg["autoencoder"]["decoder"] = {8};
   cfg["autoencoder"]["restarts"] = 1;
+  cfg["autoencoder"]["polish_steps"] = 10;
+  cfg["autoencoder"]["polish_states"] = 300;
+  cfg["autoencoder"]["refit_steps"] = 20;
   return cfg;
 }
 

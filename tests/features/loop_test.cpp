@@ -11,7 +11,9 @@
 #include <torch/script.h>
 #include <torch/torch.h>
 
+#include "core/device.hpp"
 #include "core/error.hpp"
+#include "io/config.hpp"
 #include "features/learn.hpp"
 #include "models/autoencoder.hpp"
 #include "models/field.hpp"
@@ -109,9 +111,17 @@ TEST(DecoderCost, NeedsTheExportedRangeAndADecodeMethod) {
   EXPECT_NO_THROW(systems::DecoderNet::load(good, 2, "cost.path"));
 }
 
-// The refit trains the decoder alone: the encoder (the features) is
-// untouched, and L_RC falls.
-TEST(DecoderRefit, FitsTheDecoderAloneAndLowersTheReconstructionLoss) {
+// Uniform states of [0, 1]^3 (seeded) with the Fig. 6 cost
+// c = ½(x1 + x2)² + ½x3².
+features::FeaturesData box_data_3d(int64_t N, uint64_t seed) {
+  torch::manual_seed(seed);
+  features::FeaturesData data;
+  data.train = tensor_to_matrix(torch::rand({N, 3}, torch::kFloat64));
+  data.c_train = 0.5 * (data.train.col(0) + data.train.col(1)).array().square() + 0.5 * data.train.col(2).array().square();
+  return data;
+}
+
+models::AutoencoderOptions small_autoencoder() {
   models::AutoencoderOptions ao;
   ao.n = 3;
   ao.k = 2;
@@ -119,18 +129,28 @@ TEST(DecoderRefit, FitsTheDecoderAloneAndLowersTheReconstructionLoss) {
   ao.decoder = {16};
   ao.lower = {0, 0, 0};
   ao.upper = {1, 1, 1};
+  return ao;
+}
+
+std::vector<at::Tensor> encoder_copy(models::FeatureAutoencoder& ae) {
+  std::vector<at::Tensor> out;
+  for (const auto& p : ae->encoder()->parameters()) out.push_back(p.detach().clone());
+  return out;
+}
+
+void expect_encoder_unchanged(models::FeatureAutoencoder& ae, const std::vector<at::Tensor>& before) {
+  auto after = ae->encoder()->parameters();
+  ASSERT_EQ(after.size(), before.size());
+  for (size_t i = 0; i < after.size(); ++i) EXPECT_TRUE(torch::equal(after[i], before[i])) << "encoder tensor " << i;
+}
+
+// The refit trains the decoder alone: the encoder (the features) is
+// untouched, and L_RC falls.
+TEST(DecoderRefit, FitsTheDecoderAloneAndLowersTheReconstructionLoss) {
   torch::manual_seed(2);
-  models::FeatureAutoencoder ae(ao);
-  features::FeaturesData data;
-  data.train.resize(2000, 3);
-  {
-    at::Tensor X = torch::rand({2000, 3}, torch::kFloat64);  // seeded above
-    for (int r = 0; r < 2000; ++r)
-      for (int j = 0; j < 3; ++j) data.train(r, j) = X[r][j].item<double>();
-  }
-  data.c_train = 0.5 * (data.train.col(0) + data.train.col(1)).array().square() + 0.5 * data.train.col(2).array().square();
-  std::vector<at::Tensor> before;
-  for (const auto& p : ae->encoder()->parameters()) before.push_back(p.detach().clone());
+  models::FeatureAutoencoder ae(small_autoencoder());
+  const auto data = box_data_3d(2000, 2);
+  const auto before = encoder_copy(ae);
   features::FeaturesOptions o;
   o.batch = 200;
   o.refit_steps = 300;
@@ -138,9 +158,70 @@ TEST(DecoderRefit, FitsTheDecoderAloneAndLowersTheReconstructionLoss) {
   auto s = features::refit_decoder(ae, o, data, quiet(1));
   EXPECT_EQ(s.steps, 300);
   EXPECT_LT(s.rc_after, 0.5 * s.rc_before);
-  auto after = ae->encoder()->parameters();
-  ASSERT_EQ(after.size(), before.size());
-  for (size_t i = 0; i < after.size(); ++i) EXPECT_TRUE(torch::equal(after[i], before[i])) << "encoder tensor " << i;
+  expect_encoder_unchanged(ae, before);
+}
+
+// The L-BFGS refit (full batch on a subset) fits the same decoder far
+// better than Adam does in the same number of steps, and also leaves the
+// encoder alone. The encoder is random, so the fit's floor is what its two
+// features keep of c; both runs start from the same decoder.
+TEST(DecoderRefit, LbfgsFitsBelowAdamInTheSameSteps) {
+  const auto data = box_data_3d(2000, 2);
+  features::FeaturesOptions o;
+  o.batch = 200;
+  o.refit_steps = 200;
+  o.refit_lr = 1e-2;
+  torch::manual_seed(2);
+  models::FeatureAutoencoder adam(small_autoencoder());
+  torch::manual_seed(2);
+  models::FeatureAutoencoder lbfgs(small_autoencoder());
+  const auto before = encoder_copy(lbfgs);
+  const auto sa = features::refit_decoder(adam, o, data, quiet(1));
+  o.refit_optimizer = "lbfgs";
+  o.refit_states = 1500;  // a subset: the summary's L_RC is over all 2000 training states
+  const auto sl = features::refit_decoder(lbfgs, o, data, quiet(1));
+  EXPECT_EQ(sl.steps, 200);
+  EXPECT_DOUBLE_EQ(sl.rc_before, sa.rc_before);
+  EXPECT_LT(sl.rc_after, 0.5 * sa.rc_after) << "adam " << sa.rc_after << ", lbfgs " << sl.rc_after;
+  expect_encoder_unchanged(lbfgs, before);
+}
+
+// The polish (L-BFGS on the whole loss after Adam) lowers the loss of its
+// states, appends its rows to the history, is reproducible from the seed,
+// and leaves the Adam phase as it was.
+TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
+  auto cfg = io::load_config(test::source_path("experiments/features_3d.json"));
+  const auto sde = systems::Sde::from_options(cfg.system, false);
+  const auto data = box_data_3d(1500, 4);
+  features::FeaturesOptions o;
+  o.encoder = {8};
+  o.decoder = {16};
+  o.lower = {0, 0, 0};
+  o.upper = {1, 1, 1};
+  o.w_rc = 2;
+  o.w_unit = 1;
+  o.w_split = 1;
+  o.epochs = 3;
+  o.iterations = 10;
+  o.batch = 150;
+  o.lr = 1e-2;
+  o.lr_final = 1e-2;
+  const auto adam = features::train_features(sde, o, data, quiet(3, 1));
+  o.polish_steps = 40;
+  o.polish_states = 600;
+  const auto a = features::train_features(sde, o, data, quiet(3, 1));
+  const auto b = features::train_features(sde, o, data, quiet(3, 1));
+  EXPECT_EQ(a.steps, 30);
+  EXPECT_EQ(a.polish_steps, 40);
+  ASSERT_EQ(a.history.size(), 30u + 2u);  // a row per 20-iteration chunk
+  for (size_t i = 0; i < 30; ++i) EXPECT_EQ(a.history[i], adam.history[i]) << "Adam step " << i + 1;
+  EXPECT_DOUBLE_EQ(a.history.back()[0], 70.0);
+  EXPECT_GT(a.polish_before, 0.0);
+  EXPECT_LT(a.history.back()[1], 0.5 * a.polish_before)
+      << "polish: " << a.polish_before << " -> " << a.history.back()[1];
+  auto pa = a.model->parameters(), pb = b.model->parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
 }
 
 // The value transform with a learned terminal cost: at t = T the field is

@@ -100,6 +100,15 @@ void estimates_follow_the_config() {
   EXPECT_NEAR(item(fe2, "autoencoder training")->seconds, 2 * item(fe, "autoencoder training")->seconds,
               1e-9 * item(fe, "autoencoder training")->seconds);
   EXPECT_GT(item(fe, "feature-learning states")->bytes, 101.0 * 101 * 101 * 3 * 8);
+  // The L-BFGS polish is its own item, linear in its iterations, and absent when off.
+  auto fp = io::estimate_resources(
+      io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.polish_steps=400"}), {"features", 1});
+  ASSERT_NE(item(fe, "autoencoder polish"), nullptr);
+  EXPECT_NEAR(item(fp, "autoencoder polish")->seconds, 2 * item(fe, "autoencoder polish")->seconds,
+              1e-9 * item(fe, "autoencoder polish")->seconds);
+  auto f0 = io::estimate_resources(
+      io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.polish_steps=0"}), {"features", 1});
+  EXPECT_EQ(item(f0, "autoencoder polish"), nullptr);
 
   // A coupled safety problem's 2-D finite-difference grid is fd_points^2.
   auto safety = io::load_config(test::source_path("experiments/safety_3d.json"),
