@@ -381,6 +381,8 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   cfg["autoencoder"]["decoder"] = {16};
   cfg["autoencoder"]["restarts"] = 1;
   cfg["autoencoder"]["refit_steps"] = 40;
+  cfg["autoencoder"]["polish_steps"] = 10;
+  cfg["autoencoder"]["polish_states"] = 200;
   cfg["train"]["adam_steps"] = 100;
   cfg["train"]["lbfgs_steps"] = 0;
   cfg["simulate"]["paths"] = 200;
