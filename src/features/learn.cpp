@@ -388,6 +388,11 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       polish.update(done, extra.str());
     }
     polish.finish();
+    // The last closure call may have been a line-search trial point: the
+    // history's last row is the loss at the final parameters.
+    const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind);
+    res.history.back() = {double(total + o.polish_steps), L.total.item<double>(), L.rc.item<double>(),
+                          L.ct.item<double>()};
     res.polish_steps = o.polish_steps;
   }
   res.train_s = clock.seconds();
