@@ -317,7 +317,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   const double adam_s = res.train_s - res.polish_s;
   metrics["steps_per_s"] = adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / adam_s : 0.0;
   if (res.polish_steps > 0) {
-    metrics["polish"] = {{"iterations", res.polish_steps}, {"states", std::min<int64_t>(o.polish_states, n_train)},
+    metrics["polish"] = {{"iterations", res.polish_steps}, {"states", res.polish_states},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
                          {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};
   }
@@ -476,7 +476,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     std::ostringstream polish_line;
     if (res.polish_steps > 0)
       polish_line << "- Polish: " << res.polish_steps << " L-BFGS iterations on "
-                  << std::min<int64_t>(o.polish_states, n_train) << " states (tangential L_CT): loss "
+                  << res.polish_states << " states (tangential L_CT): loss "
                   << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in " << fmt(res.polish_s, 3)
                   << " s\n";
     if (o.refit_steps > 0)

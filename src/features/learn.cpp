@@ -9,6 +9,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
+#include "core/lbfgs.hpp"
 #include "core/progress.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
@@ -56,6 +57,12 @@ at::Tensor with_terms(at::Tensor total, const reduction::FeatureCoefficients& co
   if (t.w_cross > 0) total = total + t.w_cross * cross_term(co, sigma);
   if (t.w_unit > 0) total = total + t.w_unit * unit_term(co);
   return total;
+}
+
+// The first M rows of a seeded permutation of N, as an index tensor.
+at::Tensor seeded_subset(int64_t N, int64_t M, uint64_t seed, uint64_t salt, const c10::Device& device) {
+  std::vector<int64_t> perm = shuffled_indices(N, seed, salt);
+  return torch::from_blob(perm.data(), {std::min(M, N)}, torch::kLong).clone().to(device);
 }
 
 }  // namespace
@@ -352,27 +359,23 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // from the final Adam state.
   const double adam_s = clock.seconds();
   if (o.polish_steps > 0) {
-    const int64_t M = std::min<int64_t>(o.polish_states, N);
-    std::vector<int64_t> sub = shuffled_indices(N, ctx.seed, 0x9011u);
-    at::Tensor idx = torch::from_blob(sub.data(), {M}, torch::kLong).clone().to(Xall.device());
+    const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
     const at::Tensor X = Xall.index_select(0, idx).requires_grad_(true), c = Call.index_select(0, idx);
+    res.polish_states = idx.size(0);
     const std::string kind = o.loss == "none" ? "none" : "tangential";
-    torch::optim::LBFGS lbfgs(res.model->parameters(), torch::optim::LBFGSOptions(1.0)
-                                                           .history_size(50)
-                                                           .tolerance_grad(1e-12)
-                                                           .tolerance_change(1e-15)
-                                                           .line_search_fn("strong_wolfe"));
-    int64_t evaluations = 0;
+    torch::optim::LBFGS lbfgs(res.model->parameters(), strong_wolfe_lbfgs());
+    bool first = true;
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
     for (int64_t done = 0; done < o.polish_steps;) {
       const int64_t iters = std::min<int64_t>(20, o.polish_steps - done);
-      static_cast<torch::optim::LBFGSOptions&>(lbfgs.param_groups()[0].options()).max_iter(iters);
+      set_lbfgs_chunk(lbfgs, iters);
       double rv = 0.0, cv = 0.0, lv = 0.0;
       lbfgs.step([&]() -> torch::Tensor {
         lbfgs.zero_grad();
         const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind);
         lv = L.total.item<double>();
-        if (done == 0 && evaluations++ == 0) res.polish_before = lv;
+        if (first) res.polish_before = lv;
+        first = false;
         rv = L.rc.item<double>();
         cv = L.ct.item<double>();
         if (std::isfinite(lv)) L.total.backward();
@@ -427,19 +430,12 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     // One seeded subset, full batch: the k-dimensional fit is cheap, and
     // L-BFGS runs it to convergence (chunks of 20 iterations between
     // progress lines and interrupt checks).
-    const int64_t M = std::min<int64_t>(o.refit_states, N);
-    std::vector<int64_t> perm = shuffled_indices(N, ctx.seed, 0x2EF17u);
-    at::Tensor idx = torch::from_blob(perm.data(), {M}, torch::kLong).clone().to(Pall.device());
+    const at::Tensor idx = seeded_subset(N, o.refit_states, ctx.seed, 0x2EF17u, Pall.device());
     const at::Tensor P = Pall.index_select(0, idx), C = Call.index_select(0, idx);
-    torch::optim::LBFGS opt(model->decoder()->parameters(), torch::optim::LBFGSOptions(1.0)
-                                                                 .max_iter(20)
-                                                                 .history_size(50)
-                                                                 .tolerance_grad(1e-12)
-                                                                 .tolerance_change(1e-15)
-                                                                 .line_search_fn("strong_wolfe"));
+    torch::optim::LBFGS opt(model->decoder()->parameters(), strong_wolfe_lbfgs());
     for (int64_t step = 0; step < o.refit_steps;) {
       const int64_t iters = std::min<int64_t>(20, o.refit_steps - step);
-      static_cast<torch::optim::LBFGSOptions&>(opt.param_groups()[0].options()).max_iter(iters);
+      set_lbfgs_chunk(opt, iters);
       at::Tensor rc = opt.step([&]() -> torch::Tensor {
         opt.zero_grad();
         at::Tensor l = (model->decode(P) - C).pow(2).mean();

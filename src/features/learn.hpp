@@ -100,6 +100,7 @@ struct FeaturesTrainResult {
   double polish_before = 0.0;  // the loss over the polish states before the polish
   int64_t steps = 0;         // Adam steps
   int64_t polish_steps = 0;  // L-BFGS iterations after them (rows of history beyond `steps`)
+  int64_t polish_states = 0; // the states they were run on
   int64_t resumed_from = -1;
 };
 

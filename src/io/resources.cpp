@@ -273,7 +273,10 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     in = double(h);
   }
   macs += in * double(o.k);
-  const double passes = o.loss == "none" ? 3.0 : o.loss == "tangential" ? 2.0 * (n + 6) : n + 6;
+  auto passes_of = [&](const std::string& loss) {
+    return loss == "none" ? 3.0 : loss == "tangential" ? 2.0 * (n + 6) : n + 6;
+  };
+  const double passes = passes_of(o.loss);
   ResourceItem it;
   it.what = "autoencoder training";
   it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs * o.iterations)) + " steps x batch " +
@@ -287,7 +290,7 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     // Full-batch L-BFGS on the tangential loss: ~1.25 evaluations (value and
     // gradient) per iteration, line search included.
     const double M = std::min(states * (1.0 - o.held_out), double(o.polish_states));
-    const double tpasses = o.loss == "none" ? 3.0 : 2.0 * (n + 6);
+    const double tpasses = passes_of(o.loss == "none" ? "none" : "tangential");  // the polish's L_CT
     ResourceItem pol;
     pol.what = "autoencoder polish";
     pol.detail = num(double(o.restarts)) + " x " + num(double(o.polish_steps)) + " L-BFGS iterations x " + num(M) +

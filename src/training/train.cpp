@@ -11,6 +11,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
+#include "core/lbfgs.hpp"
 #include "core/progress.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
@@ -482,13 +483,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   std::vector<HistoryRow>& hist = sum.history;
 
   FusedAdam adam(field->parameters(), torch::optim::AdamOptions(o.lr));  // Adam, one fused loop per tensor
-  auto lbfgs_opts = torch::optim::LBFGSOptions(1.0)
-                        .max_iter(o.lbfgs_chunk)
-                        .history_size(o.lbfgs_history)
-                        .tolerance_grad(1e-12)
-                        .tolerance_change(1e-15)
-                        .line_search_fn("strong_wolfe");
-  torch::optim::LBFGS lbfgs(field->parameters(), lbfgs_opts);
+  torch::optim::LBFGS lbfgs(field->parameters(), strong_wolfe_lbfgs(o.lbfgs_history).max_iter(o.lbfgs_chunk));
 
   const auto ckpt_path = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.pt";
   const auto prev_path = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.prev.pt";
@@ -704,7 +699,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     int64_t last_ckpt = step;
     while (step < total) {
       const int64_t iters = std::min<int64_t>(o.lbfgs_chunk, total - step);
-      static_cast<torch::optim::LBFGSOptions&>(lbfgs.param_groups()[0].options()).max_iter(iters);
+      set_lbfgs_chunk(lbfgs, iters);
       lbfgs.step([&]() -> torch::Tensor {
         lbfgs.zero_grad();
         auto L = loss_fn();
