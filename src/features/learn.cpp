@@ -303,12 +303,18 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     m << "features: non-finite loss at step " << step << " (L_RC = " << rv << ", L_CT = " << cv << "); " << hint;
     throw RuntimeFailure(m.str());
   };
-  auto interrupt_now = [&](int64_t step, const char* phase) {
+  // In the Adam phase the checkpoint is written at the interrupted step; in
+  // the polish it is left at the end of the Adam phase (written there), so
+  // --resume redoes the whole polish and gives the uninterrupted result.
+  auto interrupt_now = [&](int64_t step, bool polishing) {
     if (const int sig = ctx.interrupted()) {
-      checkpoint(std::min(step, total));
-      throw Interrupted(sig, std::string("features: ") + phase + " interrupted by " + signal_name(sig) + " at step " +
-                                 std::to_string(step) +
-                                 (ckpt.empty() ? std::string() : "; checkpoint written, rerun with --resume to continue"));
+      if (!polishing) checkpoint(step);
+      throw Interrupted(sig, std::string("features: ") + (polishing ? "polish" : "training") + " interrupted by " +
+                                 signal_name(sig) + " at step " + std::to_string(step) +
+                                 (ckpt.empty() ? std::string()
+                                  : polishing ? "; the checkpoint holds the end of the Adam steps, rerun with --resume "
+                                                "to redo the polish"
+                                              : "; checkpoint written, rerun with --resume to continue"));
     }
   };
 
@@ -339,7 +345,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     opt.step();
     res.history.push_back({double(step + 1), lv, rv, cv});
     if (control.checkpoint_every > 0 && (step + 1) % control.checkpoint_every == 0) checkpoint(step + 1);
-    interrupt_now(step + 1, "training");
+    interrupt_now(step + 1, false);
     std::ostringstream extra;
     extra.precision(3);
     extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
@@ -356,7 +362,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // searches the function whose gradient it follows, and the preimage loss
   // is piecewise in θ (states change groups) with a surrogate gradient (the
   // groups' trends use detached features). A resumed run redoes the polish
-  // from the final Adam state.
+  // from the final Adam state (interrupt_now).
   const double adam_s = clock.seconds();
   if (o.polish_steps > 0) {
     const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
@@ -384,7 +390,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       done += iters;
       check_finite(total + done, lv, rv, cv, "the polish diverged; lower autoencoder.polish_steps or use float64");
       res.history.push_back({double(total + done), lv, rv, cv});
-      interrupt_now(total + done, "polish");
+      interrupt_now(total + done, true);
       std::ostringstream extra;
       extra.precision(3);
       extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
