@@ -22,9 +22,10 @@ std::string format_duration(double s) {
 }
 
 Progress::Progress(std::string label, int64_t total, std::string unit, std::ostream& out,
-                   double min_interval_s, bool enabled)
+                   double min_interval_s, bool enabled, int64_t done_before)
     : label_(std::move(label)),
       total_(total),
+      done_before_(done_before),
       unit_(std::move(unit)),
       out_(out),
       min_interval_s_(min_interval_s),
@@ -52,7 +53,8 @@ void Progress::finish(const std::string& extra) {
 
 void Progress::print(int64_t done, const std::string& extra, bool final) {
   double el = elapsed_s();
-  double rate = el > 0 ? double(done) / el : 0.0;
+  const int64_t since = done > done_before_ ? done - done_before_ : 0;
+  double rate = el > 0 ? double(since) / el : 0.0;
   std::ostringstream line;
   line << "[" << label_ << "] " << done << "/" << total_ << " " << unit_;
   if (total_ > 0) line << " (" << int(100.0 * double(done) / double(total_)) << "%)";

@@ -11,8 +11,10 @@ class Progress {
  public:
   // `unit` names what is counted ("paths", "steps"). Lines go to `out` at most
   // every `min_interval_s` seconds; on a terminal the line is rewritten in place.
+  // `done_before` units were complete when this process started (a resumed
+  // run): the rate and the ETA count only the units done since.
   Progress(std::string label, int64_t total, std::string unit, std::ostream& out,
-           double min_interval_s = 1.0, bool enabled = true);
+           double min_interval_s = 1.0, bool enabled = true, int64_t done_before = 0);
 
   // Reports that `done` units are complete; `extra` is appended (e.g. losses).
   void update(int64_t done, const std::string& extra = "");
@@ -26,6 +28,7 @@ class Progress {
 
   std::string label_;
   int64_t total_;
+  int64_t done_before_;
   std::string unit_;
   std::ostream& out_;
   double min_interval_s_;

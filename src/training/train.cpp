@@ -579,8 +579,8 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
   }
   if (!control.dir.empty() && ctx.writes()) std::filesystem::create_directories(control.dir);
 
-  Progress progress("train", total, "steps", *ctx.log, 1.0, ctx.progress);
   const int64_t start_step = step;
+  Progress progress("train", total, "steps", *ctx.log, 1.0, ctx.progress, start_step);
   // Where a non-finite loss comes from: the term, the first point whose
   // residual or prediction is not finite, and what at that point is not.
   auto point_of = [&](int64_t i) {
