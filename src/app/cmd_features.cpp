@@ -318,6 +318,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   metrics["steps_per_s"] = adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / adam_s : 0.0;
   if (res.polish_steps > 0) {
     metrics["polish"] = {{"iterations", res.polish_steps}, {"states", res.polish_states},
+                         {"w_rc", features::polish_w_rc(o)},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
                          {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};
   }
@@ -476,7 +477,8 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     std::ostringstream polish_line;
     if (res.polish_steps > 0)
       polish_line << "- Polish: " << res.polish_steps << " L-BFGS iterations on "
-                  << res.polish_states << " states (tangential L_CT): loss "
+                  << res.polish_states << " states (tangential L_CT, w_RC " << fmt(features::polish_w_rc(o), 3)
+                  << "): loss "
                   << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in " << fmt(res.polish_s, 3)
                   << " s\n";
     if (o.refit_steps > 0)

@@ -113,11 +113,14 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
       at::Tensor var = torch::zeros({G}, X.options()).index_add_(0, id, res.pow(2)) / cnt.clamp_min(1);
       return (var * multi).sum() / double(groups);
     };
+    auto scale = [&](const at::Tensor& v) {
+      return terms.by_variation ? (v - v.mean()).pow(2).mean() + 1e-30 : drift_scale(v);
+    };
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
-    total = total + within(a) / a.mean().pow(2) + within(d) / drift_scale(d);
+    total = total + within(a) / a.mean().pow(2) + within(d) / scale(d);
     if (terms.w_split > 0) {
       at::Tensor v = co.advection.select(1, i);
-      total = total + terms.w_split * within(v) / drift_scale(v);
+      total = total + terms.w_split * within(v) / scale(v);
     }
   }
   return with_terms(total / double(k), co, sigma, terms);
@@ -131,20 +134,23 @@ at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, 
   for (int64_t i = 0; i < k; ++i) {
     const at::Tensor& G = co.grad[size_t(i)];
     at::Tensor ghat = G / G.norm(2, 1, true).clamp_min(1e-30);
-    auto perp2 = [&](const at::Tensor& v) {
-      if (!v.requires_grad()) return torch::zeros({}, X.options());  // constant: no variation at all
+    // Mean |P⊥∇v|²ℓ² and mean |∇v|²ℓ² over the batch (both zero for a constant v).
+    auto perp2 = [&](const at::Tensor& v) -> std::pair<at::Tensor, at::Tensor> {
+      const at::Tensor zero = torch::zeros({}, X.options());
+      if (!v.requires_grad()) return {zero, zero};  // constant: no variation at all
       at::Tensor g = torch::autograd::grad({v.sum()}, {X}, {}, /*retain_graph=*/true, /*create_graph=*/true,
                                            /*allow_unused=*/true)[0];
-      if (!g.defined()) return torch::zeros({}, X.options());
+      if (!g.defined()) return {zero, zero};
       at::Tensor perp = g - (g * ghat).sum(1, true) * ghat;
-      return perp.pow(2).sum(1).mean() * (length * length);
+      return {perp.pow(2).sum(1).mean() * (length * length), g.pow(2).sum(1).mean() * (length * length)};
+    };
+    auto drift_part = [&](const at::Tensor& v) {
+      auto [perp, whole] = perp2(v);
+      return perp / (terms.by_variation ? whole + 1e-30 : drift_scale(v));
     };
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
-    total = total + perp2(a) / a.mean().pow(2) + perp2(d) / drift_scale(d);
-    if (terms.w_split > 0) {
-      at::Tensor v = co.advection.select(1, i);
-      total = total + terms.w_split * perp2(v) / drift_scale(v);
-    }
+    total = total + perp2(a).first / a.mean().pow(2) + drift_part(d);
+    if (terms.w_split > 0) total = total + terms.w_split * drift_part(co.advection.select(1, i));
   }
   return with_terms(total / double(k), co, sigma, terms);
 }
@@ -285,17 +291,19 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   struct LossTerms {
     at::Tensor total, rc, ct;
   };
-  auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind) {
+  const CtTerms terms{o.w_cross, o.w_unit, o.w_split, o.drift_norm == "variation"};
+  auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
+                     double w_rc) {
     at::Tensor P = res.model->encode(X);
     at::Tensor rc = (res.model->decode(P) - c).pow(2).mean();
     at::Tensor ct = torch::zeros({}, X.options());
     if (kind == "preimage") {
       if (refresh) bins = preimage_bins(P, o.eps_fraction);
-      ct = ct_loss_preimage(sde, sigma, X, P, bins, {o.w_cross, o.w_unit, o.w_split});
+      ct = ct_loss_preimage(sde, sigma, X, P, bins, terms);
     } else if (kind == "tangential") {
-      ct = ct_loss_tangential(sde, sigma, X, P, length, {o.w_cross, o.w_unit, o.w_split});
+      ct = ct_loss_tangential(sde, sigma, X, P, length, terms);
     }
-    return LossTerms{o.w_rc * rc + ramp * o.w_ct * ct, rc, ct};
+    return LossTerms{w_rc * rc + ramp * o.w_ct * ct, rc, ct};
   };
   auto check_finite = [](int64_t step, double lv, double rv, double cv, const char* hint) {
     if (std::isfinite(lv)) return;
@@ -318,7 +326,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     }
   };
 
-  Progress progress("features", total, "steps", *ctx.log, 1.0, ctx.progress);
+  Progress progress("features", total, "steps", *ctx.log, 1.0, ctx.progress, start);
   Stopwatch clock;
   std::vector<int64_t> perm;
   int64_t perm_epoch = -1;
@@ -338,7 +346,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     opt.zero_grad();
     const double ramp = o.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o.ct_warmup * double(total))) : 1.0;
     const bool refresh = bins.empty() || step % o.refresh == 0;
-    const LossTerms L = loss_of(X, c, refresh, ramp, o.loss);
+    const LossTerms L = loss_of(X, c, refresh, ramp, o.loss, o.w_rc);
     const double lv = L.total.item<double>(), rv = L.rc.item<double>(), cv = L.ct.item<double>();
     check_finite(step + 1, lv, rv, cv, "lower autoencoder.lr or use float64");
     L.total.backward();
@@ -369,6 +377,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     const at::Tensor X = Xall.index_select(0, idx).requires_grad_(true), c = Call.index_select(0, idx);
     res.polish_states = idx.size(0);
     const std::string kind = o.loss == "none" ? "none" : "tangential";
+    const double w_rc = polish_w_rc(o);
     torch::optim::LBFGS lbfgs(res.model->parameters(), strong_wolfe_lbfgs());
     bool first = true;
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
@@ -378,7 +387,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       double rv = 0.0, cv = 0.0, lv = 0.0;
       lbfgs.step([&]() -> torch::Tensor {
         lbfgs.zero_grad();
-        const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind);
+        const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
         lv = L.total.item<double>();
         if (first) res.polish_before = lv;
         first = false;
@@ -399,7 +408,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     polish.finish();
     // The last closure call may have been a line-search trial point: the
     // history's last row is the loss at the final parameters.
-    const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind);
+    const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
     res.history.back() = {double(total + o.polish_steps), L.total.item<double>(), L.rc.item<double>(),
                           L.ct.item<double>()};
     res.polish_steps = o.polish_steps;

@@ -61,8 +61,14 @@ struct CtTerms {
   double w_cross = 0.0;
   double w_unit = 0.0;
   double w_split = 0.0;  // weight of the advection part's own variation (below)
-  CtTerms(double cross = 0.0, double unit = 0.0, double split = 0.0)  // NOLINT: implicit from w_cross
-      : w_cross(cross), w_unit(unit), w_split(split) {}
+  // How the drift's (and the advection's) violation is made dimensionless:
+  // false: over the batch's mean square of it; true: over its own variation
+  // there, i.e. its variance (preimage) or mean |∇v|²ℓ² (tangential), so that
+  // a large mean of the drift over the box does not shrink the loss
+  // (FeaturesOptions::drift_norm).
+  bool by_variation = false;
+  CtTerms(double cross = 0.0, double unit = 0.0, double split = 0.0, bool variation = false)  // NOLINT
+      : w_cross(cross), w_unit(unit), w_split(split), by_variation(variation) {}
 };
 
 // L_CT for features P = p(X) of states X (which require grad); sigma is σ as

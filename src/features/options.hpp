@@ -37,6 +37,12 @@ struct FeaturesOptions {
   // Weight (inside L_CT) of the variation of the drift's advection part
   // alone (features/learn.hpp); 0: only the drift as a whole.
   double w_split = 0.0;
+  // Normaliser of the drift terms of L_CT: "mean_square" divides a drift's
+  // violation by its mean square over the batch; "variation" by its own
+  // variation (variance for the preimage loss, mean |∇v|²ℓ² for the
+  // tangential one). On a box away from the origin the drift's mean dominates
+  // its mean square and shrinks every violation by the same large factor.
+  std::string drift_norm = "mean_square";
   // Training states: the box [lower, upper] (n entries each, or one for all),
   // as a grid of spacing grid_step (> 0; paper: 0.01) or `samples` uniform draws.
   std::vector<double> lower, upper;
@@ -68,6 +74,11 @@ struct FeaturesOptions {
   // polish_states training states. 0: off.
   int64_t polish_steps = 0;
   int64_t polish_states = 5000;
+  // w_RC of the polish (> 0; unset: w_rc). The Adam phase needs the
+  // reconstruction to find the cost's features; at the end of it the loss's
+  // minimum trades a small violation of Assumption 1 (a warp, a mixture of
+  // features) for the decoder's residual, in proportion to w_RC/w_CT.
+  double polish_w_rc = 0.0;
   // Decoder refit: after training, the encoder is frozen and the decoder alone
   // is fitted to c(x) for this many Adam steps (lr decaying geometrically
   // from refit_lr to refit_lr / 100). The features, and so every
@@ -87,6 +98,8 @@ struct FeaturesOptions {
   // analytic features, and compare both at states of the box (app/cmd_features.cpp).
   bool pipeline = false;
 };
+
+inline double polish_w_rc(const FeaturesOptions& o) { return o.polish_w_rc > 0 ? o.polish_w_rc : o.w_rc; }
 
 // Grid points along coordinate j of the box (grid_step > 0), and their
 // product over all coordinates (a double: it may exceed any integer type).

@@ -48,6 +48,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.w_cross = r.nonnegative("w_cross", o.w_cross);
   o.w_unit = r.nonnegative("w_unit", o.w_unit);
   o.w_split = r.nonnegative("w_split", o.w_split);
+  o.drift_norm = r.choice("drift_norm", o.drift_norm, {"mean_square", "variation"});
   o.ct_warmup = r.nonnegative("ct_warmup", o.ct_warmup);
   if (o.ct_warmup > 1) throw_input(r.path_of("ct_warmup"), "expected a fraction of the steps in [0, 1], got " + show(o.ct_warmup));
   if (o.w_rc == 0) throw_input(r.path_of("w_rc"), "w_rc = 0 leaves nothing to identify the features with");
@@ -81,6 +82,11 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
   o.polish_steps = r.integer_in("polish_steps", o.polish_steps, 0, 1LL << 24);
   o.polish_states = r.integer_in("polish_states", o.polish_states, 16, 1LL << 26);
+  if (r.has("polish_w_rc")) {
+    o.polish_w_rc = r.nonnegative("polish_w_rc", o.polish_w_rc);
+    if (o.polish_w_rc == 0)
+      throw_input(r.path_of("polish_w_rc"), "polish_w_rc = 0 leaves nothing to keep the features on the cost");
+  }
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);
   o.refit_lr = r.positive("refit_lr", o.refit_lr);
   o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs"});

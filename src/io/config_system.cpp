@@ -63,7 +63,12 @@ static MatrixSpec parse_matrix_spec(ObjectReader r, int n) {
       throw_input(b.path_of("block_size"), "blocks x block_size = " + std::to_string(m.blocks) + " x " +
                                                std::to_string(m.block_size) + " must equal system.dim = " +
                                                std::to_string(n));
-    m.diagonal = b.number("diagonal", 0.0);
+    if (b.has("diagonal") && b.raw("diagonal").is_array()) {
+      const Eigen::VectorXd d = b.vector("diagonal", m.blocks);  // one a_ii per block
+      m.diagonal.assign(d.data(), d.data() + d.size());
+    } else {
+      m.diagonal = {b.number("diagonal", 0.0)};
+    }
     m.circulant = b.boolean("circulant", true);
     const json& bands = b.raw("bands");
     std::string bp = b.path_of("bands");

@@ -29,7 +29,8 @@ LinearOperator LinearOperator::from_spec(const MatrixSpec& spec) {
       for (int b = 0; b < spec.blocks; ++b) {
         const int o = b * m;
         for (int i = 0; i < m; ++i) {
-          if (spec.diagonal != 0.0) t.emplace_back(o + i, o + i, spec.diagonal);
+          const double d = spec.diagonal.size() == 1 ? spec.diagonal[0] : spec.diagonal[size_t(b)];
+          if (d != 0.0) t.emplace_back(o + i, o + i, d);
           for (const Band& band : spec.bands) {
             int j = i + band.offset;
             if (spec.circulant) {

@@ -26,7 +26,7 @@ struct MatrixSpec {
   std::vector<Eigen::Triplet<double>> triplets;  // sparse: (i, j, value)
   int blocks = 1;                                // banded: number of identical blocks
   int block_size = 0;                            // banded: size of each block
-  double diagonal = 0.0;                         // banded: a_ii
+  std::vector<double> diagonal = {0.0};          // banded: a_ii, per block (one entry: every block)
   std::vector<Band> bands;                       // banded: off-diagonals
   bool circulant = true;                         // banded: wrap offsets mod block_size
 };

@@ -122,6 +122,21 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
   EXPECT_GT(pre0, 1e-3);
   EXPECT_NEAR(features::ct_loss_preimage(sde, sigma, X, diff, bins, {0.0, 0.0, 1.0}).item<double>(), 2 * pre0,
               1e-9 * pre0);
+  // drift_norm "variation": the violation over the drift's own variation.
+  // Tangential, for x1 − x2: |P⊥∇d|²/|∇d|² = |(0, 0, 2)|²/|(1, −1, 2)|² = 2/3,
+  // whatever ℓ, over k = 2; preimage: the within-group share of the drift's
+  // variance, in (0, 1]. Both stay zero for the true features.
+  const features::CtTerms by_variation{0.0, 0.0, 0.0, true};
+  EXPECT_NEAR(features::ct_loss_tangential(sde, sigma, X, diff, 0.5, by_variation).item<double>(), 1.0 / 3.0, 1e-12);
+  const double pre_var = features::ct_loss_preimage(sde, sigma, X, diff, bins, by_variation).item<double>();
+  EXPECT_GT(pre_var, 1e-3);
+  EXPECT_LE(pre_var, 0.5);
+  for (const auto* P : {&truth, &scaled}) {
+    EXPECT_LT(features::ct_loss_tangential(sde, sigma, X, *P, 0.5, by_variation).item<double>(), 1e-20);
+    EXPECT_LT(
+        features::ct_loss_preimage(sde, sigma, X, *P, features::preimage_bins(*P, 0.2), by_variation).item<double>(),
+        1e-20);
+  }
   // Differentiable: the loss has a gradient with respect to what made P.
   at::Tensor w = torch::tensor({1.0, 0.0}, torch::kFloat64).requires_grad_(true);
   at::Tensor P = torch::stack({x(0) + x(1) + w[1] * x(2).pow(2), x(2)}, 1);
@@ -131,7 +146,7 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
 
 // Why a symmetric box cannot identify the features of features_20d's system
 // (which therefore samples [0, 1]^20): on [-1, 1]^20 the squares of the true features (block sums ξ_i) satisfy
-// Assumption 1 exactly (a = 40 ξ² and a b = 2.2 ξ² + 10 are functions of ξ²,
+// Assumption 1 exactly (a = 40 ξ² and a b = 2λξ² + 10, λ the block's eigenvalue, are functions of ξ²,
 // no cross-diffusion) and reconstruct the even cost c = 0.1 ξ1² + 0.05 ξ2²
 // linearly, so L_RC and L_CT are both zero for them; yet no affine map takes
 // ξ² to the odd ξ: the representation error is ~100 %. Only the
@@ -150,6 +165,64 @@ TEST(FeatureLosses, SquaredFeaturesAreExactOnASymmetricBox) {
   Eigen::MatrixXd L = tensor_to_matrix(sq.detach()), R = tensor_to_matrix(xi.detach());
   EXPECT_GT(features::representation_error(L, R).pct, 90.0);
   EXPECT_LT(features::representation_error(R, R).pct, 1e-9);
+}
+
+// Why features_20d's ring couples odd offsets: with only even offsets (its
+// system until 2026-12-15: diagonal 1.1, bands ±0.1 at 2, 4, 6, 8) A maps even
+// coordinates to even ones, so the even-index and the odd-index sums of a
+// block are separately exact features with the block sum's eigenvalue 1.1:
+// a 4-dimensional family of exact linear features, of which the cost pins
+// only the span's first direction firmly (the second only through the cost's
+// curvature). With bands 0.3, 0.2, 0.1 at offsets 1, 2, 3 and diagonals 1.0
+// and -0.2, each block sum is the only exact linear feature with its
+// eigenvalue (1.6 and 0.4, so that no mixture of the two is exact either, and
+// the cost's linear part needs both); block 1's even-index sum then has
+// Aᵀw = 1.2 on even and 0.4 on odd coordinates, and L_CT = 0.4²·5 /
+// mean(d²) ≈ 0.048 per term (d = 1.2E + 0.4O), so its L_CT is far from 0.
+TEST(FeatureLosses, OnlyTheBlockSumsAreExactOnTheRing) {
+  auto even_sum_and_block2 = [](const at::Tensor& X) {
+    at::Tensor E = X.narrow(1, 0, 10).index_select(1, torch::arange(0, 10, 2)).sum(1);
+    return torch::stack({E, X.narrow(1, 10, 10).sum(1)}, 1);
+  };
+  auto block_sums = [](const at::Tensor& X) {
+    return torch::stack({X.narrow(1, 0, 10).sum(1), X.narrow(1, 10, 10).sum(1)}, 1);
+  };
+  const std::string path = test::source_path("experiments/features_20d.json");
+  const auto ring = systems::Sde::from_options(io::load_config(path).system, false);
+  const auto even = systems::Sde::from_options(
+      io::load_config(path, {"system.drift.A.banded.diagonal=1.1",
+                             "system.drift.A.banded.bands=[{\"offset\":2,\"value\":0.1},{\"offset\":4,\"value\":0.1},"
+                             "{\"offset\":6,\"value\":-0.1},{\"offset\":8,\"value\":-0.1}]"})
+          .system,
+      false);
+  at::Tensor X = box(4000, 20, 11).requires_grad_(true);
+  const features::CtTerms terms{1.0, 1.0, 1.0};
+  for (const auto* sde : {&ring, &even})
+    EXPECT_LT(features::ct_loss_tangential(*sde, sigma_of(*sde), X, block_sums(X), 1.0, terms).item<double>(), 1e-20);
+  EXPECT_LT(features::ct_loss_tangential(even, sigma_of(even), X, even_sum_and_block2(X), 1.0, terms).item<double>(),
+            1e-20);
+  // Drift and advection terms of feature 1, each ≈ 0.048, over k = 2.
+  EXPECT_NEAR(features::ct_loss_tangential(ring, sigma_of(ring), X, even_sum_and_block2(X), 1.0, terms).item<double>(),
+              0.048, 0.005);
+  // drift_norm "variation": a linear feature's violation over its own
+  // gradient, |P⊥Aᵀw|² / |Aᵀw|² = 0.8 / 8 per term, whatever the states.
+  const features::CtTerms by_variation{1.0, 1.0, 1.0, true};
+  EXPECT_NEAR(features::ct_loss_tangential(ring, sigma_of(ring), X, even_sum_and_block2(X), 1.0, by_variation)
+                  .item<double>(),
+              0.1, 1e-12);
+  EXPECT_LT(features::ct_loss_tangential(ring, sigma_of(ring), X, block_sums(X), 1.0, by_variation).item<double>(),
+            1e-20);
+  // Mixtures of the block sums (orthogonal: no cross-diffusion) are exact only
+  // when the blocks share their eigenvalue: ξ1 + 0.5ξ2 and ξ1 − 2ξ2 cost
+  // 2·0.0346 and 2·0.617 on the ring (Aᵀw = 1.6·1₁ + 0.2·1₂ and 1.6·1₁ − 0.8·1₂),
+  // over k = 2: ≈ 0.65.
+  auto mixtures = [&](const at::Tensor& X) {
+    const at::Tensor xi = block_sums(X);
+    return torch::stack({xi.select(1, 0) + 0.5 * xi.select(1, 1), xi.select(1, 0) - 2.0 * xi.select(1, 1)}, 1);
+  };
+  const auto shared = systems::Sde::from_options(io::load_config(path, {"system.drift.A.banded.diagonal=1.0"}).system, false);
+  EXPECT_LT(features::ct_loss_tangential(shared, sigma_of(shared), X, mixtures(X), 1.0, terms).item<double>(), 1e-20);
+  EXPECT_NEAR(features::ct_loss_tangential(ring, sigma_of(ring), X, mixtures(X), 1.0, terms).item<double>(), 0.65, 0.05);
 }
 
 TEST(FeatureMetrics, InvariantToAffineReparametrisation) {

@@ -222,6 +222,20 @@ TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
   auto pa = a.model->parameters(), pb = b.model->parameters();
   ASSERT_EQ(pa.size(), pb.size());
   for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
+
+  // polish_w_rc weighs L_RC in the polish alone: the Adam rows are unchanged,
+  // and the polish starts from the same L_RC and L_CT with the loss
+  // polish_w_rc·L_RC + L_CT, which ends with a smaller L_CT.
+  o.polish_w_rc = 0.2;
+  const auto w = features::train_features(sde, o, data, quiet(3, 1));
+  for (size_t i = 0; i < 30; ++i) EXPECT_EQ(w.history[i], adam.history[i]) << "Adam step " << i + 1;
+  EXPECT_LT(w.polish_before, a.polish_before);  // 0.2·L_RC + L_CT < 2·L_RC + L_CT at the same parameters
+  EXPECT_LT(w.history.back()[3], a.history.back()[3])
+      << "L_CT after the polish: w_RC 0.2 " << w.history.back()[3] << ", w_RC 2 " << a.history.back()[3];
+  o.polish_w_rc = 2;  // = w_rc: the run without it, bit for bit
+  const auto same = features::train_features(sde, o, data, quiet(3, 1));
+  auto ps = same.model->parameters();
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], ps[i])) << "parameter " << i;
 }
 
 // The value transform with a learned terminal cost: at t = T the field is
