@@ -67,7 +67,7 @@ static MatrixSpec parse_matrix_spec(ObjectReader r, int n) {
       const Eigen::VectorXd d = b.vector("diagonal", m.blocks);  // one a_ii per block
       m.diagonal.assign(d.data(), d.data() + d.size());
     } else {
-      m.diagonal = {b.number("diagonal", 0.0)};
+      m.diagonal.assign(size_t(m.blocks), b.number("diagonal", 0.0));  // one a_ii for every block
     }
     m.circulant = b.boolean("circulant", true);
     const json& bands = b.raw("bands");

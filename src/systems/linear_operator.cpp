@@ -1,5 +1,7 @@
 #include "systems/linear_operator.hpp"
 
+#include <stdexcept>
+#include <string>
 #include <vector>
 
 namespace pirl::systems {
@@ -25,11 +27,14 @@ LinearOperator LinearOperator::from_spec(const MatrixSpec& spec) {
     case MatrixSpec::Form::banded_blocks: {
       const int m = spec.block_size;
       n = spec.blocks * m;
+      if (spec.diagonal.size() != size_t(spec.blocks))
+        throw std::invalid_argument("banded: " + std::to_string(spec.diagonal.size()) + " diagonal entries for " +
+                                    std::to_string(spec.blocks) + " blocks");
       t.reserve(size_t(n) * (spec.bands.size() + 1));
       for (int b = 0; b < spec.blocks; ++b) {
         const int o = b * m;
         for (int i = 0; i < m; ++i) {
-          const double d = spec.diagonal.size() == 1 ? spec.diagonal[0] : spec.diagonal[size_t(b)];
+          const double d = spec.diagonal[size_t(b)];
           if (d != 0.0) t.emplace_back(o + i, o + i, d);
           for (const Band& band : spec.bands) {
             int j = i + band.offset;

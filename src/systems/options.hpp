@@ -24,9 +24,9 @@ struct MatrixSpec {
   Eigen::MatrixXd dense;                         // dense: the matrix
   int rows = 0, cols = 0;                        // sparse: shape
   std::vector<Eigen::Triplet<double>> triplets;  // sparse: (i, j, value)
-  int blocks = 1;                                // banded: number of identical blocks
+  int blocks = 1;                                // banded: number of blocks (same bands, own diagonal)
   int block_size = 0;                            // banded: size of each block
-  std::vector<double> diagonal = {0.0};          // banded: a_ii, per block (one entry: every block)
+  std::vector<double> diagonal;                  // banded: a_ii, one entry per block
   std::vector<Band> bands;                       // banded: off-diagonals
   bool circulant = true;                         // banded: wrap offsets mod block_size
 };

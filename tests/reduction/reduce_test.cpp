@@ -6,6 +6,7 @@
 #include "reduction/reduce.hpp"
 #include "support/test_support.hpp"
 #include "systems/features.hpp"
+#include "systems/linear_operator.hpp"
 #include "systems/sde.hpp"
 
 namespace pirl {
@@ -131,6 +132,37 @@ TEST(Reduce, FitFunctionChoosesSimplestKind) {
   ASSERT_EQ(t.kind, reduction::Fit1D::Kind::table);
   EXPECT_NEAR(t(1.5), 2.5, 1e-12);
   EXPECT_NEAR(t(4.0), 14.0, 1e-12);  // linear extrapolation
+}
+
+// A banded drift's diagonal: one number for every block, or one per block; the
+// parser always stores one entry per block, and a spec built by hand with the
+// wrong count is refused rather than read past its end.
+TEST(LinearOperator, BandedBlocksTakeOneDiagonalOrOnePerBlock) {
+  const std::string path = std::string(PIRL_SOURCE_DIR) + "/experiments/features_20d.json";
+  const auto per_block = io::load_config(path).system.drift.A;
+  ASSERT_EQ(per_block.diagonal.size(), 2u);
+  const Eigen::MatrixXd a = systems::LinearOperator::from_spec(per_block).dense();
+  ASSERT_EQ(a.rows(), 20);
+  for (int i = 0; i < 10; ++i) {
+    EXPECT_EQ(a(i, i), 1.0);
+    EXPECT_EQ(a(10 + i, 10 + i), -0.2);
+    EXPECT_EQ(a(i, (i + 1) % 10), 0.3);        // circulant within the block
+    EXPECT_EQ(a(10 + i, 10 + (i + 3) % 10), 0.1);
+    EXPECT_EQ(a(i, 10 + i), 0.0);              // no coupling between blocks
+  }
+  // Every row of a block sums to its diagonal plus the bands: 1.6 and 0.4.
+  EXPECT_NEAR(a.row(3).sum(), 1.6, 1e-12);
+  EXPECT_NEAR(a.row(13).sum(), 0.4, 1e-12);
+
+  const auto shared = io::load_config(path, {"system.drift.A.banded.diagonal=0.5"}).system.drift.A;
+  ASSERT_EQ(shared.diagonal, (std::vector<double>{0.5, 0.5}));
+  const Eigen::MatrixXd b = systems::LinearOperator::from_spec(shared).dense();
+  EXPECT_EQ(b(0, 0), 0.5);
+  EXPECT_EQ(b(19, 19), 0.5);
+
+  auto wrong = per_block;
+  wrong.diagonal = {0.5};
+  EXPECT_THROW(systems::LinearOperator::from_spec(wrong), std::invalid_argument);
 }
 
 }  // namespace
