@@ -267,12 +267,19 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   items.push_back({"feature-learning states", num(states) + " states x n = " + num(n),
                    states * (2 * n + 4) * 8.0, states * n * 2e-8, false,
                    {"autoencoder.grid_step", "autoencoder.samples", "autoencoder.lower", "autoencoder.upper"}});
-  double macs = 0.0, in = n;
+  double macs = 0.0, in = n, units = double(o.k);
   for (int64_t h : o.encoder) {
     macs += in * double(h);
     in = double(h);
+    units += double(h);
   }
   macs += in * double(o.k);
+  // Memory: per state and pass, ~16 retained elements per encoder unit
+  // (pre-activations, activations and their tangents for the backward).
+  // Measured: the [64, 64, 128, 64, 64] polish on 5,000 states (18 passes)
+  // peaked 2.35 GB above the process's start; this gives 2.2 GB. (The
+  // earlier per-state proxy macs/n overstated it 21x for that encoder.)
+  const double per_unit = 16.0 * (o.dtype == "float64" ? 8.0 : 4.0);
   auto passes_of = [&](const std::string& loss) {
     return loss == "none" ? 3.0 : loss == "tangential" ? 2.0 * (n + 6) : n + 6;
   };
@@ -281,7 +288,7 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   it.what = "autoencoder training";
   it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs * o.iterations)) + " steps x batch " +
               num(double(o.batch)) + " x " + num(passes) + " passes";
-  it.bytes = double(o.batch) * (macs / std::max(1.0, n)) * passes * 8.0 * 4;
+  it.bytes = double(o.batch) * units * passes * per_unit;
   it.seconds = double(o.restarts * o.epochs * o.iterations) * double(o.batch) * macs * passes * 4e-9;
   it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder",
              "autoencoder.restarts"};
@@ -295,7 +302,7 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     pol.what = "autoencoder polish";
     pol.detail = num(double(o.restarts)) + " x " + num(double(o.polish_steps)) + " L-BFGS iterations x " + num(M) +
                  " states x " + num(tpasses) + " passes";
-    pol.bytes = M * (macs / std::max(1.0, n)) * tpasses * 8.0 * 4;
+    pol.bytes = M * units * tpasses * per_unit;
     pol.seconds = double(o.restarts * o.polish_steps) * 1.25 * M * macs * tpasses * 4e-9;
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
     items.push_back(pol);

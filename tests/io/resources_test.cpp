@@ -109,6 +109,20 @@ void estimates_follow_the_config() {
   auto f0 = io::estimate_resources(
       io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.polish_steps=0"}), {"features", 1});
   EXPECT_EQ(item(f0, "autoencoder polish"), nullptr);
+  // Its memory against a measurement: the [64, 64, 128, 64, 64] polish on
+  // 5,000 states peaked 2.35 GB above the process's start (2026-12-15); the
+  // estimate was 22 GiB and made the run need --force. Linear in the states.
+  auto deep = io::estimate_resources(
+      io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.encoder=[64,64,128,64,64]"}),
+      {"features", 1});
+  EXPECT_GT(item(deep, "autoencoder polish")->bytes, 1.5e9);
+  EXPECT_LT(item(deep, "autoencoder polish")->bytes, 4.0e9);
+  auto deep2 = io::estimate_resources(
+      io::load_config(test::source_path("experiments/features_3d.json"),
+                      {"autoencoder.encoder=[64,64,128,64,64]", "autoencoder.polish_states=10000"}),
+      {"features", 1});
+  EXPECT_NEAR(item(deep2, "autoencoder polish")->bytes, 2 * item(deep, "autoencoder polish")->bytes,
+              1e-9 * item(deep, "autoencoder polish")->bytes);
 
   // A coupled safety problem's 2-D finite-difference grid is fd_points^2.
   auto safety = io::load_config(test::source_path("experiments/safety_3d.json"),
