@@ -79,5 +79,49 @@ TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical)
   EXPECT_EQ(other.exit_code, 2) << other.err;
 }
 
+// SIGINT during the features polish (L-BFGS after the Adam steps): the
+// checkpoint stays at the end of the Adam steps (written as the polish
+// starts), the run exits 130 saying --resume redoes the polish, and the
+// resumed run's encoder is bit-identical to an uninterrupted run's.
+TEST(Signals, SigintDuringFeaturePolishResumesBitIdentical) {
+  auto dir = test::fresh_dir("features_polish");
+  auto j = test::read_json(test::source_path("experiments/features_3d.json"));
+  j.erase("scales");
+  auto& ae = j["autoencoder"];
+  ae["restarts"] = 1;
+  ae["encoder"] = {16};
+  ae["epochs"] = 1;
+  ae["iterations"] = 20;  // at most 20 Adam steps (an epoch is capped at the training states / batch):
+                          // below checkpoint_every, so the only checkpoint is at their end
+  ae["grid_step"] = 0.05;
+  ae["polish_steps"] = 200;
+  ae["polish_states"] = 2000;
+  ae["refit_steps"] = 20;
+  auto cfg = test::write_config(dir, "features.json", j);
+  auto full = test::run_pirl_in_process({"features", cfg, "--out", (dir / "full").string(), "-q"});
+  ASSERT_EQ(full.exit_code, 0) << full.err;
+
+  const auto out = dir / "interrupted";
+  test::PirlProcess p({"features", cfg, "--out", out.string(), "-q"});
+  ASSERT_TRUE(sig::wait_for(out / "checkpoint.pt", 120)) << "no checkpoint appeared";
+  std::this_thread::sleep_for(std::chrono::milliseconds(500));  // into the polish
+  p.signal(SIGINT);
+  auto r = p.wait();
+  ASSERT_EQ(r.exit_code, 130) << "signal " << r.signal << "\n" << r.err;
+  EXPECT_NE(r.err.find("features: polish interrupted by SIGINT at step"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("the checkpoint holds the end of the Adam steps"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("resume with: pirl features " + cfg + " --out " + out.string()), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out / "encoder.pt"));
+  EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
+
+  auto resumed = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume"});
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  sig::expect_same_model(dir / "full" / "encoder.pt", out / "encoder.pt");
+  const auto mf = test::read_json(dir / "full" / "metrics.json"), mr = test::read_json(out / "metrics.json");
+  EXPECT_EQ(mr["resumed_from"].get<int64_t>(), mf["steps"].get<int64_t>());  // the end of the Adam steps
+  EXPECT_EQ(mr["polish"]["loss_after"].get<double>(), mf["polish"]["loss_after"].get<double>());
+  EXPECT_EQ(mr["representation_err_pct"].get<double>(), mf["representation_err_pct"].get<double>());
+}
+
 }  // namespace
 }  // namespace pirl
