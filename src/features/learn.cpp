@@ -86,6 +86,10 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
   const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
   const int64_t k = P.size(1);
   at::Tensor total = torch::zeros({}, X.options());
+  // A drift's violation over its mean square, or over its variance (drift_norm "variation").
+  auto scale = [&](const at::Tensor& v) {
+    return terms.by_variation ? (v - v.mean()).pow(2).mean() + 1e-30 : drift_scale(v);
+  };
   for (int64_t i = 0; i < k; ++i) {
     at::Tensor id = ((P.select(1, i).detach().to(torch::kFloat64) - bins.origin[size_t(i)]) / bins.eps[size_t(i)])
                         .floor()
@@ -113,9 +117,6 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
       at::Tensor var = torch::zeros({G}, X.options()).index_add_(0, id, res.pow(2)) / cnt.clamp_min(1);
       return (var * multi).sum() / double(groups);
     };
-    auto scale = [&](const at::Tensor& v) {
-      return terms.by_variation ? (v - v.mean()).pow(2).mean() + 1e-30 : drift_scale(v);
-    };
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
     total = total + within(a) / a.mean().pow(2) + within(d) / scale(d);
     if (terms.w_split > 0) {
@@ -131,18 +132,19 @@ at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, 
   const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
   const int64_t k = P.size(1);
   at::Tensor total = torch::zeros({}, X.options());
+  const at::Tensor zero = torch::zeros({}, X.options());
+  const double l2 = length * length;
   for (int64_t i = 0; i < k; ++i) {
     const at::Tensor& G = co.grad[size_t(i)];
     at::Tensor ghat = G / G.norm(2, 1, true).clamp_min(1e-30);
     // Mean |P⊥∇v|²ℓ² and mean |∇v|²ℓ² over the batch (both zero for a constant v).
     auto perp2 = [&](const at::Tensor& v) -> std::pair<at::Tensor, at::Tensor> {
-      const at::Tensor zero = torch::zeros({}, X.options());
       if (!v.requires_grad()) return {zero, zero};  // constant: no variation at all
       at::Tensor g = torch::autograd::grad({v.sum()}, {X}, {}, /*retain_graph=*/true, /*create_graph=*/true,
                                            /*allow_unused=*/true)[0];
       if (!g.defined()) return {zero, zero};
       at::Tensor perp = g - (g * ghat).sum(1, true) * ghat;
-      return {perp.pow(2).sum(1).mean() * (length * length), g.pow(2).sum(1).mean() * (length * length)};
+      return {perp.pow(2).sum(1).mean() * l2, g.pow(2).sum(1).mean() * l2};
     };
     auto drift_part = [&](const at::Tensor& v) {
       auto [perp, whole] = perp2(v);
