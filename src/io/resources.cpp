@@ -257,9 +257,30 @@ void add_control(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) 
   items.push_back(ref);
 }
 
-// pirl features: the training states (grid or samples) with their cost and
-// the autoencoder's steps (each with ~n + 4 backward passes through the
-// encoder for the Hessian-vector products of the comparison-theorem loss).
+// pirl features: the training states (grid or samples), the autoencoder's
+// Adam steps and L-BFGS polish, and the decoder refit.
+//
+// Time per state and pass of the encoder (~n + 6 passes for the
+// comparison-theorem loss's Hessian-vector products, twice that for the
+// tangential one) is a · units + b · macs: elementwise work per unit plus
+// GEMM work per multiply-add, which runs far faster per MAC in wide layers.
+// Fitted to the 3-d architecture study's nine encoders, features_3d's
+// [100, 10] and features_20d's [16] (2026-12-15, one thread of the 2-core
+// AMD EPYC; within 0.8-1.2x of each phase's measured time, except
+// features_20d's tangential Adam phase, under by 1.5x). The earlier single
+// per-MAC constant overstated the five-layer encoders' time 5-14x.
+constexpr double kFeatStepS = 6e-3;            // per Adam step: batch grouping, optimizer
+constexpr double kFeatPreimageUnitS = 7.5e-9;  // preimage (or no) L_CT, per unit, state and pass
+constexpr double kFeatPreimageMacS = 1.4e-10;  // ... per multiply-add
+// The tangential L_CT (double backward), per L-BFGS iteration or Adam step;
+// the polish's line-search evaluations are included.
+constexpr double kFeatTangentUnitS = 2.2e-8;
+constexpr double kFeatTangentMacS = 4.2e-10;
+// Decoder refit: encoding every training state (measured 11.7 s for 824,241
+// states in 3-d), then per iteration and refit state ~3e-10 s per decoder MAC.
+constexpr double kFeatEncodeStateS = 1.4e-5;
+constexpr double kFeatRefitMacS = 3e-10;
+
 void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
   const auto& o = cfg.autoencoder;
   const double n = cfg.system.dim;
@@ -283,29 +304,57 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   auto passes_of = [&](const std::string& loss) {
     return loss == "none" ? 3.0 : loss == "tangential" ? 2.0 * (n + 6) : n + 6;
   };
+  auto state_pass_s = [&](const std::string& loss) {
+    return loss == "tangential" ? kFeatTangentUnitS * units + kFeatTangentMacS * macs
+                                : kFeatPreimageUnitS * units + kFeatPreimageMacS * macs;
+  };
+  // The training split; an epoch is at most one pass over it (features/learn.cpp).
+  const double train_states = std::max(1.0, std::floor(states * (1.0 - o.held_out)));
+  const double B = std::min(double(o.batch), train_states);
+  const double per_epoch = std::min(double(o.iterations), std::max(1.0, std::floor(train_states / B)));
+  const double steps = double(o.restarts * o.epochs) * per_epoch;
   const double passes = passes_of(o.loss);
   ResourceItem it;
   it.what = "autoencoder training";
-  it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs * o.iterations)) + " steps x batch " +
-              num(double(o.batch)) + " x " + num(passes) + " passes";
-  it.bytes = double(o.batch) * units * passes * per_unit;
-  it.seconds = double(o.restarts * o.epochs * o.iterations) * double(o.batch) * macs * passes * 4e-9;
+  it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs) * per_epoch) + " steps x batch " + num(B) +
+              " x " + num(passes) + " passes";
+  it.bytes = B * units * passes * per_unit;
+  it.seconds = steps * (kFeatStepS + B * passes * state_pass_s(o.loss));
   it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder",
              "autoencoder.restarts"};
   items.push_back(it);
   if (o.polish_steps > 0) {
-    // Full-batch L-BFGS on the tangential loss: ~1.25 evaluations (value and
-    // gradient) per iteration, line search included.
-    const double M = std::min(states * (1.0 - o.held_out), double(o.polish_states));
-    const double tpasses = passes_of(o.loss == "none" ? "none" : "tangential");  // the polish's L_CT
+    // Full-batch L-BFGS on the tangential loss (unless the loss is "none").
+    const double M = std::min(train_states, double(o.polish_states));
+    const std::string kind = o.loss == "none" ? "none" : "tangential";  // the polish's L_CT
+    const double tpasses = passes_of(kind);
     ResourceItem pol;
     pol.what = "autoencoder polish";
     pol.detail = num(double(o.restarts)) + " x " + num(double(o.polish_steps)) + " L-BFGS iterations x " + num(M) +
                  " states x " + num(tpasses) + " passes";
     pol.bytes = M * units * tpasses * per_unit;
-    pol.seconds = double(o.restarts * o.polish_steps) * 1.25 * M * macs * tpasses * 4e-9;
+    pol.seconds = double(o.restarts * o.polish_steps) * M * tpasses * state_pass_s(kind);
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
     items.push_back(pol);
+  }
+  if (o.refit_steps > 0) {
+    double dmacs = 0.0, din = double(o.k), dunits = 1.0;
+    for (int64_t h : o.decoder) {
+      dmacs += din * double(h);
+      din = double(h);
+      dunits += double(h);
+    }
+    dmacs += din;
+    const double R = o.refit_optimizer == "lbfgs" ? std::min(train_states, double(o.refit_states)) : B;
+    ResourceItem ref;
+    ref.what = "decoder refit";
+    ref.detail = num(double(o.restarts)) + " x " + num(double(o.refit_steps)) + " " + o.refit_optimizer +
+                 " steps x " + num(R) + " states";
+    // The encoded training states and their costs, and the decoder's graph on R states.
+    ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dunits * per_unit;
+    ref.seconds = double(o.restarts) * (train_states * kFeatEncodeStateS + double(o.refit_steps) * R * dmacs * kFeatRefitMacS);
+    ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder", "autoencoder.restarts"};
+    items.push_back(ref);
   }
 }
 

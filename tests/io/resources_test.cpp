@@ -124,6 +124,44 @@ void estimates_follow_the_config() {
   EXPECT_NEAR(item(deep2, "autoencoder polish")->bytes, 2 * item(deep, "autoencoder polish")->bytes,
               1e-9 * item(deep, "autoencoder polish")->bytes);
 
+  // Time against measurements (2026-12-15, one thread of the 2-core AMD
+  // EPYC, metrics.json's train_s and refit.train_s): Adam plus polish of the
+  // architecture study's encoders, features_3d with one restart and
+  // features_20d. The single per-MAC constant used before estimated the
+  // five-layer encoders 5-14x high ([16, 64, 128, 64, 16]: 49m59s).
+  struct Measured {
+    std::string config;
+    std::vector<std::string> set;
+    double train_s, refit_s;
+  };
+  const std::vector<Measured> measured = {
+      {"features_3d.json", {"autoencoder.encoder=[16]"}, 20.6, -1},
+      {"features_3d.json", {"autoencoder.encoder=[64,64,64]"}, 180.7, -1},
+      {"features_3d.json", {"autoencoder.encoder=[16,64,128,64,16]"}, 371.6, -1},
+      {"features_3d.json", {"autoencoder.encoder=[64,128,128,128,64]"}, 835.8, -1},
+      {"features_3d.json", {}, 93.4, 19.2},
+      {"features_20d.json", {}, 272.1, 9.9},
+  };
+  for (const auto& m : measured) {
+    auto set = m.set;
+    set.push_back("autoencoder.restarts=1");
+    auto e = io::estimate_resources(io::load_config(test::source_path("experiments/" + m.config), set), {"features", 1});
+    const double train = item(e, "autoencoder training")->seconds + item(e, "autoencoder polish")->seconds;
+    SCOPED_TRACE(m.config + (m.set.empty() ? "" : " " + m.set[0]));
+    EXPECT_GT(train, m.train_s / 1.5);
+    EXPECT_LT(train, m.train_s * 1.5);
+    if (m.refit_s > 0) {
+      ASSERT_NE(item(e, "decoder refit"), nullptr);
+      EXPECT_GT(item(e, "decoder refit")->seconds, m.refit_s / 1.5);
+      EXPECT_LT(item(e, "decoder refit")->seconds, m.refit_s * 1.5);
+    }
+  }
+  // An epoch is at most one pass over the training split: features_20d's
+  // 40 epochs x 100 iterations are 3,200 steps of 500 on 40,000 states.
+  auto f20 = io::estimate_resources(io::load_config(test::source_path("experiments/features_20d.json")), {"features", 1});
+  EXPECT_NE(item(f20, "autoencoder training")->detail.find("3200 steps"), std::string::npos)
+      << item(f20, "autoencoder training")->detail;
+
   // A coupled safety problem's 2-D finite-difference grid is fd_points^2.
   auto safety = io::load_config(test::source_path("experiments/safety_3d.json"),
                                 {"cost.C=[[-1,-1]]", "cost.d=[4]", "reference.fd_points=1001"});
