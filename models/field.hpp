@@ -57,14 +57,19 @@ struct FieldOptions {
 // Values and input derivatives of the field at N points; all differentiable
 // with respect to the parameters. For value_exp, g* holds the same jet of
 // g = −log φ (undefined otherwise), which a log-scaled residual uses directly.
+// A jet taken with weights a (N×k, the generator's α) has u_lap = Σ_i a_i
+// ∂²u/∂ξ_i² (and g_lap likewise) in place of u_xx (and g_xx), undefined then.
 struct FieldJet {
   torch::Tensor u, u_t, u_x, u_xx;  // (N×1), (N×1), (N×k), (N×k)
   torch::Tensor g, g_t, g_x, g_xx;
+  torch::Tensor u_lap, g_lap;       // (N×1)
 };
 
 // The MLP's derivative jet: mlp_jet_autograd, or the fused jet (models/jet.hpp)
 // when it is part of the build.
-using JetFunction = std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t)>;
+// Arguments: the network, z, q and the per-point weights (undefined: the
+// diagonal; see MlpJet).
+using JetFunction = std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t, const torch::Tensor&)>;
 // `name` is train.derivatives: "autograd" | "jet" | "auto" (jet where it
 // supports `net`, else autograd). Throws pirl::InputError naming
 // train.derivatives for an unknown or unsupported choice.
@@ -80,7 +85,9 @@ class PinnFieldImpl : public torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& xi, const torch::Tensor& t);
   // −log φ for value_exp (N×1); throws otherwise.
   torch::Tensor neg_log(const torch::Tensor& xi, const torch::Tensor& t);
-  FieldJet jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn = mlp_jet_autograd);
+  // weights (N×k, optional): u_lap / g_lap instead of u_xx / g_xx.
+  FieldJet jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn = mlp_jet_autograd,
+               const torch::Tensor& weights = {});
 
   const FieldOptions& options() const { return options_; }
   PinnMlp& net() { return net_; }

@@ -18,8 +18,12 @@ constexpr int64_t kBlock = 64;
 struct JetShape {
   int64_t points = 0;   // N
   int64_t d = 0;        // inputs
-  int64_t q = 0;        // inputs with a diagonal second derivative
-  int64_t streams = 0;  // S = 1 + d + q
+  int64_t q = 0;        // inputs with a second derivative
+  // Weighted mode: one second-order stream, sum_j w_j(p) d^2/dz_j^2 over
+  // j < q with per-point weights, instead of q diagonal ones.
+  bool weighted = false;
+  int64_t streams = 0;  // S = 1 + d + second_streams()
+  int64_t second_streams() const { return weighted ? 1 : q; }
   int64_t blocks = 0;
   std::vector<int64_t> widths;  // hidden widths, then 1 (the output)
   // Per hidden layer, offsets inside a block's workspace of the
@@ -39,12 +43,13 @@ struct JetLayer {
   int64_t in;
 };
 
-JetShape make_shape(int64_t points, int64_t d, int64_t q, const std::vector<int64_t>& widths) {
+JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, const std::vector<int64_t>& widths) {
   JetShape sh;
   sh.points = points;
   sh.d = d;
   sh.q = q;
-  sh.streams = 1 + d + q;
+  sh.weighted = weighted && q > 0;  // q = 0: no second-order stream either way
+  sh.streams = 1 + d + sh.second_streams();
   sh.blocks = (points + kBlock - 1) / kBlock;
   sh.widths = widths;
   int64_t off = 0;
@@ -129,22 +134,22 @@ JetIsa resolve_isa(JetIsa isa) {
 }
 
 template <typename T>
-void run_forward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, T* ws, T* value,
-                 T* grad, T* hess) {
+void run_forward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, T* ws,
+                 T* value, T* grad, T* hess) {
   switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet_forward<T>(act, sh, layers, z, ws, value, grad, hess);
-    case JetIsa::avx2: return isa_avx2::jet_forward<T>(act, sh, layers, z, ws, value, grad, hess);
-    default: return isa_generic::jet_forward<T>(act, sh, layers, z, ws, value, grad, hess);
+    case JetIsa::avx512: return isa_avx512::jet_forward<T>(act, sh, layers, z, w, ws, value, grad, hess);
+    case JetIsa::avx2: return isa_avx2::jet_forward<T>(act, sh, layers, z, w, ws, value, grad, hess);
+    default: return isa_generic::jet_forward<T>(act, sh, layers, z, w, ws, value, grad, hess);
   }
 }
 
 template <typename T>
-void run_backward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* ws,
-                  const T* gv, const T* gg, const T* gh, T* const* dw, T* const* db) {
+void run_backward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w,
+                  const T* ws, const T* gv, const T* gg, const T* gh, T* const* dw, T* const* db) {
   switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, ws, gv, gg, gh, dw, db);
-    case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, ws, gv, gg, gh, dw, db);
-    default: return isa_generic::jet_backward<T>(act, sh, layers, z, ws, gv, gg, gh, dw, db);
+    case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, w, ws, gv, gg, gh, dw, db);
+    case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, w, ws, gv, gg, gh, dw, db);
+    default: return isa_generic::jet_backward<T>(act, sh, layers, z, w, ws, gv, gg, gh, dw, db);
   }
 }
 
@@ -168,27 +173,30 @@ using torch::autograd::AutogradContext;
 using torch::autograd::variable_list;
 
 // params = {W_0, b_0, ..., W_L, b_L}: passed as a TensorList so that autograd
-// registers each as an input and routes backward's gradients to it.
+// registers each as an input and routes backward's gradients to it. w is the
+// weighted mode's (N x q) weights, or an empty 1-D tensor for the diagonal
+// mode (apply() takes no undefined tensors); it gets no gradient.
 class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
  public:
-  static variable_list forward(AutogradContext* ctx, const torch::Tensor& z, int64_t q, int64_t act, int64_t isa,
-                               at::TensorList params) {
+  static variable_list forward(AutogradContext* ctx, const torch::Tensor& z, const torch::Tensor& w, int64_t q,
+                               int64_t act, int64_t isa, at::TensorList params) {
     const int64_t n = z.size(0), d = z.size(1);
     std::vector<torch::Tensor> ps(params.begin(), params.end());
-    JetShape sh = make_shape(n, d, q, widths_of(ps));
+    JetShape sh = make_shape(n, d, q, w.dim() == 2, widths_of(ps));
     auto opt = z.options();
     torch::Tensor ws = torch::empty({std::max<int64_t>(1, sh.blocks * sh.block_stride)}, opt);
     torch::Tensor value = torch::empty({n, 1}, opt), grad = torch::empty({n, d}, opt),
-                  hess = torch::empty({n, q}, opt);
+                  hess = torch::empty({n, sh.second_streams()}, opt);
     AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet_fused", [&] {
       auto layers = layer_views<scalar_t>(ps);
       run_forward<scalar_t>(JetIsa(isa), int(act), sh, layers.data(), z.data_ptr<scalar_t>(),
-                            ws.data_ptr<scalar_t>(), value.data_ptr<scalar_t>(), grad.data_ptr<scalar_t>(),
-                            hess.data_ptr<scalar_t>());
+                            sh.weighted ? w.data_ptr<scalar_t>() : nullptr, ws.data_ptr<scalar_t>(),
+                            value.data_ptr<scalar_t>(), grad.data_ptr<scalar_t>(), hess.data_ptr<scalar_t>());
     });
     std::vector<torch::Tensor> saved = {z};
     saved.insert(saved.end(), ps.begin(), ps.end());
     ctx->save_for_backward(saved);
+    ctx->saved_data["weights"] = w;
     ctx->saved_data["workspace"] = ws;
     ctx->saved_data["q"] = q;
     ctx->saved_data["act"] = act;
@@ -204,7 +212,8 @@ class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
     const int act = int(ctx->saved_data["act"].toInt());
     const JetIsa isa = JetIsa(ctx->saved_data["isa"].toInt());
     torch::Tensor ws = ctx->saved_data["workspace"].toTensor();
-    JetShape sh = make_shape(z.size(0), z.size(1), q, widths_of(ps));
+    torch::Tensor w = ctx->saved_data["weights"].toTensor();
+    JetShape sh = make_shape(z.size(0), z.size(1), q, w.dim() == 2, widths_of(ps));
     auto gv = upstream[0].to(z.scalar_type()).contiguous();
     auto gg = upstream[1].to(z.scalar_type()).contiguous();
     auto gh = upstream[2].to(z.scalar_type()).contiguous();
@@ -217,12 +226,13 @@ class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
         dw.push_back(grads[i].data_ptr<scalar_t>());
         db.push_back(grads[i + 1].data_ptr<scalar_t>());
       }
-      run_backward<scalar_t>(isa, act, sh, layers.data(), z.data_ptr<scalar_t>(), ws.data_ptr<scalar_t>(),
+      run_backward<scalar_t>(isa, act, sh, layers.data(), z.data_ptr<scalar_t>(),
+                             sh.weighted ? w.data_ptr<scalar_t>() : nullptr, ws.data_ptr<scalar_t>(),
                              gv.data_ptr<scalar_t>(), gg.data_ptr<scalar_t>(), gh.data_ptr<scalar_t>(), dw.data(),
                              db.data());
     });
-    // One entry per forward argument: z, q, act, isa get none.
-    variable_list out = {torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    // One entry per forward argument: z, w, q, act, isa get none.
+    variable_list out = {torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
     out.insert(out.end(), grads.begin(), grads.end());
     return out;
   }
@@ -269,7 +279,7 @@ bool jet_supports(const PinnOptions& options, int64_t q, std::string* why) {
   return reason.str().empty();
 }
 
-MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa) {
+MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa, const torch::Tensor& weights) {
   const PinnOptions& o = net->options();
   std::string why;
   TORCH_CHECK(jet_supports(o, q, &why), "mlp_jet_fused: unsupported network: ", why);
@@ -290,9 +300,17 @@ MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa
     params.push_back(lin->weight);
     params.push_back(lin->bias);
   }
-  auto out = FusedJetFunction::apply(z.contiguous(), q, int64_t(activation_code(o.activation)),
+  torch::Tensor w = torch::empty({0}, z.options());
+  if (weights.defined()) {
+    TORCH_CHECK(weights.dim() == 2 && weights.size(0) == z.size(0) && weights.size(1) == q,
+                "mlp_jet_fused: weights must be N x q = ", z.size(0), " x ", q, ", got ", weights.sizes());
+    w = weights.detach().to(z.scalar_type()).contiguous();
+  }
+  auto out = FusedJetFunction::apply(z.contiguous(), w, q, int64_t(activation_code(o.activation)),
                                      int64_t(resolve_isa(isa)), at::TensorList(params));
-  return MlpJet{out[0], out[1], out[2]};
+  MlpJet j{out[0], out[1], torch::Tensor(), torch::Tensor()};
+  (weights.defined() ? j.hess_weighted : j.hess_diag) = out[2];
+  return j;
 }
 
 const std::vector<std::string>& derivative_choices() {
@@ -318,8 +336,9 @@ DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const 
   return DerivativePath::autograd;
 }
 
-MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path) {
-  return path == DerivativePath::jet ? mlp_jet_fused(net, z, q) : mlp_jet_autograd(net, z, q);
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path, const torch::Tensor& weights) {
+  return path == DerivativePath::jet ? mlp_jet_fused(net, z, q, JetIsa::automatic, weights)
+                                     : mlp_jet_autograd(net, z, q, weights);
 }
 
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
@@ -327,8 +346,8 @@ MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::strin
   return mlp_jet(net, z, q, resolve_derivatives(net->options(), q, derivatives, log));
 }
 
-double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points) {
-  const double s = double(1 + options.inputs + q);
+double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points, bool weighted) {
+  const double s = double(1 + options.inputs + (weighted ? std::min<int64_t>(q, 1) : q));
   std::vector<int64_t> widths = options.hidden;
   widths.push_back(1);
   double per_point = 0;

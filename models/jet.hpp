@@ -17,6 +17,10 @@
 //    themselves differentiable (no double backward through the jet).
 //  - float32 and float64 on the CPU; activations tanh, sin, softplus; any
 //    depth and width; 0 <= q <= d.
+//  - Per-point weights w (N x q) select the weighted mode: one stream
+//    carries sum_j w_j d^2u/dz_j^2 through the layers (the chain rule is
+//    linear in the second-order streams, and w does not change from layer to
+//    layer), which is all a diagonal-generator PDE residual needs.
 #pragma once
 #include <cstdint>
 #include <iosfwd>
@@ -38,8 +42,12 @@ JetIsa jet_isa_selected();
 std::string to_string(JetIsa isa);
 
 // Same contract as mlp_jet_autograd: value (N x 1), grad (N x d), hess_diag
-// (N x q), differentiable with respect to the network parameters.
-MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa = JetIsa::automatic);
+// (N x q), differentiable with respect to the network parameters; with
+// `weights` (N x q, no gradient), hess_weighted (N x 1) instead. The weighted
+// mode carries one second-order stream instead of q: for q = 2 it does 5/6
+// of the diagonal mode's GEMM work, for q = 3 6/8.
+MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa = JetIsa::automatic,
+                     const torch::Tensor& weights = {});
 
 // Whether mlp_jet_fused can evaluate networks built from `options` with q
 // second-order inputs; if not, `why` (when given) says what is unsupported.
@@ -64,8 +72,9 @@ const std::vector<std::string>& derivative_choices();
 DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
                                    std::ostream* log, c10::Device device = c10::kCPU);
 
-// The jet by the chosen path.
-MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path);
+// The jet by the chosen path (weights: as for mlp_jet_autograd).
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path,
+               const torch::Tensor& weights = {});
 // Convenience for one-off calls: resolves `derivatives` and evaluates.
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
                std::ostream* log);
@@ -73,7 +82,8 @@ MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::strin
 // Floating-point operations of one fused jet forward plus its backward on
 // n_points points, counted analytically from the layer shapes (multiply-adds
 // count two; the activation's transcendental work is not counted). Used to
-// report achieved GFLOP/s for either path.
-double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points);
+// report achieved GFLOP/s for either path. `weighted`: the weighted mode's
+// single second-order stream.
+double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points, bool weighted = false);
 
 }  // namespace pirl::models

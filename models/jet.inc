@@ -17,7 +17,9 @@
 // a layer of width n is n rows of S streams of kBlock points,
 //   X[(i * S + s) * kBlock + p],
 // s = 0 the value, s = 1 + j the first derivative along z_j (j < d), and
-// s = 1 + d + j the diagonal second derivative along z_j (j < q). A row is
+// s = 1 + d + j the diagonal second derivative along z_j (j < q), or, in the
+// weighted mode (sh.weighted), the one stream s = 1 + d of the weighted sum
+// sum_j w_j(p) d^2/dz_j^2 with per-point weights W[j * kBlock + p]. A row is
 // one contiguous run of C = S * kBlock numbers, so every layer is one small
 // row-major GEMM over all streams at once, and the activation's chain rule is
 // an elementwise pass along the points.
@@ -412,6 +414,17 @@ inline void build_input_jet(const JetShape& sh, const T* z, const BlockIo<T>& io
   }
 }
 
+// The weighted mode's per-point weights of one block, W[j * kBlock + p]
+// (zero on the padding points).
+template <typename T>
+inline void build_block_weights(const JetShape& sh, const T* w, const BlockIo<T>& io, T* W) {
+  if (!sh.weighted) return;
+  for (int64_t j = 0; j < sh.q; ++j) {
+    T* row = W + j * kBlock;
+    for (int64_t p = 0; p < kBlock; ++p) row[p] = p < io.count ? w[(io.p0 + p) * sh.q + j] : T(0);
+  }
+}
+
 // The activation's value and first derivative at the pre-activation values
 // (stream 0): the only transcendental work of a layer. Kept for backward.
 template <int A, typename T>
@@ -432,8 +445,11 @@ inline void activate_values(const JetShape& sh, int64_t n, const T* Apre, T* Vou
 // h_j = s'(a) a_j, h_jj = s''(a) a_j^2 + s'(a) a_jj. Stored in the
 // workspace: backward reads it back (as cheap as recomputing it in cache
 // time, and it frees backward of one elementwise pass per layer).
+// In the weighted mode the one second-order stream is
+// h_w = s''(a) sum_j w_j a_j^2 + s'(a) a_w: the weights are per point, the
+// same in every layer, so the weighted sum propagates as one stream.
 template <int A, typename T>
-inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vin, const T* D, T* H) {
+inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vin, const T* D, const T* W, T* H) {
   typedef VecT<T> V;
   constexpr int L = Simd<T>::lanes;
   const int64_t S = sh.streams, d = sh.d, q = sh.q;
@@ -446,6 +462,15 @@ inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vi
       V d2 = Act<A, T>::d2(v, d1);
       vstore(h + p, v);
       for (int64_t j = 0; j < d; ++j) vstore(h + (1 + j) * kBlock + p, d1 * vload(a + (1 + j) * kBlock + p));
+      if (sh.weighted) {
+        V Q = vsplat(T(0));
+        for (int64_t j = 0; j < q; ++j) {
+          V aj = vload(a + (1 + j) * kBlock + p);
+          Q += vload(W + j * kBlock + p) * aj * aj;
+        }
+        vstore(h + (1 + d) * kBlock + p, d2 * Q + d1 * vload(a + (1 + d) * kBlock + p));
+        continue;
+      }
       for (int64_t j = 0; j < q; ++j) {
         V aj = vload(a + (1 + j) * kBlock + p);
         vstore(h + (1 + d + j) * kBlock + p, d2 * aj * aj + d1 * vload(a + (1 + d + j) * kBlock + p));
@@ -457,7 +482,8 @@ inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vi
 // Chain rule backwards through the activation, in place: X holds dL/dH on
 // entry and dL/dA (the pre-activation jet) on exit.
 template <int A, typename T>
-inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, const T* Vin, const T* D, T* X) {
+inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, const T* Vin, const T* D, const T* W,
+                              T* X) {
   typedef VecT<T> V;
   constexpr int L = Simd<T>::lanes;
   const int64_t S = sh.streams, d = sh.d, q = sh.q;
@@ -475,7 +501,21 @@ inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, cons
         da0 += g * d2 * vload(a + (1 + j) * kBlock + p);
         vstore(xj, g * d1);
       }
-      if (q > 0) {
+      if (q > 0 && sh.weighted) {
+        V d3 = Act<A, T>::d3(v, d1);
+        T* xw = x + (1 + d) * kBlock + p;
+        V g = vload(xw);
+        V Q = vsplat(T(0));
+        for (int64_t j = 0; j < q; ++j) {
+          V aj = vload(a + (1 + j) * kBlock + p);
+          V wj = vload(W + j * kBlock + p);
+          Q += wj * aj * aj;
+          T* xj = x + (1 + j) * kBlock + p;
+          vstore(xj, vload(xj) + T(2) * g * d2 * wj * aj);
+        }
+        da0 += g * (d3 * Q + d2 * vload(a + (1 + d) * kBlock + p));
+        vstore(xw, g * d1);
+      } else if (q > 0) {
         V d3 = Act<A, T>::d3(v, d1);
         for (int64_t j = 0; j < q; ++j) {
           V aj = vload(a + (1 + j) * kBlock + p);
@@ -502,13 +542,16 @@ inline void add_bias(const JetShape& sh, int64_t n, const T* b, T* X) {
 }
 
 template <int A, typename T>
-void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, T* ws, T* value, T* grad, T* hess) {
-  const int64_t S = sh.streams, d = sh.d, q = sh.q, C = S * kBlock;
+void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, T* ws, T* value, T* grad,
+                  T* hess) {
+  const int64_t S = sh.streams, d = sh.d, h2 = sh.second_streams(), C = S * kBlock;
   const int64_t hidden = int64_t(sh.widths.size()) - 1;
-  std::vector<T> input(static_cast<size_t>(d * C)), out(static_cast<size_t>(C));
+  std::vector<T> input(static_cast<size_t>(d * C)), out(static_cast<size_t>(C)),
+      wblk(static_cast<size_t>(std::max<int64_t>(1, sh.q) * kBlock));
   for (int64_t b = 0; b < sh.blocks; ++b) {
     BlockIo<T> io{b * kBlock, std::min<int64_t>(kBlock, sh.points - b * kBlock)};
     build_input_jet(sh, z, io, input.data());
+    build_block_weights(sh, w, io, wblk.data());
     const T* in = input.data();
     T* base = ws + b * sh.block_stride;
     for (int64_t l = 0; l < hidden; ++l) {
@@ -520,7 +563,7 @@ void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, T* 
       gemm_nn(L.weight, L.out, L.in, in, C, Apre);
       add_bias(sh, L.out, L.bias, Apre);
       activate_values<A>(sh, L.out, Apre, Vv, D);
-      expand_jet<A>(sh, L.out, Apre, Vv, D, H);
+      expand_jet<A>(sh, L.out, Apre, Vv, D, wblk.data(), H);
       in = H;
     }
     const JetLayer<T>& L = layers[hidden];
@@ -529,20 +572,20 @@ void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, T* 
       int64_t n = io.p0 + p;
       value[n] = out[size_t(p)] + L.bias[0];
       for (int64_t j = 0; j < d; ++j) grad[n * d + j] = out[size_t((1 + j) * kBlock + p)];
-      for (int64_t j = 0; j < q; ++j) hess[n * q + j] = out[size_t((1 + d + j) * kBlock + p)];
+      for (int64_t j = 0; j < h2; ++j) hess[n * h2 + j] = out[size_t((1 + d + j) * kBlock + p)];
     }
   }
 }
 
 template <int A, typename T>
-void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* ws, const T* gvalue,
-                   const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
-  const int64_t S = sh.streams, d = sh.d, q = sh.q, C = S * kBlock;
+void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* ws,
+                   const T* gvalue, const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
+  const int64_t S = sh.streams, d = sh.d, h2 = sh.second_streams(), C = S * kBlock;
   const int64_t hidden = int64_t(sh.widths.size()) - 1;
   int64_t widest = d;
   for (int64_t w : sh.widths) widest = std::max(widest, w);
   std::vector<T> input(static_cast<size_t>(d * C)), g(static_cast<size_t>(C)), x(static_cast<size_t>(widest * C)),
-      y(static_cast<size_t>(widest * C));
+      y(static_cast<size_t>(widest * C)), wblk(static_cast<size_t>(std::max<int64_t>(1, sh.q) * kBlock));
   // W^T of every layer, so that dL/dIn = W^T dL/dA is the same row-major GEMM.
   std::vector<std::vector<T>> wt(static_cast<size_t>(hidden + 1));
   for (int64_t l = 1; l <= hidden; ++l) {
@@ -568,8 +611,9 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
       int64_t n = io.p0 + p;
       g[size_t(p)] = gvalue[n];
       for (int64_t j = 0; j < d; ++j) g[size_t((1 + j) * kBlock + p)] = ggrad[n * d + j];
-      for (int64_t j = 0; j < q; ++j) g[size_t((1 + d + j) * kBlock + p)] = ghess[n * q + j];
+      for (int64_t j = 0; j < h2; ++j) g[size_t((1 + d + j) * kBlock + p)] = ghess[n * h2 + j];
     }
+    build_block_weights(sh, w, io, wblk.data());
     auto layer_input = [&](int64_t l) -> const T* {
       if (l > 0) return base + sh.offset_h[size_t(l - 1)];  // the forward pass's H
       build_input_jet(sh, z, io, input.data());
@@ -587,7 +631,7 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
       const T* Apre = base + sh.offset_a[size_t(l)];
       const T* Vv = base + sh.offset_v[size_t(l)];
       const T* D = base + sh.offset_d[size_t(l)];
-      activate_backward<A>(sh, L.out, Apre, Vv, D, x.data());
+      activate_backward<A>(sh, L.out, Apre, Vv, D, wblk.data(), x.data());
       gemm_nt(x.data(), L.out, layer_input(l), L.in, C, dwv[size_t(l)].data());
       bias_sums(x.data(), L.out, C, dbv[size_t(l)].data());
       if (l > 0) {
@@ -603,31 +647,34 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
   }
 }
 
+// w: the weighted mode's weights (N x q, row-major), else unused (may be null).
 template <typename T>
-void jet_forward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, T* ws, T* value, T* grad,
-                 T* hess) {
+void jet_forward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, T* ws, T* value,
+                 T* grad, T* hess) {
   switch (act) {
-    case kTanh: return forward_impl<kTanh>(sh, layers, z, ws, value, grad, hess);
-    case kSin: return forward_impl<kSin>(sh, layers, z, ws, value, grad, hess);
-    default: return forward_impl<kSoftplus>(sh, layers, z, ws, value, grad, hess);
+    case kTanh: return forward_impl<kTanh>(sh, layers, z, w, ws, value, grad, hess);
+    case kSin: return forward_impl<kSin>(sh, layers, z, w, ws, value, grad, hess);
+    default: return forward_impl<kSoftplus>(sh, layers, z, w, ws, value, grad, hess);
   }
 }
 
 template <typename T>
-void jet_backward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* ws, const T* gvalue,
-                  const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
+void jet_backward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* ws,
+                  const T* gvalue, const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
   switch (act) {
-    case kTanh: return backward_impl<kTanh>(sh, layers, z, ws, gvalue, ggrad, ghess, dweight, dbias);
-    case kSin: return backward_impl<kSin>(sh, layers, z, ws, gvalue, ggrad, ghess, dweight, dbias);
-    default: return backward_impl<kSoftplus>(sh, layers, z, ws, gvalue, ggrad, ghess, dweight, dbias);
+    case kTanh: return backward_impl<kTanh>(sh, layers, z, w, ws, gvalue, ggrad, ghess, dweight, dbias);
+    case kSin: return backward_impl<kSin>(sh, layers, z, w, ws, gvalue, ggrad, ghess, dweight, dbias);
+    default: return backward_impl<kSoftplus>(sh, layers, z, w, ws, gvalue, ggrad, ghess, dweight, dbias);
   }
 }
 
-template void jet_forward<float>(int, const JetShape&, const JetLayer<float>*, const float*, float*, float*, float*,
-                                 float*);
-template void jet_forward<double>(int, const JetShape&, const JetLayer<double>*, const double*, double*, double*,
-                                  double*, double*);
+template void jet_forward<float>(int, const JetShape&, const JetLayer<float>*, const float*, const float*, float*,
+                                 float*, float*, float*);
+template void jet_forward<double>(int, const JetShape&, const JetLayer<double>*, const double*, const double*,
+                                  double*, double*, double*, double*);
 template void jet_backward<float>(int, const JetShape&, const JetLayer<float>*, const float*, const float*,
-                                  const float*, const float*, const float*, float* const*, float* const*);
+                                  const float*, const float*, const float*, const float*, float* const*,
+                                  float* const*);
 template void jet_backward<double>(int, const JetShape&, const JetLayer<double>*, const double*, const double*,
-                                   const double*, const double*, const double*, double* const*, double* const*);
+                                   const double*, const double*, const double*, const double*, double* const*,
+                                   double* const*);

@@ -51,7 +51,7 @@ torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) {
   return layers_.back()->forward(h);
 }
 
-MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q) {
+MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q, const torch::Tensor& weights) {
   torch::Tensor z = z_in.detach().requires_grad_(true);
   MlpJet j;
   j.value = net->forward(z);
@@ -62,6 +62,12 @@ MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q) {
     cols.push_back(g2.select(1, i));
   }
   j.hess_diag = q > 0 ? torch::stack(cols, 1) : torch::zeros({z.size(0), 0}, z.options());
+  if (weights.defined()) {
+    TORCH_CHECK(weights.dim() == 2 && weights.size(0) == z.size(0) && weights.size(1) == q,
+                "mlp_jet_autograd: weights must be N x q = ", z.size(0), " x ", q, ", got ", weights.sizes());
+    j.hess_weighted = (weights.detach().to(j.hess_diag.scalar_type()) * j.hess_diag).sum(1, true);
+    j.hess_diag = torch::Tensor();
+  }
   return j;
 }
 

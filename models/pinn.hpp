@@ -42,15 +42,21 @@ TORCH_MODULE(PinnMlp);
 std::string activation_torchscript(const std::string& activation);
 
 // Value of the network and its input derivatives at z (N×d):
-//   value (N×1), grad (N×d) = ∂u/∂z_j, hess_diag (N×q) = ∂²u/∂z_j² for j < q.
+//   value (N×1), grad (N×d) = ∂u/∂z_j, hess_diag (N×q) = ∂²u/∂z_j² for j < q;
+// or, when the jet is given per-point weights w (N×q), hess_weighted (N×1) =
+// Σ_{j<q} w_j ∂²u/∂z_j² instead of hess_diag (then undefined): all that a
+// residual with a diagonal generator needs.
 // All outputs are differentiable with respect to the network parameters.
 struct MlpJet {
   torch::Tensor value;
   torch::Tensor grad;
   torch::Tensor hess_diag;
+  torch::Tensor hess_weighted;
 };
 
-// Reference implementation: nested torch::autograd::grad with create_graph.
-MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z, int64_t second_order_inputs);
+// Reference implementation: nested torch::autograd::grad with create_graph
+// (the weighted sum is formed from the diagonal; w gets no gradient).
+MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z, int64_t second_order_inputs,
+                        const torch::Tensor& weights = {});
 
 }  // namespace pirl::models

@@ -5,14 +5,19 @@
 //   {"name": "...", "threads": 1, "repeats": 5, "warmup_steps": 10,
 //    "cases": [{"name": "...", "points": 1100, "data_points": 100, "k": 2,
 //               "hidden": [32, 32, 32], "activation": "tanh",
-//               "dtype": "float32", "steps": 100}, ...]}
+//               "dtype": "float32", "steps": 100,
+//               "second_order": "weighted"}, ...]}
 // A step is what the trainer does: the jet on all `points` (collocation
 // points and, as with train.anchors, the trainer's default, the
 // `data_points` data points among them), the value-PDE residual
 // r u - u_t - sum drift_i u_i - 1/2 sum alpha_i u_ii on all of them, a data
 // MSE term on the jet's values at the data points, loss.backward() and an
 // Adam step (training::FusedAdam, the trainer's optimiser). Both paths take
-// the same step; only the jet differs.
+// the same step; only the jet differs. second_order "weighted" (the default,
+// the trainer's way) takes the jet with alpha as per-point weights: one
+// second-order stream in the fused jet, where autograd forms the sum from its
+// diagonal; "diagonal" takes the k diagonal second derivatives and weights
+// them afterwards (the fused jet then carries k streams, as before).
 //
 // metrics.json: machine, isa, threads, and per case cases[i].autograd_ms,
 // cases[i].jet_ms (median ms/step over the repeats), cases[i].speedup
@@ -49,6 +54,7 @@ struct BenchCase {
   std::string activation = "tanh";
   std::string dtype = "float32";
   int64_t steps = 100;  // timed steps per repeat and path
+  std::string second_order = "weighted";  // "weighted" | "diagonal"
 };
 
 struct BenchConfig {
@@ -101,6 +107,7 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
     b.activation = c.choice("activation", b.activation, {"tanh", "sin", "softplus"});
     b.dtype = c.choice("dtype", b.dtype, {"float32", "float64"});
     b.steps = c.integer_in("steps", b.steps, 1, 1000000);
+    b.second_order = c.choice("second_order", b.second_order, {"weighted", "diagonal"});
     c.finish();
     resolved_cases.push_back(rc);
     cfg.cases.push_back(b);
@@ -116,14 +123,15 @@ struct Trainer {
   std::unique_ptr<training::FusedAdam> adam;
   models::DerivativePath path = models::DerivativePath::autograd;
   int64_t k = 0, data_points = 0;
+  bool weighted = true;
   torch::Tensor z, target, cost, drift, alpha;  // z: the data points first, then collocation points
 
   double step() {
     adam->zero_grad();
-    models::MlpJet j = models::mlp_jet(net, z, k, path);
+    models::MlpJet j = models::mlp_jet(net, z, k, path, weighted ? alpha : torch::Tensor());
     auto u_t = j.grad.select(1, k).unsqueeze(1);
-    auto residual = cost * j.value - u_t - (drift * j.grad.narrow(1, 0, k)).sum(1, true) -
-                    0.5 * (alpha * j.hess_diag).sum(1, true);
+    auto second = weighted ? j.hess_weighted : (alpha * j.hess_diag).sum(1, true);
+    auto residual = cost * j.value - u_t - (drift * j.grad.narrow(1, 0, k)).sum(1, true) - 0.5 * second;
     auto loss = residual.pow(2).mean();
     if (data_points > 0) loss = loss + (j.value.narrow(0, 0, data_points) - target).pow(2).mean();
     loss.backward();
@@ -140,6 +148,7 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   Trainer t;
   t.path = path;
   t.k = b.k;
+  t.weighted = b.second_order == "weighted";
   models::PinnOptions po;
   po.inputs = b.k + 1;
   po.hidden = b.hidden;
@@ -156,7 +165,7 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   auto xi = t.z.narrow(1, 0, b.k);
   t.cost = 0.5 * xi.pow(2).sum(1, true);
   t.drift = xi.clone();
-  t.alpha = torch::arange(1, b.k + 1, opt);
+  t.alpha = torch::arange(1, b.k + 1, opt).expand({b.points, b.k}).contiguous();  // per point, as in the trainer
   for (auto* x : {&t.z, &t.target, &t.cost, &t.drift, &t.alpha}) *x = x->to(device);
   t.adam = std::make_unique<training::FusedAdam>(t.net->parameters(), torch::optim::AdamOptions(1e-3));
   return t;
@@ -223,7 +232,7 @@ int run_bench(const CommandArgs& a) {
       ms_jet.push_back(ms_per_step(jet, b.steps));
     }
     double t_ag = median(ms_ag), t_jet = median(ms_jet);
-    double flops = models::jet_flops(po, b.k, b.points);
+    double flops = models::jet_flops(po, b.k, b.points, b.second_order == "weighted");
     nlohmann::json c;
     c["name"] = b.name;
     c["points"] = b.points;
@@ -233,6 +242,7 @@ int run_bench(const CommandArgs& a) {
     c["activation"] = b.activation;
     c["dtype"] = b.dtype;
     c["steps"] = b.steps;
+    c["second_order"] = b.second_order;
     c["autograd_ms"] = t_ag;
     c["jet_ms"] = t_jet;
     c["speedup"] = t_ag / t_jet;

@@ -61,18 +61,26 @@ Coefficients FeaturePde::coefficients(const torch::Tensor& xi) const {
 }
 
 torch::Tensor FeaturePde::residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const {
-  if (model_.problem == reduction::ProblemKind::safety) {
-    auto gen = (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true);
-    return j.u_t - gen;
-  }
+  // Σ α_i ∂²/∂ξ_i²: from the diagonal, or as the jet weighted it (with c.alpha).
+  const bool lap = j.u_lap.defined();
+  auto gen = [&] {
+    return (c.drift * j.u_x).sum(1, true) + 0.5 * (lap ? j.u_lap : (c.alpha * j.u_xx).sum(1, true));
+  };
+  if (model_.problem == reduction::ProblemKind::safety) return j.u_t - gen();
   if (scale == ResidualScale::log) {
-    if (j.g.defined())
-      return c.r + j.g_t + (c.drift * j.g_x).sum(1, true) - 0.5 * (c.alpha * (j.g_x * j.g_x - j.g_xx)).sum(1, true);
-    auto gen = (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true);
-    return (c.r * j.u - j.u_t - gen) / j.u;
+    if (j.g.defined()) {
+      auto g2 = lap ? (c.alpha * j.g_x * j.g_x).sum(1, true) - j.g_lap
+                    : (c.alpha * (j.g_x * j.g_x - j.g_xx)).sum(1, true);
+      return c.r + j.g_t + (c.drift * j.g_x).sum(1, true) - 0.5 * g2;
+    }
+    return (c.r * j.u - j.u_t - gen()) / j.u;
   }
-  auto gen = (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true);
-  return c.r * j.u - j.u_t - gen;
+  return c.r * j.u - j.u_t - gen();
+}
+
+models::FieldJet FeaturePde::jet(models::PinnField& field, const torch::Tensor& xi, const torch::Tensor& t,
+                                 const models::JetFunction& fn, const Coefficients& c) const {
+  return field->jet(xi, t, fn, c.alpha);
 }
 
 }  // namespace pirl::pde

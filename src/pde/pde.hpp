@@ -49,7 +49,12 @@ class FeaturePde {
 
   Coefficients coefficients(const torch::Tensor& xi) const;
   // Residual (N×1) from the field's jet at the same points as `c`.
+  // j: a jet with u_xx (diagonal), or with u_lap taken with weights c.alpha
+  // (jet() below), which the fused jet evaluates with fewer streams.
   torch::Tensor residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const;
+  // The field's jet for residual(): weighted with the generator's α.
+  models::FieldJet jet(models::PinnField& field, const torch::Tensor& xi, const torch::Tensor& t,
+                       const models::JetFunction& fn, const Coefficients& c) const;
 
  private:
   reduction::ReducedModel model_;

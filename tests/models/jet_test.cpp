@@ -67,15 +67,19 @@ PinnMlp make_net(const NetCase& c, torch::Dtype dtype, uint64_t seed) {
 
 // A random scalar functional of all outputs, nonlinear so that the upstream
 // gradients differ from point to point.
+// The second-order output: the diagonal, or the weighted sum.
+const torch::Tensor& second(const MlpJet& j) { return j.hess_diag.defined() ? j.hess_diag : j.hess_weighted; }
+
 torch::Tensor functional(const MlpJet& j, uint64_t seed) {
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed);
   auto opt = j.value.options().requires_grad(false);
+  const torch::Tensor& h = second(j);
   auto c1 = torch::randn(j.value.sizes(), gen, opt);
   auto c2 = torch::randn(j.grad.sizes(), gen, opt);
-  auto c3 = torch::randn(j.hess_diag.sizes(), gen, opt);
-  auto l = (c1 * j.value).sum() + (c2 * j.grad).sum() + (c3 * j.hess_diag).sum() +
+  auto c3 = torch::randn(h.sizes(), gen, opt);
+  auto l = (c1 * j.value).sum() + (c2 * j.grad).sum() + (c3 * h).sum() +
            (j.value.pow(2) * j.grad.select(1, 0).unsqueeze(1)).sum();
-  if (j.hess_diag.size(1) > 0) l = l + (j.hess_diag.pow(2)).sum();
+  if (h.size(1) > 0) l = l + (h.pow(2)).sum();
   return l;
 }
 
@@ -83,25 +87,37 @@ struct Comparison {
   double value = 0, grad = 0, hess = 0, params = 0;
 };
 
-Comparison compare(const NetCase& c, torch::Dtype dtype, JetIsa isa, int64_t n_points, uint64_t seed) {
+// weighted: per-point weights in [0.2, 2.2) (the generator's α at each
+// point), so that the fused jet runs its one-stream weighted mode.
+Comparison compare(const NetCase& c, torch::Dtype dtype, JetIsa isa, int64_t n_points, uint64_t seed,
+                   bool weighted = false) {
   PinnMlp net = make_net(c, dtype, seed);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed + 1000);
   auto z = torch::rand({n_points, c.k + 1}, gen, torch::TensorOptions().dtype(dtype)) * 3.0 - 1.5;
+  torch::Tensor w;
+  if (weighted) w = torch::rand({n_points, c.k}, gen, torch::TensorOptions().dtype(dtype)) * 2.0 + 0.2;
 
   auto params = net->parameters();
-  MlpJet ref = mlp_jet_autograd(net, z, c.k);
+  MlpJet ref = mlp_jet_autograd(net, z, c.k, w);
   auto gref = torch::autograd::grad({functional(ref, seed + 7)}, params);
-  MlpJet jet = mlp_jet_fused(net, z, c.k, isa);
+  MlpJet jet = mlp_jet_fused(net, z, c.k, isa, w);
   auto gjet = torch::autograd::grad({functional(jet, seed + 7)}, params);
 
   Comparison r;
   r.value = rel_err(jet.value, ref.value);
   r.grad = rel_err(jet.grad, ref.grad);
-  r.hess = c.k > 0 ? rel_err(jet.hess_diag, ref.hess_diag) : 0.0;
+  r.hess = c.k > 0 ? rel_err(second(jet), second(ref)) : 0.0;
   for (size_t i = 0; i < params.size(); ++i) r.params = std::max(r.params, rel_err(gjet[i], gref[i]));
   EXPECT_EQ(jet.value.sizes(), ref.value.sizes());
   EXPECT_EQ(jet.grad.sizes(), ref.grad.sizes());
-  EXPECT_EQ(jet.hess_diag.sizes(), ref.hess_diag.sizes());
+  EXPECT_EQ(second(jet).sizes(), second(ref).sizes());
+  EXPECT_EQ(jet.hess_diag.defined(), !weighted);
+  if (weighted) {
+    EXPECT_EQ(second(jet).size(1), 1);
+    // The reference's weighted sum is the diagonal's, weighted.
+    MlpJet diag = mlp_jet_autograd(net, z, c.k);
+    EXPECT_LT(rel_err(ref.hess_weighted, (w * diag.hess_diag).sum(1, true)), 1e-14);
+  }
   return r;
 }
 
@@ -118,6 +134,24 @@ TEST(FusedJet, Float64MatchesAutogradToOneEMinus10) {
     for (const auto& c : net_cases()) {
       // 150 points: two full blocks and a padded one.
       Comparison r = compare(c, torch::kDouble, isa, 150, seed++);
+      SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
+      EXPECT_LT(r.value, 1e-10);
+      EXPECT_LT(r.grad, 1e-10);
+      EXPECT_LT(r.hess, 1e-10);
+      EXPECT_LT(r.params, 1e-10);
+    }
+  }
+}
+
+// The weighted mode (one second-order stream carrying sum_j w_j u_jj with
+// per-point weights) against autograd's weighted diagonal, for every network
+// shape, activation, k and instruction set: values, derivatives and the
+// parameter gradients of a functional of them.
+TEST(FusedJet, WeightedModeFloat64MatchesAutogradToOneEMinus10) {
+  uint64_t seed = 3000;
+  for (JetIsa isa : isas()) {
+    for (const auto& c : net_cases()) {
+      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, /*weighted=*/true);
       SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
       EXPECT_LT(r.value, 1e-10);
       EXPECT_LT(r.grad, 1e-10);
@@ -178,7 +212,8 @@ TEST(FusedJet, RejectsPointsThatRequireGrad) {
 
 // A residual-style loss of the value PDE, r u - u_t - sum drift_i u_i -
 // 1/2 sum alpha_i u_ii, plus a data term, trained with Adam by either path.
-std::vector<double> train_curve(const std::string& derivatives, int steps) {
+// weighted: the jet takes alpha as per-point weights (the trainer's way).
+std::vector<double> train_curve(const std::string& derivatives, int steps, bool weighted = false) {
   NetCase c{{16, 16}, "tanh", 2};
   PinnMlp net = make_net(c, torch::kDouble, 42);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(9);
@@ -190,14 +225,15 @@ std::vector<double> train_curve(const std::string& derivatives, int steps) {
   auto r = 0.5 * xi.pow(2).sum(1, true);
   auto drift = -xi;
   auto alpha = torch::tensor({0.8, 1.2}, opt);
+  auto alpha_n = (alpha + 0.3 * xi).contiguous();  // per point
   DerivativePath path = resolve_derivatives(net->options(), 2, derivatives, nullptr);
   torch::optim::Adam adam(net->parameters(), torch::optim::AdamOptions(1e-2));
   std::vector<double> curve;
   for (int s = 0; s < steps; ++s) {
     adam.zero_grad();
-    MlpJet j = mlp_jet(net, z, 2, path);
+    MlpJet j = mlp_jet(net, z, 2, path, weighted ? alpha_n : torch::Tensor());
     auto res = r * j.value - j.grad.select(1, 2).unsqueeze(1) - (drift * j.grad.narrow(1, 0, 2)).sum(1, true) -
-               0.5 * (alpha * j.hess_diag).sum(1, true);
+               0.5 * (weighted ? j.hess_weighted : (alpha_n * j.hess_diag).sum(1, true));
     auto loss = res.pow(2).mean() + (net->forward(zd) - target).pow(2).mean();
     loss.backward();
     adam.step();
@@ -213,6 +249,26 @@ TEST(FusedJet, HundredAdamStepsFollowTheAutogradLossCurve) {
   // The run must actually move, or agreement would be trivial.
   EXPECT_LT(ag.back(), 0.5 * ag.front());
   for (size_t i = 0; i < ag.size(); ++i) EXPECT_NEAR(jet[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
+}
+
+TEST(FusedJet, WeightedModeFollowsTheDiagonalAutogradLossCurve) {
+  auto ag = train_curve("autograd", 100);  // the diagonal, weighted afterwards
+  auto jet = train_curve("jet", 100, /*weighted=*/true);
+  ASSERT_EQ(ag.size(), jet.size());
+  EXPECT_LT(ag.back(), 0.5 * ag.front());
+  for (size_t i = 0; i < ag.size(); ++i) EXPECT_NEAR(jet[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
+}
+
+TEST(FusedJet, WeightsMustBePointsByQ) {
+  NetCase c{{8}, "tanh", 2};
+  PinnMlp net = make_net(c, torch::kDouble, 3);
+  auto z = torch::rand({6, 3}, torch::kDouble);
+  EXPECT_THROW(mlp_jet_fused(net, z, 2, JetIsa::automatic, torch::ones({6, 1}, torch::kDouble)), c10::Error);
+  EXPECT_THROW(mlp_jet_fused(net, z, 2, JetIsa::automatic, torch::ones({5, 2}, torch::kDouble)), c10::Error);
+  EXPECT_THROW(mlp_jet_autograd(net, z, 2, torch::ones({6, 3}, torch::kDouble)), c10::Error);
+  // q = 0 with weights: no second-order stream at all.
+  MlpJet j = mlp_jet_fused(net, z, 0, JetIsa::automatic, torch::ones({6, 0}, torch::kDouble));
+  EXPECT_EQ(j.hess_weighted.sizes(), (std::vector<int64_t>{6, 0}));
 }
 
 TEST(DerivativeSelection, SupportedModelsResolveToTheRequestedPath) {

@@ -57,7 +57,9 @@ void check_against_fd(models::OutputTransform out, reduction::ProblemKind kind, 
   fo.terminal.weights = {0.05, 0.05};
   models::PinnField field(fo);
   field->to(torch::kFloat64);
-  pde::FeaturePde p(model_3d(kind, 0.05));
+  auto m = model_3d(kind, 0.05);
+  m.features[0].alpha = Fit1D::affine_fit(0.5, 1.0);  // α varies from point to point
+  pde::FeaturePde p(m);
 
   const int64_t n = 25;
   auto opts = torch::TensorOptions().dtype(torch::kFloat64);
@@ -65,6 +67,20 @@ void check_against_fd(models::OutputTransform out, reduction::ProblemKind kind, 
   auto t = 0.1 + 1.3 * torch::rand({n, 1}, opts);
   auto c = p.coefficients(xi);
   auto R = p.residual(field->jet(xi, t), c, scale);
+  // The jet weighted by α (u_lap, one second-order stream in the fused jet)
+  // gives the same residual, by autograd and by the fused jet.
+  std::vector<std::pair<std::string, models::JetFunction>> fns = {{"autograd", models::mlp_jet_autograd}};
+  if (models::fused_jet_available())
+    fns.push_back({"jet", models::jet_function("jet", field->net()->options(), 2, nullptr)});
+  for (const auto& [name, fn] : fns) {
+    auto jw = p.jet(field, xi, t, fn, c);
+    EXPECT_FALSE(jw.u_xx.defined());
+    ASSERT_TRUE(jw.u_lap.defined());
+    EXPECT_EQ(jw.u_lap.sizes(), (std::vector<int64_t>{n, 1}));
+    auto Rw = p.residual(jw, c, scale);
+    EXPECT_LT((Rw - R).abs().max().item<double>(), 1e-12 * R.abs().max().item<double>())
+        << name << " " << models::to_string(out) << " " << pde::to_string(scale);
+  }
 
   torch::NoGradGuard g;
   const double h = 1e-4;
