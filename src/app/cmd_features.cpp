@@ -300,8 +300,11 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
         {{"feature", int(i) + 1}, {"mse", rep.mse[i]}, {"representation_err_pct", rep.per_feature_pct[i]}});
   metrics["reconstruction_err_pct"] = rec;
   if (o.refit_steps > 0)
-    metrics["refit"] = {{"steps", best.refit.steps}, {"rc_before", best.refit.rc_before},
-                        {"rc_after", best.refit.rc_after}, {"train_s", best.refit.train_s}};
+    metrics["refit"] = {{"steps", best.refit.steps},
+                        {"lbfgs_restarts", best.refit.lbfgs_restarts},
+                        {"rc_before", best.refit.rc_before},
+                        {"rc_after", best.refit.rc_after},
+                        {"train_s", best.refit.train_s}};
   metrics["assumption1_spread"] = spread;
   metrics["assumption1"] = {{"spread_a", json::array()}, {"spread_drift", json::array()},
                             {"cross_diffusion", red.model.cross_diffusion}, {"tolerance", ro.tolerance},
@@ -317,7 +320,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   const double adam_s = res.train_s - res.polish_s;
   metrics["steps_per_s"] = adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / adam_s : 0.0;
   if (res.polish_steps > 0) {
-    metrics["polish"] = {{"iterations", res.polish_steps}, {"states", res.polish_states},
+    metrics["polish"] = {{"iterations", res.polish_steps},
+                         {"lbfgs_restarts", res.polish_restarts},
+                         {"states", res.polish_states},
                          {"w_rc", features::polish_w_rc(o)},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
                          {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};

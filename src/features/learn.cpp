@@ -190,14 +190,34 @@ double reconstruction_error_pct(const Eigen::VectorXd& p, const Eigen::VectorXd&
   return nc > 0 ? 100.0 * (p - c).norm() / nc : 100.0 * (p - c).norm();
 }
 
-Eigen::MatrixXd encode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& X) {
+namespace {
+
+// f over row chunks of X, without gradients, concatenated. Chunks of a few
+// thousand states keep a network's intermediates in cache: the 3-d study's
+// 824,241 states at once (~330 MB per 100-wide layer) took ~10x longer,
+// mostly in page faults.
+template <class F>
+at::Tensor by_chunks(const at::Tensor& X, F f) {
+  constexpr int64_t kChunk = 8192;
   torch::NoGradGuard g;
-  return tensor_to_matrix(model->encode(matrix_to_tensor(X, model->parameters().front().options())));
+  const int64_t N = X.size(0);
+  if (N <= kChunk) return f(X);
+  std::vector<at::Tensor> parts;
+  for (int64_t i = 0; i < N; i += kChunk) parts.push_back(f(X.narrow(0, i, std::min(kChunk, N - i))));
+  return torch::cat(parts);
+}
+
+}  // namespace
+
+Eigen::MatrixXd encode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& X) {
+  return tensor_to_matrix(by_chunks(matrix_to_tensor(X, model->parameters().front().options()),
+                                    [&](const at::Tensor& x) { return model->encode(x); }));
 }
 
 Eigen::VectorXd decode(models::FeatureAutoencoder& model, const Eigen::MatrixXd& XI) {
-  torch::NoGradGuard g;
-  return tensor_to_matrix(model->decode(matrix_to_tensor(XI, model->parameters().front().options()))).col(0);
+  return tensor_to_matrix(by_chunks(matrix_to_tensor(XI, model->parameters().front().options()),
+                                    [&](const at::Tensor& x) { return model->decode(x); }))
+      .col(0);
 }
 
 namespace {
@@ -380,15 +400,18 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     res.polish_states = idx.size(0);
     const std::string kind = o.loss == "none" ? "none" : "tangential";
     const double w_rc = polish_w_rc(o);
-    torch::optim::LBFGS lbfgs(res.model->parameters(), strong_wolfe_lbfgs());
+    auto make = [&] { return std::make_unique<torch::optim::LBFGS>(res.model->parameters(), strong_wolfe_lbfgs()); };
+    auto lbfgs = make();
+    LbfgsStall stall;
     bool first = true;
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
-    for (int64_t done = 0; done < o.polish_steps;) {
+    int64_t done = 0;
+    while (done < o.polish_steps) {
       const int64_t iters = std::min<int64_t>(20, o.polish_steps - done);
-      set_lbfgs_chunk(lbfgs, iters);
+      set_lbfgs_chunk(*lbfgs, iters);
       double rv = 0.0, cv = 0.0, lv = 0.0;
-      lbfgs.step([&]() -> torch::Tensor {
-        lbfgs.zero_grad();
+      const at::Tensor start = lbfgs->step([&]() -> torch::Tensor {
+        lbfgs->zero_grad();
         const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
         lv = L.total.item<double>();
         if (first) res.polish_before = lv;
@@ -406,14 +429,17 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       extra.precision(3);
       extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
       polish.update(done, extra.str());
+      const auto v = stall.next(start.item<double>());
+      if (v == LbfgsStall::Verdict::converged) break;
+      if (v == LbfgsStall::Verdict::restart) lbfgs = make();
     }
     polish.finish();
+    res.polish_restarts = stall.restarts();
     // The last closure call may have been a line-search trial point: the
     // history's last row is the loss at the final parameters.
     const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
-    res.history.back() = {double(total + o.polish_steps), L.total.item<double>(), L.rc.item<double>(),
-                          L.ct.item<double>()};
-    res.polish_steps = o.polish_steps;
+    res.history.back() = {double(total + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
+    res.polish_steps = done;
   }
   res.train_s = clock.seconds();
   res.polish_s = res.train_s - adam_s;
@@ -426,14 +452,11 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
   Stopwatch clock;
   const auto opts = model->parameters().front().options().requires_grad(false);
   const at::Tensor Call = matrix_to_tensor(data.c_train, opts).reshape({-1, 1});
-  at::Tensor Pall;
-  {
-    torch::NoGradGuard g;
-    Pall = model->encode(matrix_to_tensor(data.train, opts)).detach();
-  }
+  const at::Tensor Pall =
+      by_chunks(matrix_to_tensor(data.train, opts), [&](const at::Tensor& x) { return model->encode(x); });
   auto full_rc = [&] {
-    torch::NoGradGuard g;
-    return (model->decode(Pall) - Call).pow(2).mean().item<double>();
+    const at::Tensor r = by_chunks(Pall, [&](const at::Tensor& p) { return model->decode(p); }) - Call;
+    return r.pow(2).mean().item<double>();
   };
   s.rc_before = full_rc();
   auto interrupted = [&](int64_t step) {
@@ -448,14 +471,26 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     // L-BFGS runs it to convergence (chunks of 20 iterations between
     // progress lines and interrupt checks).
     const at::Tensor idx = seeded_subset(N, o.refit_states, ctx.seed, 0x2EF17u, Pall.device());
-    const at::Tensor P = Pall.index_select(0, idx), C = Call.index_select(0, idx);
-    torch::optim::LBFGS opt(model->decoder()->parameters(), strong_wolfe_lbfgs());
-    for (int64_t step = 0; step < o.refit_steps;) {
+    // In float64: near its minimum a float32 L_RC over 20,000 states is at
+    // its rounding floor, where the line searches find no decrease and the
+    // fit stops short (at 5e-6 or 9e-6, depending on rounding elsewhere).
+    // The decoder is small; it returns to the run's dtype afterwards.
+    const auto dtype = Pall.scalar_type();
+    auto dec = model->decoder();
+    dec->to(torch::kDouble);
+    const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
+    auto make = [&] {
+      return std::make_unique<torch::optim::LBFGS>(model->decoder()->parameters(), strong_wolfe_lbfgs());
+    };
+    auto opt = make();
+    LbfgsStall stall;
+    int64_t step = 0;
+    while (step < o.refit_steps) {
       const int64_t iters = std::min<int64_t>(20, o.refit_steps - step);
-      set_lbfgs_chunk(opt, iters);
-      at::Tensor rc = opt.step([&]() -> torch::Tensor {
-        opt.zero_grad();
-        at::Tensor l = (model->decode(P) - C).pow(2).mean();
+      set_lbfgs_chunk(*opt, iters);
+      at::Tensor rc = opt->step([&]() -> torch::Tensor {
+        opt->zero_grad();
+        at::Tensor l = (dec->forward(P) - C).pow(2).mean();
         l.backward();
         return l;
       });
@@ -465,7 +500,13 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
       extra.precision(3);
       extra << "L_RC " << rc.item<double>();
       progress.update(step, extra.str());
+      const auto v = stall.next(rc.item<double>());
+      if (v == LbfgsStall::Verdict::converged) break;
+      if (v == LbfgsStall::Verdict::restart) opt = make();
     }
+    s.lbfgs_restarts = stall.restarts();
+    s.steps = step;
+    dec->to(dtype);
   } else {
     torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));
     const int64_t B = std::min<int64_t>(o.batch, N), per_epoch = std::max<int64_t>(1, N / B);
@@ -491,7 +532,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     }
   }
   progress.finish();
-  s.steps = o.refit_steps;
+  if (o.refit_optimizer != "lbfgs") s.steps = o.refit_steps;
   s.rc_after = full_rc();
   s.train_s = clock.seconds();
   return s;

@@ -106,6 +106,7 @@ struct FeaturesTrainResult {
   double polish_before = 0.0;  // the loss over the polish states before the polish
   int64_t steps = 0;         // Adam steps
   int64_t polish_steps = 0;  // L-BFGS iterations after them (rows of history beyond `steps`)
+  int64_t polish_restarts = 0;  // fresh L-BFGS starts after a stalled chunk (core/lbfgs.hpp)
   int64_t polish_states = 0; // the states they were run on
   int64_t resumed_from = -1;
 };
@@ -126,7 +127,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
 // frozen; Adam on minibatches of data.train by a seeded permutation per
 // epoch, or L-BFGS on a seeded subset of refit_states of them (refit_optimizer).
 struct RefitSummary {
-  int64_t steps = 0;
+  int64_t steps = 0;           // iterations run (L-BFGS: fewer once converged)
+  int64_t lbfgs_restarts = 0;  // fresh L-BFGS starts after a stalled chunk (core/lbfgs.hpp)
   double rc_before = 0.0, rc_after = 0.0;  // L_RC over the training states
   double train_s = 0.0;
 };

@@ -276,10 +276,14 @@ constexpr double kFeatPreimageMacS = 1.4e-10;  // ... per multiply-add
 // the polish's line-search evaluations are included.
 constexpr double kFeatTangentUnitS = 2.2e-8;
 constexpr double kFeatTangentMacS = 4.2e-10;
-// Decoder refit: encoding every training state (measured 11.7 s for 824,241
-// states in 3-d), then per iteration and refit state ~3e-10 s per decoder MAC.
-constexpr double kFeatEncodeStateS = 1.4e-5;
-constexpr double kFeatRefitMacS = 3e-10;
+// Decoder refit: encoding every training state (in chunks: ~1 s for the 3-d
+// study's 824,241 states), then per iteration and refit state a · units +
+// b · MACs of the decoder, in float64 (features/learn.cpp). Fitted to
+// features_3d's [10, 100] (1000 iterations on 20,000 states: 33.9 s) and
+// features_20d's [64, 64] (500: 23.6 s).
+constexpr double kFeatEncodeStateS = 1.2e-6;
+constexpr double kFeatRefitUnitS = 1.34e-8;
+constexpr double kFeatRefitMacS = 1.5e-10;
 
 void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
   const auto& o = cfg.autoencoder;
@@ -352,7 +356,8 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
                  " steps x " + num(R) + " states";
     // The encoded training states and their costs, and the decoder's graph on R states.
     ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dunits * per_unit;
-    ref.seconds = double(o.restarts) * (train_states * kFeatEncodeStateS + double(o.refit_steps) * R * dmacs * kFeatRefitMacS);
+    ref.seconds = double(o.restarts) * (train_states * kFeatEncodeStateS +
+                                        double(o.refit_steps) * R * (kFeatRefitUnitS * dunits + kFeatRefitMacS * dmacs));
     ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder", "autoencoder.restarts"};
     items.push_back(ref);
   }

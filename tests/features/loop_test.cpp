@@ -186,6 +186,53 @@ TEST(DecoderRefit, LbfgsFitsBelowAdamInTheSameSteps) {
   expect_encoder_unchanged(lbfgs, before);
 }
 
+// The L-BFGS refit runs in float64 (a float32 L_RC near its minimum is at
+// its rounding floor, where the line searches stop short: features_3d's
+// refit stopped at 5.2e-6 or 9.3e-6 depending on rounding elsewhere, 2.6e-6
+// in float64): a float32 model fits as well as its float64 copy, and its
+// decoder is float32 again afterwards.
+TEST(DecoderRefit, LbfgsFitsAFloat32ModelAsWellAsItsFloat64Copy) {
+  const auto data = box_data_3d(2000, 2);
+  features::FeaturesOptions o;
+  o.refit_steps = 200;
+  o.refit_optimizer = "lbfgs";
+  o.refit_states = 1500;
+  torch::manual_seed(2);
+  models::FeatureAutoencoder f32(small_autoencoder());
+  torch::manual_seed(2);
+  models::FeatureAutoencoder f64(small_autoencoder());
+  f64->to(torch::kDouble);
+  const auto s32 = features::refit_decoder(f32, o, data, quiet(1));
+  const auto s64 = features::refit_decoder(f64, o, data, quiet(1));
+  for (const auto& p : f32->decoder()->parameters()) EXPECT_EQ(p.scalar_type(), torch::kFloat);
+  for (const auto& p : f64->decoder()->parameters()) EXPECT_EQ(p.scalar_type(), torch::kDouble);
+  EXPECT_LT(s64.rc_after, 0.2 * s64.rc_before);
+  // The two runs start 1e-7 apart (the float32 encoding) and part slowly.
+  EXPECT_LT(s32.rc_after, 1.01 * s64.rc_after) << "float32 " << s32.rc_after << ", float64 " << s64.rc_after;
+}
+
+// The features of many states are evaluated in chunks (features::encode and
+// decode): the same values as one batch, to float32 rounding.
+TEST(FeatureEval, ChunkedEncodeAndDecodeMatchOneBatch) {
+  torch::manual_seed(4);
+  models::FeatureAutoencoder ae(small_autoencoder());
+  const auto data = box_data_3d(20000, 5);  // a few chunks and a partial one
+  const Eigen::MatrixXd xi = features::encode(ae, data.train);
+  const Eigen::VectorXd r = features::decode(ae, xi);
+  torch::NoGradGuard g;
+  const auto xi1 = ae->encode(matrix_to_tensor(data.train, torch::TensorOptions().dtype(torch::kFloat))).to(torch::kDouble);
+  ASSERT_EQ(xi.rows(), xi1.size(0));
+  ASSERT_EQ(xi.cols(), xi1.size(1));
+  double d = 0.0, dr = 0.0;
+  const auto r1 = ae->decode(xi1.to(torch::kFloat)).to(torch::kDouble);
+  for (int64_t i = 0; i < xi1.size(0); ++i) {
+    for (int64_t j = 0; j < xi1.size(1); ++j) d = std::max(d, std::abs(xi(i, j) - xi1[i][j].item<double>()));
+    dr = std::max(dr, std::abs(r(i) - r1[i][0].item<double>()));
+  }
+  EXPECT_LT(d, 1e-5);
+  EXPECT_LT(dr, 1e-5);
+}
+
 // The polish (L-BFGS on the whole loss after Adam) lowers the loss of its
 // states, appends its rows to the history, is reproducible from the seed,
 // and leaves the Adam phase as it was.

@@ -139,8 +139,8 @@ void estimates_follow_the_config() {
       {"features_3d.json", {"autoencoder.encoder=[64,64,64]"}, 180.7, -1},
       {"features_3d.json", {"autoencoder.encoder=[16,64,128,64,16]"}, 371.6, -1},
       {"features_3d.json", {"autoencoder.encoder=[64,128,128,128,64]"}, 835.8, -1},
-      {"features_3d.json", {}, 93.4, 19.2},
-      {"features_20d.json", {}, 272.1, 9.9},
+      {"features_3d.json", {}, 93.4, 33.9},    // the refit in float64
+      {"features_20d.json", {}, 272.1, 23.6},
   };
   for (const auto& m : measured) {
     auto set = m.set;

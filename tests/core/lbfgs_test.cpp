@@ -1,0 +1,64 @@
+// The chunked L-BFGS's stall guard (core/lbfgs.hpp): the verdicts it gives a
+// sequence of chunk-start losses, and torch's L-BFGS really sticking once a
+// float32 loss reaches its rounding floor, which is what the guard detects.
+#include <gtest/gtest.h>
+
+#include <memory>
+
+#include "core/lbfgs.hpp"
+
+namespace pirl {
+namespace {
+
+using V = LbfgsStall::Verdict;
+
+TEST(LbfgsStall, RestartsOnceThenCallsAStalledFreshStartConverged) {
+  LbfgsStall s;
+  EXPECT_EQ(s.next(10.0), V::progress);
+  EXPECT_EQ(s.next(5.0), V::progress);
+  EXPECT_EQ(s.next(5.0), V::restart);  // the chunk that started at 5 ended at 5
+  EXPECT_EQ(s.next(4.0), V::progress);  // the fresh optimiser moved on
+  EXPECT_EQ(s.next(4.0), V::restart);   // a later stall restarts again
+  EXPECT_EQ(s.next(4.0), V::converged);  // and a stalled fresh start is the end
+  EXPECT_EQ(s.restarts(), 2);
+  LbfgsStall up;
+  EXPECT_EQ(up.next(1.0), V::progress);
+  EXPECT_EQ(up.next(1.5), V::restart);  // a chunk that ends higher made no progress either
+}
+
+// A float32 least-squares fit run in chunks of 20 iterations: the loss stops
+// moving at its floor and stays there, the guard restarts once and then
+// reports convergence, long before the iteration budget.
+TEST(LbfgsStall, Float32FitStallsAtItsFloorAndIsDetected) {
+  torch::manual_seed(3);
+  const auto A = torch::randn({200, 12});
+  const auto b = torch::randn({200, 1});
+  auto x = torch::zeros({12, 1}).requires_grad_(true);
+  auto opt = std::make_unique<torch::optim::LBFGS>(std::vector<torch::Tensor>{x}, strong_wolfe_lbfgs());
+  LbfgsStall stall;
+  int chunks = 0;
+  V v = V::progress;
+  std::vector<double> starts;
+  for (; chunks < 200 && v != V::converged; ++chunks) {
+    set_lbfgs_chunk(*opt, 20);
+    const double start = opt->step([&] {
+                              opt->zero_grad();
+                              auto l = (torch::mm(A, x) - b).pow(2).mean();
+                              l.backward();
+                              return l;
+                            }).item<double>();
+    starts.push_back(start);
+    v = stall.next(start);
+    if (v == V::restart) opt = std::make_unique<torch::optim::LBFGS>(std::vector<torch::Tensor>{x}, strong_wolfe_lbfgs());
+  }
+  EXPECT_EQ(v, V::converged);
+  EXPECT_LT(chunks, 20);
+  EXPECT_GE(stall.restarts(), 1);
+  // At the least-squares solution (normal equations in float64).
+  const auto Ad = A.to(torch::kDouble), bd = b.to(torch::kDouble);
+  const auto xs = torch::linalg_solve(torch::mm(Ad.t(), Ad), torch::mm(Ad.t(), bd));
+  EXPECT_LT((x.detach().to(torch::kDouble) - xs).abs().max().item<double>(), 1e-4);
+}
+
+}  // namespace
+}  // namespace pirl
