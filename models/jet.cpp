@@ -302,8 +302,7 @@ MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa
   }
   torch::Tensor w = torch::empty({0}, z.options());
   if (weights.defined()) {
-    TORCH_CHECK(weights.dim() == 2 && weights.size(0) == z.size(0) && weights.size(1) == q,
-                "mlp_jet_fused: weights must be N x q = ", z.size(0), " x ", q, ", got ", weights.sizes());
+    check_jet_weights(weights, z.size(0), q, "mlp_jet_fused");
     w = weights.detach().to(z.scalar_type()).contiguous();
   }
   auto out = FusedJetFunction::apply(z.contiguous(), w, q, int64_t(activation_code(o.activation)),

@@ -51,6 +51,11 @@ torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) {
   return layers_.back()->forward(h);
 }
 
+void check_jet_weights(const torch::Tensor& weights, int64_t n, int64_t q, const char* who) {
+  TORCH_CHECK(weights.dim() == 2 && weights.size(0) == n && weights.size(1) == q, who, ": weights must be N x q = ", n,
+              " x ", q, ", got ", weights.sizes());
+}
+
 MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q, const torch::Tensor& weights) {
   torch::Tensor z = z_in.detach().requires_grad_(true);
   MlpJet j;
@@ -63,8 +68,7 @@ MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q, cons
   }
   j.hess_diag = q > 0 ? torch::stack(cols, 1) : torch::zeros({z.size(0), 0}, z.options());
   if (weights.defined()) {
-    TORCH_CHECK(weights.dim() == 2 && weights.size(0) == z.size(0) && weights.size(1) == q,
-                "mlp_jet_autograd: weights must be N x q = ", z.size(0), " x ", q, ", got ", weights.sizes());
+    check_jet_weights(weights, z.size(0), q, "mlp_jet_autograd");
     j.hess_weighted = (weights.detach().to(j.hess_diag.scalar_type()) * j.hess_diag).sum(1, true);
     j.hess_diag = torch::Tensor();
   }

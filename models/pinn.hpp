@@ -59,4 +59,8 @@ struct MlpJet {
 MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z, int64_t second_order_inputs,
                         const torch::Tensor& weights = {});
 
+// Checks a jet's weights against N points and q second-order inputs (either
+// path's contract); `who` names the caller in the message.
+void check_jet_weights(const torch::Tensor& weights, int64_t n, int64_t q, const char* who);
+
 }  // namespace pirl::models

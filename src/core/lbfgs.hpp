@@ -3,8 +3,11 @@
 // iterations between progress lines, interrupt checks and checkpoints.
 // Used by the PINN trainer, the feature polish and the decoder refit.
 #pragma once
+#include <algorithm>
 #include <cstdint>
 #include <limits>
+#include <memory>
+#include <vector>
 
 #include <torch/torch.h>
 
@@ -52,5 +55,40 @@ class LbfgsStall {
   bool fresh_ = false;
   int64_t restarts_ = 0;
 };
+
+struct LbfgsRun {
+  int64_t iterations = 0;  // run; fewer than asked once converged
+  int64_t restarts = 0;    // fresh optimisers after a stalled chunk
+};
+
+// Up to `iterations` L-BFGS iterations (strong_wolfe_lbfgs) on `params`, in
+// chunks of at most `chunk`, with LbfgsStall's restarts and early end.
+// `loss()` evaluates the loss, backpropagates it and returns it (the
+// gradients are zeroed before each call); `after(done, chunk_start_loss)`
+// runs after every chunk (progress lines, interrupt checks, history).
+template <class Loss, class After>
+LbfgsRun run_lbfgs(const std::vector<torch::Tensor>& params, int64_t iterations, int64_t chunk, Loss&& loss,
+                   After&& after) {
+  auto make = [&] { return std::make_unique<torch::optim::LBFGS>(params, strong_wolfe_lbfgs()); };
+  auto opt = make();
+  LbfgsStall stall;
+  LbfgsRun run;
+  while (run.iterations < iterations) {
+    const int64_t iters = std::min(chunk, iterations - run.iterations);
+    set_lbfgs_chunk(*opt, iters);
+    const double start = opt->step([&]() -> torch::Tensor {
+                               opt->zero_grad();
+                               return loss();
+                             })
+                             .template item<double>();
+    run.iterations += iters;
+    after(run.iterations, start);
+    const auto v = stall.next(start);
+    if (v == LbfgsStall::Verdict::converged) break;
+    if (v == LbfgsStall::Verdict::restart) opt = make();
+  }
+  run.restarts = stall.restarts();
+  return run;
+}
 
 }  // namespace pirl

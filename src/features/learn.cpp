@@ -400,41 +400,33 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     res.polish_states = idx.size(0);
     const std::string kind = o.loss == "none" ? "none" : "tangential";
     const double w_rc = polish_w_rc(o);
-    auto make = [&] { return std::make_unique<torch::optim::LBFGS>(res.model->parameters(), strong_wolfe_lbfgs()); };
-    auto lbfgs = make();
-    LbfgsStall stall;
     bool first = true;
+    double rv = 0.0, cv = 0.0, lv = 0.0;
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
-    int64_t done = 0;
-    while (done < o.polish_steps) {
-      const int64_t iters = std::min<int64_t>(20, o.polish_steps - done);
-      set_lbfgs_chunk(*lbfgs, iters);
-      double rv = 0.0, cv = 0.0, lv = 0.0;
-      const at::Tensor start = lbfgs->step([&]() -> torch::Tensor {
-        lbfgs->zero_grad();
-        const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
-        lv = L.total.item<double>();
-        if (first) res.polish_before = lv;
-        first = false;
-        rv = L.rc.item<double>();
-        cv = L.ct.item<double>();
-        if (std::isfinite(lv)) L.total.backward();
-        return L.total.detach();
-      });
-      done += iters;
-      check_finite(total + done, lv, rv, cv, "the polish diverged; lower autoencoder.polish_steps or use float64");
-      res.history.push_back({double(total + done), lv, rv, cv});
-      interrupt_now(total + done, true);
-      std::ostringstream extra;
-      extra.precision(3);
-      extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
-      polish.update(done, extra.str());
-      const auto v = stall.next(start.item<double>());
-      if (v == LbfgsStall::Verdict::converged) break;
-      if (v == LbfgsStall::Verdict::restart) lbfgs = make();
-    }
+    const LbfgsRun run = run_lbfgs(
+        res.model->parameters(), o.polish_steps, 20,
+        [&]() -> torch::Tensor {
+          const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
+          lv = L.total.item<double>();
+          if (first) res.polish_before = lv;
+          first = false;
+          rv = L.rc.item<double>();
+          cv = L.ct.item<double>();
+          if (std::isfinite(lv)) L.total.backward();
+          return L.total.detach();
+        },
+        [&](int64_t done, double) {
+          check_finite(total + done, lv, rv, cv, "the polish diverged; lower autoencoder.polish_steps or use float64");
+          res.history.push_back({double(total + done), lv, rv, cv});
+          interrupt_now(total + done, true);
+          std::ostringstream extra;
+          extra.precision(3);
+          extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
+          polish.update(done, extra.str());
+        });
     polish.finish();
-    res.polish_restarts = stall.restarts();
+    const int64_t done = run.iterations;
+    res.polish_restarts = run.restarts;
     // The last closure call may have been a line-search trial point: the
     // history's last row is the loss at the final parameters.
     const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
@@ -479,33 +471,22 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     auto dec = model->decoder();
     dec->to(torch::kDouble);
     const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
-    auto make = [&] {
-      return std::make_unique<torch::optim::LBFGS>(model->decoder()->parameters(), strong_wolfe_lbfgs());
-    };
-    auto opt = make();
-    LbfgsStall stall;
-    int64_t step = 0;
-    while (step < o.refit_steps) {
-      const int64_t iters = std::min<int64_t>(20, o.refit_steps - step);
-      set_lbfgs_chunk(*opt, iters);
-      at::Tensor rc = opt->step([&]() -> torch::Tensor {
-        opt->zero_grad();
-        at::Tensor l = (dec->forward(P) - C).pow(2).mean();
-        l.backward();
-        return l;
-      });
-      step += iters;
-      interrupted(step);
-      std::ostringstream extra;
-      extra.precision(3);
-      extra << "L_RC " << rc.item<double>();
-      progress.update(step, extra.str());
-      const auto v = stall.next(rc.item<double>());
-      if (v == LbfgsStall::Verdict::converged) break;
-      if (v == LbfgsStall::Verdict::restart) opt = make();
-    }
-    s.lbfgs_restarts = stall.restarts();
-    s.steps = step;
+    const LbfgsRun run = run_lbfgs(
+        dec->parameters(), o.refit_steps, 20,
+        [&]() -> torch::Tensor {
+          at::Tensor l = (dec->forward(P) - C).pow(2).mean();
+          l.backward();
+          return l;
+        },
+        [&](int64_t step, double rc) {
+          interrupted(step);
+          std::ostringstream extra;
+          extra.precision(3);
+          extra << "L_RC " << rc;
+          progress.update(step, extra.str());
+        });
+    s.lbfgs_restarts = run.restarts;
+    s.steps = run.iterations;
     dec->to(dtype);
   } else {
     torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));
@@ -530,9 +511,9 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
         progress.update(step + 1, extra.str());
       }
     }
+    s.steps = o.refit_steps;
   }
   progress.finish();
-  if (o.refit_optimizer != "lbfgs") s.steps = o.refit_steps;
   s.rc_after = full_rc();
   s.train_s = clock.seconds();
   return s;

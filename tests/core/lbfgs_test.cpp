@@ -3,8 +3,6 @@
 // float32 loss reaches its rounding floor, which is what the guard detects.
 #include <gtest/gtest.h>
 
-#include <memory>
-
 #include "core/lbfgs.hpp"
 
 namespace pirl {
@@ -26,34 +24,27 @@ TEST(LbfgsStall, RestartsOnceThenCallsAStalledFreshStartConverged) {
   EXPECT_EQ(up.next(1.5), V::restart);  // a chunk that ends higher made no progress either
 }
 
-// A float32 least-squares fit run in chunks of 20 iterations: the loss stops
-// moving at its floor and stays there, the guard restarts once and then
-// reports convergence, long before the iteration budget.
+// A float32 least-squares fit run in chunks of 20 iterations (run_lbfgs):
+// the loss stops moving at its floor and stays there, the guard restarts once
+// and then reports convergence, long before the iteration budget.
 TEST(LbfgsStall, Float32FitStallsAtItsFloorAndIsDetected) {
   torch::manual_seed(3);
   const auto A = torch::randn({200, 12});
   const auto b = torch::randn({200, 1});
   auto x = torch::zeros({12, 1}).requires_grad_(true);
-  auto opt = std::make_unique<torch::optim::LBFGS>(std::vector<torch::Tensor>{x}, strong_wolfe_lbfgs());
-  LbfgsStall stall;
   int chunks = 0;
-  V v = V::progress;
-  std::vector<double> starts;
-  for (; chunks < 200 && v != V::converged; ++chunks) {
-    set_lbfgs_chunk(*opt, 20);
-    const double start = opt->step([&] {
-                              opt->zero_grad();
-                              auto l = (torch::mm(A, x) - b).pow(2).mean();
-                              l.backward();
-                              return l;
-                            }).item<double>();
-    starts.push_back(start);
-    v = stall.next(start);
-    if (v == V::restart) opt = std::make_unique<torch::optim::LBFGS>(std::vector<torch::Tensor>{x}, strong_wolfe_lbfgs());
-  }
-  EXPECT_EQ(v, V::converged);
+  const LbfgsRun run = run_lbfgs(
+      {x}, 200 * 20, 20,
+      [&]() -> torch::Tensor {
+        auto l = (torch::mm(A, x) - b).pow(2).mean();
+        l.backward();
+        return l;
+      },
+      [&](int64_t, double) { ++chunks; });
+  EXPECT_LT(run.iterations, 200 * 20);  // ended as converged, not by the budget
+  EXPECT_EQ(run.iterations, 20 * chunks);
   EXPECT_LT(chunks, 20);
-  EXPECT_GE(stall.restarts(), 1);
+  EXPECT_GE(run.restarts, 1);
   // At the least-squares solution (normal equations in float64).
   const auto Ad = A.to(torch::kDouble), bd = b.to(torch::kDouble);
   const auto xs = torch::linalg_solve(torch::mm(Ad.t(), Ad), torch::mm(Ad.t(), bd));
