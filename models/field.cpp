@@ -41,8 +41,8 @@ JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_
                          c10::Device device) {
 #if PIRL_HAVE_FUSED_JET
   if (resolve_derivatives(net, q, name, log, device) == DerivativePath::jet)
-    return [](PinnMlp& m, const torch::Tensor& z, int64_t qq, const torch::Tensor& w) {
-      return mlp_jet_fused(m, z, qq, JetIsa::automatic, w);
+    return [](PinnMlp& m, const torch::Tensor& z, int64_t qq, const torch::Tensor& w, const torch::Tensor& b) {
+      return mlp_jet_fused(m, z, qq, JetIsa::automatic, w, b);
     };
   return mlp_jet_autograd;
 #else
@@ -225,40 +225,27 @@ torch::Tensor PinnFieldImpl::forward(const torch::Tensor& xi, const torch::Tenso
   return {};
 }
 
-FieldJet PinnFieldImpl::jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn,
-                            const torch::Tensor& weights) {
+FieldJet PinnFieldImpl::jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn) {
   const int64_t k = options_.k;
   auto tt = t.reshape({-1, 1});
-  const bool weighted = weights.defined();
-  torch::Tensor a, w;
-  if (weighted) {
-    TORCH_CHECK(weights.dim() == 2 && weights.size(0) == xi.size(0) && weights.size(1) == k,
-                "PinnField::jet: weights must be N x k");
-    a = weights.detach().to(xi.dtype());
-    auto s0 = scale_.narrow(1, 0, k).to(xi.dtype());
-    w = a * (s0 * s0);  // the MLP's weights carry the normalisation's s_j^2 (below)
-  }
-  MlpJet m = fn(net_, normalise(xi, tt).detach(), k, w);
+  MlpJet m = fn(net_, normalise(xi, tt).detach(), k, {}, {});
   auto s = scale_.to(m.grad.dtype());
   auto s_x = s.narrow(1, 0, k);
-  // Chain rule through the affine normalisation z_j = (x_j − lo_j)·s_j − 1:
-  // n_xx = ∂²n/∂z² s², and Σ a_j ∂²n/∂ξ_j² = Σ (a_j s_j²) ∂²n/∂z_j².
+  // Chain rule through the affine normalisation z_j = (x_j − lo_j)·s_j − 1.
   torch::Tensor n = m.value;
   torch::Tensor n_x = m.grad.narrow(1, 0, k) * s_x;
   torch::Tensor n_t = m.grad.narrow(1, k, 1) * s.narrow(1, k, 1);
-  torch::Tensor n_2 = weighted ? m.hess_weighted : m.hess_diag * (s_x * s_x);
+  torch::Tensor n_xx = m.hess_diag * (s_x * s_x);
   FieldJet j;
-  torch::Tensor& u2 = weighted ? j.u_lap : j.u_xx;
-  torch::Tensor& g2 = weighted ? j.g_lap : j.g_xx;
   switch (options_.output) {
     case OutputTransform::identity:
-      j.u = n, j.u_t = n_t, j.u_x = n_x, u2 = n_2;
+      j.u = n, j.u_t = n_t, j.u_x = n_x, j.u_xx = n_xx;
       break;
     case OutputTransform::safety_linear:
       j.u = 1.0 - tt * n;
       j.u_t = -n - tt * n_t;
       j.u_x = -tt * n_x;
-      u2 = -tt * n_2;
+      j.u_xx = -tt * n_xx;
       break;
     case OutputTransform::value_exp: {
       torch::Tensor r, r_x, r_xx;
@@ -267,11 +254,56 @@ FieldJet PinnFieldImpl::jet(const torch::Tensor& xi, const torch::Tensor& t, con
       j.g = r + tau * n;
       j.g_t = -n + tau * n_t;
       j.g_x = r_x + tau * n_x;
-      g2 = (weighted ? (a * r_xx).sum(1, true) : r_xx) + tau * n_2;
+      j.g_xx = r_xx + tau * n_xx;
       j.u = torch::exp(-j.g);
       j.u_t = -j.u * j.g_t;
       j.u_x = -j.u * j.g_x;
-      u2 = j.u * ((weighted ? (a * j.g_x * j.g_x).sum(1, true) : j.g_x * j.g_x) - g2);
+      j.u_xx = j.u * (j.g_x * j.g_x - j.g_xx);
+      break;
+    }
+  }
+  return j;
+}
+
+FieldJet PinnFieldImpl::jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn,
+                            const FieldGenerator& L) {
+  const int64_t k = options_.k, n_pts = xi.size(0);
+  TORCH_CHECK(L.drift.dim() == 2 && L.drift.size(0) == n_pts && L.drift.size(1) == k && L.alpha.dim() == 2 &&
+                  L.alpha.size(0) == n_pts && L.alpha.size(1) == k,
+              "PinnField::jet: the generator's drift and alpha must be N x k");
+  auto tt = t.reshape({-1, 1});
+  auto a = L.alpha.detach().to(xi.dtype()), dr = L.drift.detach().to(xi.dtype());
+  auto s = scale_.to(xi.dtype());
+  auto s_x = s.narrow(1, 0, k), s_t = s.narrow(1, k, 1);
+  // L in the MLP's normalised inputs z_j = (x_j − lo_j)·s_j − 1: ∂/∂ξ_j =
+  // s_j ∂/∂z_j, ∂²/∂ξ_j² = s_j² ∂²/∂z_j², ∂/∂t = s_t ∂/∂z_t.
+  auto w = 0.5 * a * (s_x * s_x);
+  auto b = torch::cat({dr * s_x, (L.time * s_t).expand({n_pts, 1})}, 1);
+  MlpJet m = fn(net_, normalise(xi, tt).detach(), k, w, b);
+  torch::Tensor n = m.value, n_x = m.grad * s_x, Ln = m.generator;
+  FieldJet j;
+  switch (options_.output) {
+    case OutputTransform::identity:
+      j.u = n, j.u_x = n_x, j.u_gen = Ln;
+      break;
+    case OutputTransform::safety_linear:
+      // u = 1 − t n: L u = −time·n − t L n.
+      j.u = 1.0 - tt * n;
+      j.u_x = -tt * n_x;
+      j.u_gen = -L.time * n - tt * Ln;
+      break;
+    case OutputTransform::value_exp: {
+      // g = r_T(ξ) + τ n with τ = T − t: L g = −time·n + L r_T + τ L n; and
+      // u = exp(−g): L u = u (½ Σ α g_x² − L g).
+      torch::Tensor r, r_x, r_xx;
+      terminal_jet(xi, r, r_x, r_xx);
+      auto tau = options_.T - tt;
+      j.g = r + tau * n;
+      j.g_x = r_x + tau * n_x;
+      j.g_gen = -L.time * n + (dr * r_x).sum(1, true) + 0.5 * (a * r_xx).sum(1, true) + tau * Ln;
+      j.u = torch::exp(-j.g);
+      j.u_x = -j.u * j.g_x;
+      j.u_gen = j.u * (0.5 * (a * j.g_x * j.g_x).sum(1, true) - j.g_gen);
       break;
     }
   }

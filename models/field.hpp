@@ -54,22 +54,33 @@ struct FieldOptions {
   uint64_t seed = 0;
 };
 
+// A diagonal generator with per-point coefficients,
+//   L = time·∂_t + Σ_i drift_i ∂/∂ξ_i + ½ Σ_i alpha_i ∂²/∂ξ_i²,
+// drift and alpha (N×k) at the jet's points; time is +1 or −1 (the value
+// PDE's φ_t + Lφ, the safety PDE's F_t − ...).
+struct FieldGenerator {
+  torch::Tensor drift, alpha;
+  double time = 1.0;
+};
+
 // Values and input derivatives of the field at N points; all differentiable
 // with respect to the parameters. For value_exp, g* holds the same jet of
 // g = −log φ (undefined otherwise), which a log-scaled residual uses directly.
-// A jet taken with weights a (N×k, the generator's α) has u_lap = Σ_i a_i
-// ∂²u/∂ξ_i² (and g_lap likewise) in place of u_xx (and g_xx), undefined then.
+// A jet taken with a generator L has u, u_x and u_gen = L u (and g, g_x,
+// g_gen = L g), and no u_t or u_xx: the fused jet then carries L as one
+// stream, with no first-order stream along t.
 struct FieldJet {
   torch::Tensor u, u_t, u_x, u_xx;  // (N×1), (N×1), (N×k), (N×k)
   torch::Tensor g, g_t, g_x, g_xx;
-  torch::Tensor u_lap, g_lap;       // (N×1)
+  torch::Tensor u_gen, g_gen;       // (N×1)
 };
 
 // The MLP's derivative jet: mlp_jet_autograd, or the fused jet (models/jet.hpp)
 // when it is part of the build.
-// Arguments: the network, z, q and the per-point weights (undefined: the
-// diagonal; see MlpJet).
-using JetFunction = std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t, const torch::Tensor&)>;
+// Arguments: the network, z, q, the per-point weights and first-order
+// coefficients (undefined: the diagonal; see MlpJet).
+using JetFunction =
+    std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t, const torch::Tensor&, const torch::Tensor&)>;
 // `name` is train.derivatives: "autograd" | "jet" | "auto" (jet where it
 // supports `net`, else autograd). Throws pirl::InputError naming
 // train.derivatives for an unknown or unsupported choice.
@@ -85,9 +96,10 @@ class PinnFieldImpl : public torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& xi, const torch::Tensor& t);
   // −log φ for value_exp (N×1); throws otherwise.
   torch::Tensor neg_log(const torch::Tensor& xi, const torch::Tensor& t);
-  // weights (N×k, optional): u_lap / g_lap instead of u_xx / g_xx.
-  FieldJet jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn = mlp_jet_autograd,
-               const torch::Tensor& weights = {});
+  // The diagonal jet: u, u_t, u_x, u_xx (and g*).
+  FieldJet jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn = mlp_jet_autograd);
+  // The generator's jet: u, u_x, u_gen = L u (and g, g_x, g_gen).
+  FieldJet jet(const torch::Tensor& xi, const torch::Tensor& t, const JetFunction& fn, const FieldGenerator& L);
 
   const FieldOptions& options() const { return options_; }
   PinnMlp& net() { return net_; }

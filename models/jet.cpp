@@ -22,7 +22,12 @@ struct JetShape {
   // Weighted mode: one second-order stream, sum_j w_j(p) d^2/dz_j^2 over
   // j < q with per-point weights, instead of q diagonal ones.
   bool weighted = false;
-  int64_t streams = 0;  // S = 1 + d + second_streams()
+  // Generator mode (weighted too): that stream carries the whole generator
+  // sum_k b_k(p) d/dz_k + sum_j w_j(p) d^2/dz_j^2, and first-order streams
+  // exist only along the q second-order inputs.
+  bool first_order = false;
+  int64_t df = 0;       // first-order streams: d, or q in the generator mode
+  int64_t streams = 0;  // S = 1 + df + second_streams()
   int64_t second_streams() const { return weighted ? 1 : q; }
   int64_t blocks = 0;
   std::vector<int64_t> widths;  // hidden widths, then 1 (the output)
@@ -43,13 +48,18 @@ struct JetLayer {
   int64_t in;
 };
 
-JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, const std::vector<int64_t>& widths) {
+JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, bool first_order,
+                    const std::vector<int64_t>& widths) {
   JetShape sh;
   sh.points = points;
   sh.d = d;
   sh.q = q;
-  sh.weighted = weighted && q > 0;  // q = 0: no second-order stream either way
-  sh.streams = 1 + d + sh.second_streams();
+  sh.first_order = first_order;
+  // q = 0: no second-order stream either way, but a generator still has its
+  // first-order part.
+  sh.weighted = (weighted && q > 0) || first_order;
+  sh.df = first_order ? q : d;
+  sh.streams = 1 + sh.df + sh.second_streams();
   sh.blocks = (points + kBlock - 1) / kBlock;
   sh.widths = widths;
   int64_t off = 0;
@@ -134,22 +144,22 @@ JetIsa resolve_isa(JetIsa isa) {
 }
 
 template <typename T>
-void run_forward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, T* ws,
-                 T* value, T* grad, T* hess) {
+void run_forward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w,
+                 const T* fo, T* ws, T* value, T* grad, T* hess) {
   switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet_forward<T>(act, sh, layers, z, w, ws, value, grad, hess);
-    case JetIsa::avx2: return isa_avx2::jet_forward<T>(act, sh, layers, z, w, ws, value, grad, hess);
-    default: return isa_generic::jet_forward<T>(act, sh, layers, z, w, ws, value, grad, hess);
+    case JetIsa::avx512: return isa_avx512::jet_forward<T>(act, sh, layers, z, w, fo, ws, value, grad, hess);
+    case JetIsa::avx2: return isa_avx2::jet_forward<T>(act, sh, layers, z, w, fo, ws, value, grad, hess);
+    default: return isa_generic::jet_forward<T>(act, sh, layers, z, w, fo, ws, value, grad, hess);
   }
 }
 
 template <typename T>
 void run_backward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w,
-                  const T* ws, const T* gv, const T* gg, const T* gh, T* const* dw, T* const* db) {
+                  const T* fo, const T* ws, const T* gv, const T* gg, const T* gh, T* const* dw, T* const* db) {
   switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, w, ws, gv, gg, gh, dw, db);
-    case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, w, ws, gv, gg, gh, dw, db);
-    default: return isa_generic::jet_backward<T>(act, sh, layers, z, w, ws, gv, gg, gh, dw, db);
+    case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
+    case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
+    default: return isa_generic::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
   }
 }
 
@@ -175,28 +185,31 @@ using torch::autograd::variable_list;
 // params = {W_0, b_0, ..., W_L, b_L}: passed as a TensorList so that autograd
 // registers each as an input and routes backward's gradients to it. w is the
 // weighted mode's (N x q) weights, or an empty 1-D tensor for the diagonal
-// mode (apply() takes no undefined tensors); it gets no gradient.
+// mode (apply() takes no undefined tensors); b the generator mode's (N x d)
+// first-order coefficients, or empty. Neither gets a gradient.
 class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
  public:
-  static variable_list forward(AutogradContext* ctx, const torch::Tensor& z, const torch::Tensor& w, int64_t q,
-                               int64_t act, int64_t isa, at::TensorList params) {
+  static variable_list forward(AutogradContext* ctx, const torch::Tensor& z, const torch::Tensor& w,
+                               const torch::Tensor& b, int64_t q, int64_t act, int64_t isa, at::TensorList params) {
     const int64_t n = z.size(0), d = z.size(1);
     std::vector<torch::Tensor> ps(params.begin(), params.end());
-    JetShape sh = make_shape(n, d, q, w.dim() == 2, widths_of(ps));
+    JetShape sh = make_shape(n, d, q, w.dim() == 2, b.dim() == 2, widths_of(ps));
     auto opt = z.options();
     torch::Tensor ws = torch::empty({std::max<int64_t>(1, sh.blocks * sh.block_stride)}, opt);
-    torch::Tensor value = torch::empty({n, 1}, opt), grad = torch::empty({n, d}, opt),
+    torch::Tensor value = torch::empty({n, 1}, opt), grad = torch::empty({n, sh.df}, opt),
                   hess = torch::empty({n, sh.second_streams()}, opt);
     AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet_fused", [&] {
       auto layers = layer_views<scalar_t>(ps);
       run_forward<scalar_t>(JetIsa(isa), int(act), sh, layers.data(), z.data_ptr<scalar_t>(),
-                            sh.weighted ? w.data_ptr<scalar_t>() : nullptr, ws.data_ptr<scalar_t>(),
+                            w.dim() == 2 ? w.data_ptr<scalar_t>() : nullptr,
+                            sh.first_order ? b.data_ptr<scalar_t>() : nullptr, ws.data_ptr<scalar_t>(),
                             value.data_ptr<scalar_t>(), grad.data_ptr<scalar_t>(), hess.data_ptr<scalar_t>());
     });
     std::vector<torch::Tensor> saved = {z};
     saved.insert(saved.end(), ps.begin(), ps.end());
     ctx->save_for_backward(saved);
     ctx->saved_data["weights"] = w;
+    ctx->saved_data["first_order"] = b;
     ctx->saved_data["workspace"] = ws;
     ctx->saved_data["q"] = q;
     ctx->saved_data["act"] = act;
@@ -213,7 +226,8 @@ class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
     const JetIsa isa = JetIsa(ctx->saved_data["isa"].toInt());
     torch::Tensor ws = ctx->saved_data["workspace"].toTensor();
     torch::Tensor w = ctx->saved_data["weights"].toTensor();
-    JetShape sh = make_shape(z.size(0), z.size(1), q, w.dim() == 2, widths_of(ps));
+    torch::Tensor b = ctx->saved_data["first_order"].toTensor();
+    JetShape sh = make_shape(z.size(0), z.size(1), q, w.dim() == 2, b.dim() == 2, widths_of(ps));
     auto gv = upstream[0].to(z.scalar_type()).contiguous();
     auto gg = upstream[1].to(z.scalar_type()).contiguous();
     auto gh = upstream[2].to(z.scalar_type()).contiguous();
@@ -227,12 +241,13 @@ class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
         db.push_back(grads[i + 1].data_ptr<scalar_t>());
       }
       run_backward<scalar_t>(isa, act, sh, layers.data(), z.data_ptr<scalar_t>(),
-                             sh.weighted ? w.data_ptr<scalar_t>() : nullptr, ws.data_ptr<scalar_t>(),
+                             w.dim() == 2 ? w.data_ptr<scalar_t>() : nullptr,
+                             sh.first_order ? b.data_ptr<scalar_t>() : nullptr, ws.data_ptr<scalar_t>(),
                              gv.data_ptr<scalar_t>(), gg.data_ptr<scalar_t>(), gh.data_ptr<scalar_t>(), dw.data(),
                              db.data());
     });
-    // One entry per forward argument: z, w, q, act, isa get none.
-    variable_list out = {torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor(), torch::Tensor()};
+    // One entry per forward argument: z, w, b, q, act, isa get none.
+    variable_list out(6);
     out.insert(out.end(), grads.begin(), grads.end());
     return out;
   }
@@ -279,7 +294,8 @@ bool jet_supports(const PinnOptions& options, int64_t q, std::string* why) {
   return reason.str().empty();
 }
 
-MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa, const torch::Tensor& weights) {
+MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa, const torch::Tensor& weights,
+                     const torch::Tensor& first_order) {
   const PinnOptions& o = net->options();
   std::string why;
   TORCH_CHECK(jet_supports(o, q, &why), "mlp_jet_fused: unsupported network: ", why);
@@ -300,15 +316,16 @@ MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa
     params.push_back(lin->weight);
     params.push_back(lin->bias);
   }
-  torch::Tensor w = torch::empty({0}, z.options());
-  if (weights.defined()) {
-    check_jet_weights(weights, z.size(0), q, "mlp_jet_fused");
-    w = weights.detach().to(z.scalar_type()).contiguous();
-  }
-  auto out = FusedJetFunction::apply(z.contiguous(), w, q, int64_t(activation_code(o.activation)),
+  torch::Tensor w = torch::empty({0}, z.options()), b = torch::empty({0}, z.options());
+  check_jet_generator(weights, first_order, z.size(0), z.size(1), q, "mlp_jet_fused");
+  if (weights.defined()) w = weights.detach().to(z.scalar_type()).contiguous();
+  if (first_order.defined()) b = first_order.detach().to(z.scalar_type()).contiguous();
+  auto out = FusedJetFunction::apply(z.contiguous(), w, b, q, int64_t(activation_code(o.activation)),
                                      int64_t(resolve_isa(isa)), at::TensorList(params));
-  MlpJet j{out[0], out[1], torch::Tensor(), torch::Tensor()};
-  (weights.defined() ? j.hess_weighted : j.hess_diag) = out[2];
+  MlpJet j;
+  j.value = out[0];
+  j.grad = out[1];
+  (first_order.defined() ? j.generator : weights.defined() ? j.hess_weighted : j.hess_diag) = out[2];
   return j;
 }
 
@@ -335,9 +352,10 @@ DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const 
   return DerivativePath::autograd;
 }
 
-MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path, const torch::Tensor& weights) {
-  return path == DerivativePath::jet ? mlp_jet_fused(net, z, q, JetIsa::automatic, weights)
-                                     : mlp_jet_autograd(net, z, q, weights);
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path, const torch::Tensor& weights,
+               const torch::Tensor& first_order) {
+  return path == DerivativePath::jet ? mlp_jet_fused(net, z, q, JetIsa::automatic, weights, first_order)
+                                     : mlp_jet_autograd(net, z, q, weights, first_order);
 }
 
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
@@ -345,8 +363,10 @@ MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::strin
   return mlp_jet(net, z, q, resolve_derivatives(net->options(), q, derivatives, log));
 }
 
-double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points, bool weighted) {
-  const double s = double(1 + options.inputs + (weighted ? std::min<int64_t>(q, 1) : q));
+double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points, JetMode mode) {
+  const int64_t df = mode == JetMode::generator ? q : options.inputs;
+  const int64_t second = mode == JetMode::diagonal ? q : mode == JetMode::weighted ? std::min<int64_t>(q, 1) : 1;
+  const double s = double(1 + df + second);
   std::vector<int64_t> widths = options.hidden;
   widths.push_back(1);
   double per_point = 0;

@@ -41,13 +41,15 @@ bool jet_isa_available(JetIsa isa);
 JetIsa jet_isa_selected();
 std::string to_string(JetIsa isa);
 
-// Same contract as mlp_jet_autograd: value (N x 1), grad (N x d), hess_diag
-// (N x q), differentiable with respect to the network parameters; with
-// `weights` (N x q, no gradient), hess_weighted (N x 1) instead. The weighted
-// mode carries one second-order stream instead of q: for q = 2 it does 5/6
-// of the diagonal mode's GEMM work, for q = 3 6/8.
+// Same contract and modes as mlp_jet_autograd (models/pinn.hpp): value
+// (N x 1), grad (N x d), hess_diag (N x q), differentiable with respect to
+// the network parameters; with `weights` (N x q, no gradient), hess_weighted
+// (N x 1) instead; with `first_order` (N x d) too, the generator (N x 1) and
+// grad along the q second-order inputs only. Streams per neuron: 1 + d + q
+// (diagonal), 2 + d (weighted), 2 + q (generator): for d = 3 inputs and
+// q = 2 that is 6, 5 and 4, and the GEMM work scales with it.
 MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa = JetIsa::automatic,
-                     const torch::Tensor& weights = {});
+                     const torch::Tensor& weights = {}, const torch::Tensor& first_order = {});
 
 // Whether mlp_jet_fused can evaluate networks built from `options` with q
 // second-order inputs; if not, `why` (when given) says what is unsupported.
@@ -72,18 +74,20 @@ const std::vector<std::string>& derivative_choices();
 DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
                                    std::ostream* log, c10::Device device = c10::kCPU);
 
-// The jet by the chosen path (weights: as for mlp_jet_autograd).
+// The jet by the chosen path (weights, first_order: as for mlp_jet_autograd).
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path,
-               const torch::Tensor& weights = {});
+               const torch::Tensor& weights = {}, const torch::Tensor& first_order = {});
 // Convenience for one-off calls: resolves `derivatives` and evaluates.
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
                std::ostream* log);
 
+// The fused jet's modes (see mlp_jet_autograd): they differ in their streams.
+enum class JetMode { diagonal, weighted, generator };
+
 // Floating-point operations of one fused jet forward plus its backward on
 // n_points points, counted analytically from the layer shapes (multiply-adds
 // count two; the activation's transcendental work is not counted). Used to
-// report achieved GFLOP/s for either path. `weighted`: the weighted mode's
-// single second-order stream.
-double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points, bool weighted = false);
+// report achieved GFLOP/s for either path.
+double jet_flops(const PinnOptions& options, int64_t q, int64_t n_points, JetMode mode = JetMode::diagonal);
 
 }  // namespace pirl::models

@@ -16,10 +16,17 @@
 // Layout of one block of kBlock points (see JetShape in jet.cpp): the jet of
 // a layer of width n is n rows of S streams of kBlock points,
 //   X[(i * S + s) * kBlock + p],
-// s = 0 the value, s = 1 + j the first derivative along z_j (j < d), and
-// s = 1 + d + j the diagonal second derivative along z_j (j < q), or, in the
-// weighted mode (sh.weighted), the one stream s = 1 + d of the weighted sum
-// sum_j w_j(p) d^2/dz_j^2 with per-point weights W[j * kBlock + p]. A row is
+// s = 0 the value, s = 1 + j the first derivative along z_j (j < df, the
+// first-order streams: df = d, or q in the generator mode), and s = 1 + df + j
+// the diagonal second derivative along z_j (j < q), or, in the weighted mode
+// (sh.weighted), the one stream s = 1 + df of the weighted sum
+// sum_j w_j(p) d^2/dz_j^2 with per-point weights W[j * kBlock + p]. In the
+// generator mode (sh.first_order) that stream also carries the first-order
+// part sum_k b_k(p) d/dz_k of a generator with per-point coefficients b: it
+// enters at the input jet (d z_k along it is b_k) and propagates exactly like
+// the weighted sum, h = s'(a) a + s''(a) sum_j w_j a_j^2, so no first-order
+// stream is needed along an input that the residual only sees through the
+// generator (time). A row is
 // one contiguous run of C = S * kBlock numbers, so every layer is one small
 // row-major GEMM over all streams at once, and the activation's chain rule is
 // an elementwise pass along the points.
@@ -401,16 +408,24 @@ struct BlockIo {
   int64_t count = 0;  // valid points (the rest of the block is zero padding)
 };
 
-// The jet of the inputs: value z, d(z)/dz_j = e_j, second derivatives 0.
+// The jet of the inputs: value z, d(z)/dz_j = e_j (j < df), second
+// derivatives 0; in the generator mode, its stream of z_k is b_k (the
+// generator's first-order coefficient; zero on the padding points).
 template <typename T>
-inline void build_input_jet(const JetShape& sh, const T* z, const BlockIo<T>& io, T* H) {
-  const int64_t S = sh.streams, d = sh.d;
+inline void build_input_jet(const JetShape& sh, const T* z, const T* fo, const BlockIo<T>& io, T* H) {
+  const int64_t S = sh.streams, d = sh.d, df = sh.df;
   for (int64_t i = 0; i < d * S * kBlock; ++i) H[i] = T(0);
   for (int64_t k = 0; k < d; ++k) {
     T* row = H + k * S * kBlock;
     for (int64_t p = 0; p < io.count; ++p) row[p] = z[(io.p0 + p) * d + k];
-    T* gk = row + (1 + k) * kBlock;
-    for (int64_t p = 0; p < kBlock; ++p) gk[p] = T(1);
+    if (k < df) {
+      T* gk = row + (1 + k) * kBlock;
+      for (int64_t p = 0; p < kBlock; ++p) gk[p] = T(1);
+    }
+    if (sh.first_order) {
+      T* gen = row + (1 + df) * kBlock;
+      for (int64_t p = 0; p < io.count; ++p) gen[p] = fo[(io.p0 + p) * d + k];
+    }
   }
 }
 
@@ -452,7 +467,7 @@ template <int A, typename T>
 inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vin, const T* D, const T* W, T* H) {
   typedef VecT<T> V;
   constexpr int L = Simd<T>::lanes;
-  const int64_t S = sh.streams, d = sh.d, q = sh.q;
+  const int64_t S = sh.streams, df = sh.df, q = sh.q;
   for (int64_t i = 0; i < n; ++i) {
     const T* a = Apre + i * S * kBlock;
     T* h = H + i * S * kBlock;
@@ -461,19 +476,19 @@ inline void expand_jet(const JetShape& sh, int64_t n, const T* Apre, const T* Vi
       V d1 = vload(D + i * kBlock + p);
       V d2 = Act<A, T>::d2(v, d1);
       vstore(h + p, v);
-      for (int64_t j = 0; j < d; ++j) vstore(h + (1 + j) * kBlock + p, d1 * vload(a + (1 + j) * kBlock + p));
+      for (int64_t j = 0; j < df; ++j) vstore(h + (1 + j) * kBlock + p, d1 * vload(a + (1 + j) * kBlock + p));
       if (sh.weighted) {
         V Q = vsplat(T(0));
         for (int64_t j = 0; j < q; ++j) {
           V aj = vload(a + (1 + j) * kBlock + p);
           Q += vload(W + j * kBlock + p) * aj * aj;
         }
-        vstore(h + (1 + d) * kBlock + p, d2 * Q + d1 * vload(a + (1 + d) * kBlock + p));
+        vstore(h + (1 + df) * kBlock + p, d2 * Q + d1 * vload(a + (1 + df) * kBlock + p));
         continue;
       }
       for (int64_t j = 0; j < q; ++j) {
         V aj = vload(a + (1 + j) * kBlock + p);
-        vstore(h + (1 + d + j) * kBlock + p, d2 * aj * aj + d1 * vload(a + (1 + d + j) * kBlock + p));
+        vstore(h + (1 + df + j) * kBlock + p, d2 * aj * aj + d1 * vload(a + (1 + df + j) * kBlock + p));
       }
     }
   }
@@ -486,7 +501,7 @@ inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, cons
                               T* X) {
   typedef VecT<T> V;
   constexpr int L = Simd<T>::lanes;
-  const int64_t S = sh.streams, d = sh.d, q = sh.q;
+  const int64_t S = sh.streams, df = sh.df, q = sh.q;
   for (int64_t i = 0; i < n; ++i) {
     const T* a = Apre + i * S * kBlock;
     T* x = X + i * S * kBlock;
@@ -495,7 +510,7 @@ inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, cons
       V d1 = vload(D + i * kBlock + p);
       V d2 = Act<A, T>::d2(v, d1);
       V da0 = vload(x + p) * d1;
-      for (int64_t j = 0; j < d; ++j) {
+      for (int64_t j = 0; j < df; ++j) {
         T* xj = x + (1 + j) * kBlock + p;
         V g = vload(xj);
         da0 += g * d2 * vload(a + (1 + j) * kBlock + p);
@@ -503,7 +518,7 @@ inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, cons
       }
       if (q > 0 && sh.weighted) {
         V d3 = Act<A, T>::d3(v, d1);
-        T* xw = x + (1 + d) * kBlock + p;
+        T* xw = x + (1 + df) * kBlock + p;
         V g = vload(xw);
         V Q = vsplat(T(0));
         for (int64_t j = 0; j < q; ++j) {
@@ -513,15 +528,15 @@ inline void activate_backward(const JetShape& sh, int64_t n, const T* Apre, cons
           T* xj = x + (1 + j) * kBlock + p;
           vstore(xj, vload(xj) + T(2) * g * d2 * wj * aj);
         }
-        da0 += g * (d3 * Q + d2 * vload(a + (1 + d) * kBlock + p));
+        da0 += g * (d3 * Q + d2 * vload(a + (1 + df) * kBlock + p));
         vstore(xw, g * d1);
       } else if (q > 0) {
         V d3 = Act<A, T>::d3(v, d1);
         for (int64_t j = 0; j < q; ++j) {
           V aj = vload(a + (1 + j) * kBlock + p);
-          V ajj = vload(a + (1 + d + j) * kBlock + p);
+          V ajj = vload(a + (1 + df + j) * kBlock + p);
           T* xj = x + (1 + j) * kBlock + p;
-          T* xjj = x + (1 + d + j) * kBlock + p;
+          T* xjj = x + (1 + df + j) * kBlock + p;
           V g = vload(xjj);
           da0 += g * (d3 * aj * aj + d2 * ajj);
           vstore(xj, vload(xj) + T(2) * g * d2 * aj);
@@ -542,15 +557,15 @@ inline void add_bias(const JetShape& sh, int64_t n, const T* b, T* X) {
 }
 
 template <int A, typename T>
-void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, T* ws, T* value, T* grad,
-                  T* hess) {
-  const int64_t S = sh.streams, d = sh.d, h2 = sh.second_streams(), C = S * kBlock;
+void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* fo, T* ws, T* value,
+                  T* grad, T* hess) {
+  const int64_t S = sh.streams, df = sh.df, h2 = sh.second_streams(), C = S * kBlock;
   const int64_t hidden = int64_t(sh.widths.size()) - 1;
-  std::vector<T> input(static_cast<size_t>(d * C)), out(static_cast<size_t>(C)),
+  std::vector<T> input(static_cast<size_t>(sh.d * C)), out(static_cast<size_t>(C)),
       wblk(static_cast<size_t>(std::max<int64_t>(1, sh.q) * kBlock));
   for (int64_t b = 0; b < sh.blocks; ++b) {
     BlockIo<T> io{b * kBlock, std::min<int64_t>(kBlock, sh.points - b * kBlock)};
-    build_input_jet(sh, z, io, input.data());
+    build_input_jet(sh, z, fo, io, input.data());
     build_block_weights(sh, w, io, wblk.data());
     const T* in = input.data();
     T* base = ws + b * sh.block_stride;
@@ -571,20 +586,20 @@ void forward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, con
     for (int64_t p = 0; p < io.count; ++p) {
       int64_t n = io.p0 + p;
       value[n] = out[size_t(p)] + L.bias[0];
-      for (int64_t j = 0; j < d; ++j) grad[n * d + j] = out[size_t((1 + j) * kBlock + p)];
-      for (int64_t j = 0; j < h2; ++j) hess[n * h2 + j] = out[size_t((1 + d + j) * kBlock + p)];
+      for (int64_t j = 0; j < df; ++j) grad[n * df + j] = out[size_t((1 + j) * kBlock + p)];
+      for (int64_t j = 0; j < h2; ++j) hess[n * h2 + j] = out[size_t((1 + df + j) * kBlock + p)];
     }
   }
 }
 
 template <int A, typename T>
-void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* ws,
+void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* fo, const T* ws,
                    const T* gvalue, const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
-  const int64_t S = sh.streams, d = sh.d, h2 = sh.second_streams(), C = S * kBlock;
+  const int64_t S = sh.streams, df = sh.df, h2 = sh.second_streams(), C = S * kBlock;
   const int64_t hidden = int64_t(sh.widths.size()) - 1;
-  int64_t widest = d;
+  int64_t widest = sh.d;
   for (int64_t w : sh.widths) widest = std::max(widest, w);
-  std::vector<T> input(static_cast<size_t>(d * C)), g(static_cast<size_t>(C)), x(static_cast<size_t>(widest * C)),
+  std::vector<T> input(static_cast<size_t>(sh.d * C)), g(static_cast<size_t>(C)), x(static_cast<size_t>(widest * C)),
       y(static_cast<size_t>(widest * C)), wblk(static_cast<size_t>(std::max<int64_t>(1, sh.q) * kBlock));
   // W^T of every layer, so that dL/dIn = W^T dL/dA is the same row-major GEMM.
   std::vector<std::vector<T>> wt(static_cast<size_t>(hidden + 1));
@@ -610,13 +625,13 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
     for (int64_t p = 0; p < io.count; ++p) {
       int64_t n = io.p0 + p;
       g[size_t(p)] = gvalue[n];
-      for (int64_t j = 0; j < d; ++j) g[size_t((1 + j) * kBlock + p)] = ggrad[n * d + j];
-      for (int64_t j = 0; j < h2; ++j) g[size_t((1 + d + j) * kBlock + p)] = ghess[n * h2 + j];
+      for (int64_t j = 0; j < df; ++j) g[size_t((1 + j) * kBlock + p)] = ggrad[n * df + j];
+      for (int64_t j = 0; j < h2; ++j) g[size_t((1 + df + j) * kBlock + p)] = ghess[n * h2 + j];
     }
     build_block_weights(sh, w, io, wblk.data());
     auto layer_input = [&](int64_t l) -> const T* {
       if (l > 0) return base + sh.offset_h[size_t(l - 1)];  // the forward pass's H
-      build_input_jet(sh, z, io, input.data());
+      build_input_jet(sh, z, fo, io, input.data());
       return input.data();
     };
     // Output layer (width 1).
@@ -647,34 +662,35 @@ void backward_impl(const JetShape& sh, const JetLayer<T>* layers, const T* z, co
   }
 }
 
-// w: the weighted mode's weights (N x q, row-major), else unused (may be null).
+// w: the weighted mode's weights (N x q, row-major), else unused (may be
+// null); fo: the generator mode's first-order coefficients (N x d), likewise.
 template <typename T>
-void jet_forward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, T* ws, T* value,
-                 T* grad, T* hess) {
+void jet_forward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* fo, T* ws,
+                 T* value, T* grad, T* hess) {
   switch (act) {
-    case kTanh: return forward_impl<kTanh>(sh, layers, z, w, ws, value, grad, hess);
-    case kSin: return forward_impl<kSin>(sh, layers, z, w, ws, value, grad, hess);
-    default: return forward_impl<kSoftplus>(sh, layers, z, w, ws, value, grad, hess);
+    case kTanh: return forward_impl<kTanh>(sh, layers, z, w, fo, ws, value, grad, hess);
+    case kSin: return forward_impl<kSin>(sh, layers, z, w, fo, ws, value, grad, hess);
+    default: return forward_impl<kSoftplus>(sh, layers, z, w, fo, ws, value, grad, hess);
   }
 }
 
 template <typename T>
-void jet_backward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* ws,
-                  const T* gvalue, const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
+void jet_backward(int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w, const T* fo,
+                  const T* ws, const T* gvalue, const T* ggrad, const T* ghess, T* const* dweight, T* const* dbias) {
   switch (act) {
-    case kTanh: return backward_impl<kTanh>(sh, layers, z, w, ws, gvalue, ggrad, ghess, dweight, dbias);
-    case kSin: return backward_impl<kSin>(sh, layers, z, w, ws, gvalue, ggrad, ghess, dweight, dbias);
-    default: return backward_impl<kSoftplus>(sh, layers, z, w, ws, gvalue, ggrad, ghess, dweight, dbias);
+    case kTanh: return backward_impl<kTanh>(sh, layers, z, w, fo, ws, gvalue, ggrad, ghess, dweight, dbias);
+    case kSin: return backward_impl<kSin>(sh, layers, z, w, fo, ws, gvalue, ggrad, ghess, dweight, dbias);
+    default: return backward_impl<kSoftplus>(sh, layers, z, w, fo, ws, gvalue, ggrad, ghess, dweight, dbias);
   }
 }
 
-template void jet_forward<float>(int, const JetShape&, const JetLayer<float>*, const float*, const float*, float*,
-                                 float*, float*, float*);
+template void jet_forward<float>(int, const JetShape&, const JetLayer<float>*, const float*, const float*,
+                                 const float*, float*, float*, float*, float*);
 template void jet_forward<double>(int, const JetShape&, const JetLayer<double>*, const double*, const double*,
-                                  double*, double*, double*, double*);
+                                  const double*, double*, double*, double*, double*);
 template void jet_backward<float>(int, const JetShape&, const JetLayer<float>*, const float*, const float*,
-                                  const float*, const float*, const float*, const float*, float* const*,
-                                  float* const*);
+                                  const float*, const float*, const float*, const float*, const float*,
+                                  float* const*, float* const*);
 template void jet_backward<double>(int, const JetShape&, const JetLayer<double>*, const double*, const double*,
-                                   const double*, const double*, const double*, const double*, double* const*,
-                                   double* const*);
+                                   const double*, const double*, const double*, const double*, const double*,
+                                   double* const*, double* const*);

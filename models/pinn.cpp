@@ -51,12 +51,21 @@ torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) {
   return layers_.back()->forward(h);
 }
 
-void check_jet_weights(const torch::Tensor& weights, int64_t n, int64_t q, const char* who) {
-  TORCH_CHECK(weights.dim() == 2 && weights.size(0) == n && weights.size(1) == q, who, ": weights must be N x q = ", n,
-              " x ", q, ", got ", weights.sizes());
+void check_jet_generator(const torch::Tensor& weights, const torch::Tensor& first_order, int64_t n, int64_t d,
+                         int64_t q, const char* who) {
+  if (weights.defined())
+    TORCH_CHECK(weights.dim() == 2 && weights.size(0) == n && weights.size(1) == q, who,
+                ": weights must be N x q = ", n, " x ", q, ", got ", weights.sizes());
+  if (first_order.defined()) {
+    TORCH_CHECK(weights.defined(), who, ": first-order coefficients need the second-order weights too");
+    TORCH_CHECK(first_order.dim() == 2 && first_order.size(0) == n && first_order.size(1) == d, who,
+                ": first-order coefficients must be N x d = ", n, " x ", d, ", got ", first_order.sizes());
+  }
 }
 
-MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q, const torch::Tensor& weights) {
+MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q, const torch::Tensor& weights,
+                        const torch::Tensor& first_order) {
+  check_jet_generator(weights, first_order, z_in.size(0), z_in.size(1), q, "mlp_jet_autograd");
   torch::Tensor z = z_in.detach().requires_grad_(true);
   MlpJet j;
   j.value = net->forward(z);
@@ -68,9 +77,13 @@ MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z_in, int64_t q, cons
   }
   j.hess_diag = q > 0 ? torch::stack(cols, 1) : torch::zeros({z.size(0), 0}, z.options());
   if (weights.defined()) {
-    check_jet_weights(weights, z.size(0), q, "mlp_jet_autograd");
     j.hess_weighted = (weights.detach().to(j.hess_diag.scalar_type()) * j.hess_diag).sum(1, true);
     j.hess_diag = torch::Tensor();
+  }
+  if (first_order.defined()) {
+    j.generator = (first_order.detach().to(j.grad.scalar_type()) * j.grad).sum(1, true) + j.hess_weighted;
+    j.grad = j.grad.narrow(1, 0, q);
+    j.hess_weighted = torch::Tensor();
   }
   return j;
 }

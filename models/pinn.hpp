@@ -41,26 +41,36 @@ TORCH_MODULE(PinnMlp);
 // exported modules; throws std::invalid_argument for an unknown name.
 std::string activation_torchscript(const std::string& activation);
 
-// Value of the network and its input derivatives at z (N×d):
-//   value (N×1), grad (N×d) = ∂u/∂z_j, hess_diag (N×q) = ∂²u/∂z_j² for j < q;
-// or, when the jet is given per-point weights w (N×q), hess_weighted (N×1) =
-// Σ_{j<q} w_j ∂²u/∂z_j² instead of hess_diag (then undefined): all that a
-// residual with a diagonal generator needs.
+// Value of the network and its input derivatives at z (N×d), in one of three
+// modes:
+//  - diagonal (no weights): value (N×1), grad (N×d) = ∂u/∂z_j, hess_diag
+//    (N×q) = ∂²u/∂z_j² for j < q;
+//  - weighted (per-point weights w, N×q): hess_weighted (N×1) =
+//    Σ_{j<q} w_j ∂²u/∂z_j² instead of hess_diag (then undefined);
+//  - generator (w and per-point first-order coefficients b, N×d): generator
+//    (N×1) = Σ_{k<d} b_k ∂u/∂z_k + Σ_{j<q} w_j ∂²u/∂z_j², the whole linear
+//    operator of a diagonal-generator PDE residual, and grad (N×q) only along
+//    the q second-order inputs (the fused jet then needs no first-order stream
+//    along the others, e.g. time); hess_* undefined.
 // All outputs are differentiable with respect to the network parameters.
 struct MlpJet {
   torch::Tensor value;
   torch::Tensor grad;
   torch::Tensor hess_diag;
   torch::Tensor hess_weighted;
+  torch::Tensor generator;
 };
 
 // Reference implementation: nested torch::autograd::grad with create_graph
-// (the weighted sum is formed from the diagonal; w gets no gradient).
+// (the weighted sum and the generator are formed from the full gradient and
+// the diagonal; w and b get no gradient).
 MlpJet mlp_jet_autograd(PinnMlp& net, const torch::Tensor& z, int64_t second_order_inputs,
-                        const torch::Tensor& weights = {});
+                        const torch::Tensor& weights = {}, const torch::Tensor& first_order = {});
 
-// Checks a jet's weights against N points and q second-order inputs (either
+// Checks a jet's weights (N×q) and first-order coefficients (N×d, only with
+// weights) against N points, d inputs and q second-order inputs (either
 // path's contract); `who` names the caller in the message.
-void check_jet_weights(const torch::Tensor& weights, int64_t n, int64_t q, const char* who);
+void check_jet_generator(const torch::Tensor& weights, const torch::Tensor& first_order, int64_t n, int64_t d,
+                         int64_t q, const char* who);
 
 }  // namespace pirl::models

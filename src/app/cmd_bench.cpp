@@ -6,18 +6,22 @@
 //    "cases": [{"name": "...", "points": 1100, "data_points": 100, "k": 2,
 //               "hidden": [32, 32, 32], "activation": "tanh",
 //               "dtype": "float32", "steps": 100,
-//               "second_order": "weighted"}, ...]}
+//               "second_order": "generator"}, ...]}
 // A step is what the trainer does: the jet on all `points` (collocation
 // points and, as with train.anchors, the trainer's default, the
 // `data_points` data points among them), the value-PDE residual
 // r u - u_t - sum drift_i u_i - 1/2 sum alpha_i u_ii on all of them, a data
 // MSE term on the jet's values at the data points, loss.backward() and an
 // Adam step (training::FusedAdam, the trainer's optimiser). Both paths take
-// the same step; only the jet differs. second_order "weighted" (the default,
-// the trainer's way) takes the jet with alpha as per-point weights: one
-// second-order stream in the fused jet, where autograd forms the sum from its
-// diagonal; "diagonal" takes the k diagonal second derivatives and weights
-// them afterwards (the fused jet then carries k streams, as before).
+// the same step; only the jet differs. second_order picks the jet's mode
+// (models/pinn.hpp):
+//   "generator" (the default, the trainer's way): the whole operator
+//       u_t + sum drift_i u_i + 1/2 sum alpha_i u_ii as one stream of the
+//       fused jet, with no first-order stream along t (4 streams for k = 2);
+//   "weighted": alpha as per-point weights, one second-order stream, the
+//       first derivatives along every input (5 streams);
+//   "diagonal": the k diagonal second derivatives, weighted afterwards (6).
+// Autograd forms the same sums from its full gradient and diagonal.
 //
 // metrics.json: machine, isa, threads, and per case cases[i].autograd_ms,
 // cases[i].jet_ms (median ms/step over the repeats), cases[i].speedup
@@ -54,7 +58,7 @@ struct BenchCase {
   std::string activation = "tanh";
   std::string dtype = "float32";
   int64_t steps = 100;  // timed steps per repeat and path
-  std::string second_order = "weighted";  // "weighted" | "diagonal"
+  std::string second_order = "generator";  // "generator" | "weighted" | "diagonal"
 };
 
 struct BenchConfig {
@@ -107,7 +111,7 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
     b.activation = c.choice("activation", b.activation, {"tanh", "sin", "softplus"});
     b.dtype = c.choice("dtype", b.dtype, {"float32", "float64"});
     b.steps = c.integer_in("steps", b.steps, 1, 1000000);
-    b.second_order = c.choice("second_order", b.second_order, {"weighted", "diagonal"});
+    b.second_order = c.choice("second_order", b.second_order, {"generator", "weighted", "diagonal"});
     c.finish();
     resolved_cases.push_back(rc);
     cfg.cases.push_back(b);
@@ -117,21 +121,36 @@ BenchConfig read_bench_config(const CommandArgs& a, nlohmann::json* resolved) {
   return cfg;
 }
 
+models::JetMode jet_mode(const std::string& second_order) {
+  if (second_order == "weighted") return models::JetMode::weighted;
+  if (second_order == "diagonal") return models::JetMode::diagonal;
+  return models::JetMode::generator;
+}
+
 // One training setup: its own network, optimiser and (shared) data.
 struct Trainer {
   models::PinnMlp net{nullptr};
   std::unique_ptr<training::FusedAdam> adam;
   models::DerivativePath path = models::DerivativePath::autograd;
   int64_t k = 0, data_points = 0;
-  bool weighted = true;
+  models::JetMode mode = models::JetMode::generator;
   torch::Tensor z, target, cost, drift, alpha;  // z: the data points first, then collocation points
+  torch::Tensor half_alpha, first_order;        // the generator's coefficients: alpha / 2, (drift, 1)
 
   double step() {
     adam->zero_grad();
+    if (mode == models::JetMode::generator) {
+      models::MlpJet j = models::mlp_jet(net, z, k, path, half_alpha, first_order);
+      return finish(j, cost * j.value - j.generator);
+    }
+    const bool weighted = mode == models::JetMode::weighted;
     models::MlpJet j = models::mlp_jet(net, z, k, path, weighted ? alpha : torch::Tensor());
     auto u_t = j.grad.select(1, k).unsqueeze(1);
     auto second = weighted ? j.hess_weighted : (alpha * j.hess_diag).sum(1, true);
-    auto residual = cost * j.value - u_t - (drift * j.grad.narrow(1, 0, k)).sum(1, true) - 0.5 * second;
+    return finish(j, cost * j.value - u_t - (drift * j.grad.narrow(1, 0, k)).sum(1, true) - 0.5 * second);
+  }
+
+  double finish(const models::MlpJet& j, const torch::Tensor& residual) {
     auto loss = residual.pow(2).mean();
     if (data_points > 0) loss = loss + (j.value.narrow(0, 0, data_points) - target).pow(2).mean();
     loss.backward();
@@ -148,7 +167,7 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   Trainer t;
   t.path = path;
   t.k = b.k;
-  t.weighted = b.second_order == "weighted";
+  t.mode = jet_mode(b.second_order);
   models::PinnOptions po;
   po.inputs = b.k + 1;
   po.hidden = b.hidden;
@@ -166,7 +185,9 @@ Trainer make_trainer(const BenchCase& b, models::DerivativePath path, uint64_t s
   t.cost = 0.5 * xi.pow(2).sum(1, true);
   t.drift = xi.clone();
   t.alpha = torch::arange(1, b.k + 1, opt).expand({b.points, b.k}).contiguous();  // per point, as in the trainer
-  for (auto* x : {&t.z, &t.target, &t.cost, &t.drift, &t.alpha}) *x = x->to(device);
+  t.half_alpha = 0.5 * t.alpha;
+  t.first_order = torch::cat({t.drift, torch::ones({b.points, 1}, opt)}, 1);
+  for (auto* x : {&t.z, &t.target, &t.cost, &t.drift, &t.alpha, &t.half_alpha, &t.first_order}) *x = x->to(device);
   t.adam = std::make_unique<training::FusedAdam>(t.net->parameters(), torch::optim::AdamOptions(1e-3));
   return t;
 }
@@ -232,7 +253,7 @@ int run_bench(const CommandArgs& a) {
       ms_jet.push_back(ms_per_step(jet, b.steps));
     }
     double t_ag = median(ms_ag), t_jet = median(ms_jet);
-    double flops = models::jet_flops(po, b.k, b.points, b.second_order == "weighted");
+    double flops = models::jet_flops(po, b.k, b.points, jet_mode(b.second_order));
     nlohmann::json c;
     c["name"] = b.name;
     c["points"] = b.points;

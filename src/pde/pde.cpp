@@ -60,19 +60,25 @@ Coefficients FeaturePde::coefficients(const torch::Tensor& xi) const {
   return c;
 }
 
+double FeaturePde::time_coefficient() const {
+  return model_.problem == reduction::ProblemKind::safety ? -1.0 : 1.0;
+}
+
 torch::Tensor FeaturePde::residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const {
-  // Σ α_i ∂²/∂ξ_i²: from the diagonal, or as the jet weighted it (with c.alpha).
-  const bool lap = j.u_lap.defined();
-  auto gen = [&] {
-    return (c.drift * j.u_x).sum(1, true) + 0.5 * (lap ? j.u_lap : (c.alpha * j.u_xx).sum(1, true));
-  };
+  if (j.u_gen.defined()) {
+    // The generator's jet (jet() below): L u = time·u_t + Σ αβ_i u_i + ½ Σ α_i u_ii.
+    if (model_.problem == reduction::ProblemKind::safety) return -j.u_gen;  // F_t − Σ αβ_i F_i − ½ Σ α_i F_ii
+    if (scale == ResidualScale::log) {
+      if (j.g.defined()) return c.r + j.g_gen - 0.5 * (c.alpha * j.g_x * j.g_x).sum(1, true);
+      return (c.r * j.u - j.u_gen) / j.u;
+    }
+    return c.r * j.u - j.u_gen;
+  }
+  auto gen = [&] { return (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true); };
   if (model_.problem == reduction::ProblemKind::safety) return j.u_t - gen();
   if (scale == ResidualScale::log) {
-    if (j.g.defined()) {
-      auto g2 = lap ? (c.alpha * j.g_x * j.g_x).sum(1, true) - j.g_lap
-                    : (c.alpha * (j.g_x * j.g_x - j.g_xx)).sum(1, true);
-      return c.r + j.g_t + (c.drift * j.g_x).sum(1, true) - 0.5 * g2;
-    }
+    if (j.g.defined())
+      return c.r + j.g_t + (c.drift * j.g_x).sum(1, true) - 0.5 * (c.alpha * (j.g_x * j.g_x - j.g_xx)).sum(1, true);
     return (c.r * j.u - j.u_t - gen()) / j.u;
   }
   return c.r * j.u - j.u_t - gen();
@@ -80,7 +86,7 @@ torch::Tensor FeaturePde::residual(const models::FieldJet& j, const Coefficients
 
 models::FieldJet FeaturePde::jet(models::PinnField& field, const torch::Tensor& xi, const torch::Tensor& t,
                                  const models::JetFunction& fn, const Coefficients& c) const {
-  return field->jet(xi, t, fn, c.alpha);
+  return field->jet(xi, t, fn, models::FieldGenerator{c.drift, c.alpha, time_coefficient()});
 }
 
 }  // namespace pirl::pde

@@ -49,12 +49,16 @@ class FeaturePde {
 
   Coefficients coefficients(const torch::Tensor& xi) const;
   // Residual (N×1) from the field's jet at the same points as `c`.
-  // j: a jet with u_xx (diagonal), or with u_lap taken with weights c.alpha
-  // (jet() below), which the fused jet evaluates with fewer streams.
+  // j: a diagonal jet (u_t, u_xx), or the generator's jet (u_gen, jet()
+  // below), which the fused jet evaluates with fewer streams.
   torch::Tensor residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const;
-  // The field's jet for residual(): weighted with the generator's α.
+  // The field's jet for residual(), taken with the PDE's generator
+  // L = time·∂_t + Σ αβ_i ∂_i + ½ Σ α_i ∂_i² at the points of `c`.
   models::FieldJet jet(models::PinnField& field, const torch::Tensor& xi, const torch::Tensor& t,
                        const models::JetFunction& fn, const Coefficients& c) const;
+  // The generator's time coefficient: +1 for the value PDE (φ_t + Lφ = rφ),
+  // −1 for the safety PDE (F_t = Σ αβ_i F_i + ½ Σ α_i F_ii).
+  double time_coefficient() const;
 
  private:
   reduction::ReducedModel model_;

@@ -32,18 +32,23 @@ TEST(Cli, BenchTimesBothPathsOnTheGivenThreads) {
                                  {{"name", "b"}, {"points", 40}, {"data_points", 0}, {"k", 1}, {"hidden", {5}},
                                   {"activation", "sin"}, {"dtype", "float64"}, {"steps", 2}},
                                  {{"name", "c"}, {"points", 70}, {"data_points", 10}, {"k", 2}, {"hidden", {8, 8}},
-                                  {"dtype", "float64"}, {"steps", 2}, {"second_order", "diagonal"}}}}};
+                                  {"dtype", "float64"}, {"steps", 2}, {"second_order", "diagonal"}},
+                                 {{"name", "d"}, {"points", 70}, {"data_points", 10}, {"k", 2}, {"hidden", {8, 8}},
+                                  {"dtype", "float64"}, {"steps", 2}, {"second_order", "weighted"}}}}};
   auto r = test::run_pirl({"bench", test::write_config(dir, "bench.json", b), "--out", (dir / "out").string()});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto m = test::read_json(dir / "out" / "metrics.json");
   EXPECT_EQ(m["threads"].get<int>(), 1);
   const int blas = m["blas_threads"].get<int>();
   EXPECT_TRUE(blas == 1 || blas == -1) << blas;  // -1: a BLAS other than OpenBLAS
-  ASSERT_EQ(m["cases"].size(), 3u);
-  EXPECT_EQ(m["cases"][0]["second_order"], "weighted");
+  ASSERT_EQ(m["cases"].size(), 4u);
+  EXPECT_EQ(m["cases"][0]["second_order"], "generator");
   EXPECT_EQ(m["cases"][2]["second_order"], "diagonal");
-  // The diagonal jet carries k second-order streams, the weighted one 1.
-  EXPECT_GT(m["cases"][2]["flops_per_step"].get<double>(), m["cases"][0]["flops_per_step"].get<double>());
+  EXPECT_EQ(m["cases"][3]["second_order"], "weighted");
+  // Streams for k = 2: diagonal 6, weighted 5, generator 4 (no t stream).
+  const double f_gen = m["cases"][0]["flops_per_step"].get<double>();
+  EXPECT_DOUBLE_EQ(m["cases"][2]["flops_per_step"].get<double>(), f_gen * 6 / 4);
+  EXPECT_DOUBLE_EQ(m["cases"][3]["flops_per_step"].get<double>(), f_gen * 5 / 4);
   for (const auto& c : m["cases"]) {
     for (const char* key : {"autograd_ms", "jet_ms", "speedup", "jet_gflops"}) {
       ASSERT_TRUE(c.contains(key)) << key;

@@ -67,8 +67,10 @@ PinnMlp make_net(const NetCase& c, torch::Dtype dtype, uint64_t seed) {
 
 // A random scalar functional of all outputs, nonlinear so that the upstream
 // gradients differ from point to point.
-// The second-order output: the diagonal, or the weighted sum.
-const torch::Tensor& second(const MlpJet& j) { return j.hess_diag.defined() ? j.hess_diag : j.hess_weighted; }
+// The second-order output: the diagonal, the weighted sum or the generator.
+const torch::Tensor& second(const MlpJet& j) {
+  return j.hess_diag.defined() ? j.hess_diag : j.hess_weighted.defined() ? j.hess_weighted : j.generator;
+}
 
 torch::Tensor functional(const MlpJet& j, uint64_t seed) {
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed);
@@ -87,20 +89,25 @@ struct Comparison {
   double value = 0, grad = 0, hess = 0, params = 0;
 };
 
-// weighted: per-point weights in [0.2, 2.2) (the generator's α at each
-// point), so that the fused jet runs its one-stream weighted mode.
+// weighted / generator: per-point weights in [0.2, 2.2) (the generator's α
+// at each point), so that the fused jet runs its one-stream weighted mode;
+// the generator mode adds per-point first-order coefficients in [-1.5, 1.5)
+// along every input.
 Comparison compare(const NetCase& c, torch::Dtype dtype, JetIsa isa, int64_t n_points, uint64_t seed,
-                   bool weighted = false) {
+                   JetMode mode = JetMode::diagonal) {
   PinnMlp net = make_net(c, dtype, seed);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed + 1000);
   auto z = torch::rand({n_points, c.k + 1}, gen, torch::TensorOptions().dtype(dtype)) * 3.0 - 1.5;
-  torch::Tensor w;
+  torch::Tensor w, b;
+  const bool weighted = mode != JetMode::diagonal;
   if (weighted) w = torch::rand({n_points, c.k}, gen, torch::TensorOptions().dtype(dtype)) * 2.0 + 0.2;
+  if (mode == JetMode::generator)
+    b = torch::rand({n_points, c.k + 1}, gen, torch::TensorOptions().dtype(dtype)) * 3.0 - 1.5;
 
   auto params = net->parameters();
-  MlpJet ref = mlp_jet_autograd(net, z, c.k, w);
+  MlpJet ref = mlp_jet_autograd(net, z, c.k, w, b);
   auto gref = torch::autograd::grad({functional(ref, seed + 7)}, params);
-  MlpJet jet = mlp_jet_fused(net, z, c.k, isa, w);
+  MlpJet jet = mlp_jet_fused(net, z, c.k, isa, w, b);
   auto gjet = torch::autograd::grad({functional(jet, seed + 7)}, params);
 
   Comparison r;
@@ -112,11 +119,19 @@ Comparison compare(const NetCase& c, torch::Dtype dtype, JetIsa isa, int64_t n_p
   EXPECT_EQ(jet.grad.sizes(), ref.grad.sizes());
   EXPECT_EQ(second(jet).sizes(), second(ref).sizes());
   EXPECT_EQ(jet.hess_diag.defined(), !weighted);
+  EXPECT_EQ(jet.generator.defined(), mode == JetMode::generator);
   if (weighted) {
     EXPECT_EQ(second(jet).size(1), 1);
-    // The reference's weighted sum is the diagonal's, weighted.
+    // The reference's weighted sum (or generator) is formed from the
+    // diagonal and the full gradient.
     MlpJet diag = mlp_jet_autograd(net, z, c.k);
-    EXPECT_LT(rel_err(ref.hess_weighted, (w * diag.hess_diag).sum(1, true)), 1e-14);
+    auto lap = (w * diag.hess_diag).sum(1, true);
+    if (mode == JetMode::weighted) EXPECT_LT(rel_err(ref.hess_weighted, lap), 1e-14);
+    if (mode == JetMode::generator) {
+      EXPECT_LT(rel_err(ref.generator, (b * diag.grad).sum(1, true) + lap), 1e-14);
+      EXPECT_EQ(jet.grad.sizes(), (std::vector<int64_t>{n_points, c.k}));  // along the features only
+      EXPECT_LT(rel_err(ref.grad, diag.grad.narrow(1, 0, c.k)), 1e-15);
+    }
   }
   return r;
 }
@@ -151,7 +166,23 @@ TEST(FusedJet, WeightedModeFloat64MatchesAutogradToOneEMinus10) {
   uint64_t seed = 3000;
   for (JetIsa isa : isas()) {
     for (const auto& c : net_cases()) {
-      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, /*weighted=*/true);
+      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, JetMode::weighted);
+      SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
+      EXPECT_LT(r.value, 1e-10);
+      EXPECT_LT(r.grad, 1e-10);
+      EXPECT_LT(r.hess, 1e-10);
+      EXPECT_LT(r.params, 1e-10);
+    }
+  }
+}
+
+// The generator mode (the weighted stream also carries sum_k b_k du/dz_k,
+// with no first-order stream along the last input) likewise.
+TEST(FusedJet, GeneratorModeFloat64MatchesAutogradToOneEMinus10) {
+  uint64_t seed = 6000;
+  for (JetIsa isa : isas()) {
+    for (const auto& c : net_cases()) {
+      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, JetMode::generator);
       SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
       EXPECT_LT(r.value, 1e-10);
       EXPECT_LT(r.grad, 1e-10);
@@ -212,8 +243,10 @@ TEST(FusedJet, RejectsPointsThatRequireGrad) {
 
 // A residual-style loss of the value PDE, r u - u_t - sum drift_i u_i -
 // 1/2 sum alpha_i u_ii, plus a data term, trained with Adam by either path.
-// weighted: the jet takes alpha as per-point weights (the trainer's way).
-std::vector<double> train_curve(const std::string& derivatives, int steps, bool weighted = false) {
+// weighted: the jet takes alpha as per-point weights; generator: the whole
+// operator u_t + sum drift_i u_i + 1/2 sum alpha_i u_ii as one stream (the
+// trainer's way).
+std::vector<double> train_curve(const std::string& derivatives, int steps, JetMode mode = JetMode::diagonal) {
   NetCase c{{16, 16}, "tanh", 2};
   PinnMlp net = make_net(c, torch::kDouble, 42);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(9);
@@ -229,11 +262,19 @@ std::vector<double> train_curve(const std::string& derivatives, int steps, bool 
   DerivativePath path = resolve_derivatives(net->options(), 2, derivatives, nullptr);
   torch::optim::Adam adam(net->parameters(), torch::optim::AdamOptions(1e-2));
   std::vector<double> curve;
+  const auto first = torch::cat({drift, torch::ones({130, 1}, opt)}, 1);
   for (int s = 0; s < steps; ++s) {
     adam.zero_grad();
-    MlpJet j = mlp_jet(net, z, 2, path, weighted ? alpha_n : torch::Tensor());
-    auto res = r * j.value - j.grad.select(1, 2).unsqueeze(1) - (drift * j.grad.narrow(1, 0, 2)).sum(1, true) -
-               0.5 * (weighted ? j.hess_weighted : (alpha_n * j.hess_diag).sum(1, true));
+    torch::Tensor res;
+    if (mode == JetMode::generator) {
+      MlpJet j = mlp_jet(net, z, 2, path, 0.5 * alpha_n, first);
+      res = r * j.value - j.generator;
+    } else {
+      const bool weighted = mode == JetMode::weighted;
+      MlpJet j = mlp_jet(net, z, 2, path, weighted ? alpha_n : torch::Tensor());
+      res = r * j.value - j.grad.select(1, 2).unsqueeze(1) - (drift * j.grad.narrow(1, 0, 2)).sum(1, true) -
+            0.5 * (weighted ? j.hess_weighted : (alpha_n * j.hess_diag).sum(1, true));
+    }
     auto loss = res.pow(2).mean() + (net->forward(zd) - target).pow(2).mean();
     loss.backward();
     adam.step();
@@ -253,10 +294,39 @@ TEST(FusedJet, HundredAdamStepsFollowTheAutogradLossCurve) {
 
 TEST(FusedJet, WeightedModeFollowsTheDiagonalAutogradLossCurve) {
   auto ag = train_curve("autograd", 100);  // the diagonal, weighted afterwards
-  auto jet = train_curve("jet", 100, /*weighted=*/true);
+  auto jet = train_curve("jet", 100, JetMode::weighted);
   ASSERT_EQ(ag.size(), jet.size());
   EXPECT_LT(ag.back(), 0.5 * ag.front());
   for (size_t i = 0; i < ag.size(); ++i) EXPECT_NEAR(jet[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
+}
+
+TEST(FusedJet, GeneratorModeFollowsTheDiagonalAutogradLossCurve) {
+  auto ag = train_curve("autograd", 100);  // the diagonal and the full gradient, combined afterwards
+  auto jet = train_curve("jet", 100, JetMode::generator);
+  auto ag_gen = train_curve("autograd", 100, JetMode::generator);
+  ASSERT_EQ(ag.size(), jet.size());
+  EXPECT_LT(ag.back(), 0.5 * ag.front());
+  for (size_t i = 0; i < ag.size(); ++i) {
+    EXPECT_NEAR(jet[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
+    EXPECT_NEAR(ag_gen[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
+  }
+}
+
+TEST(FusedJet, GeneratorCoefficientsMustBePointsByInputsAndComeWithWeights) {
+  NetCase c{{8}, "tanh", 2};
+  PinnMlp net = make_net(c, torch::kDouble, 3);
+  auto z = torch::rand({6, 3}, torch::kDouble);
+  auto w = torch::ones({6, 2}, torch::kDouble);
+  EXPECT_THROW(mlp_jet_fused(net, z, 2, JetIsa::automatic, torch::Tensor(), torch::ones({6, 3}, torch::kDouble)),
+               c10::Error);
+  EXPECT_THROW(mlp_jet_fused(net, z, 2, JetIsa::automatic, w, torch::ones({6, 2}, torch::kDouble)), c10::Error);
+  EXPECT_THROW(mlp_jet_autograd(net, z, 2, w, torch::ones({5, 3}, torch::kDouble)), c10::Error);
+  // q = 0: a first-order generator, two streams; grad has no columns.
+  auto b = torch::rand({6, 3}, torch::kDouble);
+  MlpJet j = mlp_jet_fused(net, z, 0, JetIsa::automatic, torch::ones({6, 0}, torch::kDouble), b);
+  EXPECT_EQ(j.grad.sizes(), (std::vector<int64_t>{6, 0}));
+  MlpJet full = mlp_jet_autograd(net, z, 0);
+  EXPECT_LT(rel_err(j.generator, (b * full.grad).sum(1, true)), 1e-13);
 }
 
 TEST(FusedJet, WeightsMustBePointsByQ) {
@@ -330,6 +400,9 @@ TEST(JetFlops, CountsTheStreamGemms) {
   // forward + dW: 2 * 2 * 6 * (96 + 1024 + 1024 + 32); dH: 2 * 6 * (1024 + 1024 + 32).
   double per_point = 4.0 * 6 * 2176 + 2.0 * 6 * 2080;
   EXPECT_DOUBLE_EQ(jet_flops(o, 2, 10), 10 * per_point);
+  // Weighted: five streams; generator: four (no first-order stream along t).
+  EXPECT_DOUBLE_EQ(jet_flops(o, 2, 10, JetMode::weighted), 10 * per_point * 5 / 6);
+  EXPECT_DOUBLE_EQ(jet_flops(o, 2, 10, JetMode::generator), 10 * per_point * 4 / 6);
 }
 
 }  // namespace

@@ -67,16 +67,19 @@ void check_against_fd(models::OutputTransform out, reduction::ProblemKind kind, 
   auto t = 0.1 + 1.3 * torch::rand({n, 1}, opts);
   auto c = p.coefficients(xi);
   auto R = p.residual(field->jet(xi, t), c, scale);
-  // The jet weighted by α (u_lap, one second-order stream in the fused jet)
-  // gives the same residual, by autograd and by the fused jet.
+  // The generator's jet (u_gen = L u, one stream in the fused jet, with no
+  // first-order stream along t) gives the same residual, by autograd and by
+  // the fused jet.
   std::vector<std::pair<std::string, models::JetFunction>> fns = {{"autograd", models::mlp_jet_autograd}};
   if (models::fused_jet_available())
     fns.push_back({"jet", models::jet_function("jet", field->net()->options(), 2, nullptr)});
   for (const auto& [name, fn] : fns) {
     auto jw = p.jet(field, xi, t, fn, c);
     EXPECT_FALSE(jw.u_xx.defined());
-    ASSERT_TRUE(jw.u_lap.defined());
-    EXPECT_EQ(jw.u_lap.sizes(), (std::vector<int64_t>{n, 1}));
+    EXPECT_FALSE(jw.u_t.defined());
+    ASSERT_TRUE(jw.u_gen.defined());
+    EXPECT_EQ(jw.u_gen.sizes(), (std::vector<int64_t>{n, 1}));
+    EXPECT_EQ(jw.u_x.sizes(), (std::vector<int64_t>{n, 2}));
     auto Rw = p.residual(jw, c, scale);
     EXPECT_LT((Rw - R).abs().max().item<double>(), 1e-12 * R.abs().max().item<double>())
         << name << " " << models::to_string(out) << " " << pde::to_string(scale);
