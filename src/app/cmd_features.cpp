@@ -302,6 +302,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   if (o.refit_steps > 0)
     metrics["refit"] = {{"steps", best.refit.steps},
                         {"lbfgs_restarts", best.refit.lbfgs_restarts},
+                        {"starts", o.refit_starts},
+                        {"start_rc", best.refit.start_rc},
+                        {"start_kept", best.refit.start_kept},
                         {"rc_before", best.refit.rc_before},
                         {"rc_after", best.refit.rc_after},
                         {"train_s", best.refit.train_s}};

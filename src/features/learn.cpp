@@ -457,8 +457,9 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
                                  std::to_string(step));
   };
   const int64_t N = Pall.size(0);
-  Progress progress("refit", o.refit_steps, "steps", *ctx.log, 1.0, ctx.progress);
-  if (o.refit_optimizer == "lbfgs") {
+  const bool lbfgs = o.refit_optimizer == "lbfgs";
+  Progress progress("refit", o.refit_steps * (lbfgs ? o.refit_starts : 1), "steps", *ctx.log, 1.0, ctx.progress);
+  if (lbfgs) {
     // One seeded subset, full batch: the k-dimensional fit is cheap, and
     // L-BFGS runs it to convergence (chunks of 20 iterations between
     // progress lines and interrupt checks).
@@ -471,22 +472,64 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     auto dec = model->decoder();
     dec->to(torch::kDouble);
     const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
-    const LbfgsRun run = run_lbfgs(
-        dec->parameters(), o.refit_steps, 20,
-        [&]() -> torch::Tensor {
-          at::Tensor l = (dec->forward(P) - C).pow(2).mean();
-          l.backward();
-          return l;
-        },
-        [&](int64_t step, double rc) {
-          interrupted(step);
-          std::ostringstream extra;
-          extra.precision(3);
-          extra << "L_RC " << rc;
-          progress.update(step, extra.str());
-        });
-    s.lbfgs_restarts = run.restarts;
-    s.steps = run.iterations;
+    auto params = dec->parameters();
+    // The fit is non-convex: start s > 0 begins from the trained decoder with
+    // every parameter tensor jittered by refit_jitter times its RMS (Gaussian,
+    // seeded by the run's seed and s), and the start with the lowest L_RC on
+    // the refit states is kept.
+    std::vector<at::Tensor> start, best;
+    {
+      torch::NoGradGuard ng;
+      for (const auto& p : params) start.push_back(p.detach().clone());
+    }
+    double best_rc = 0.0;
+    for (int64_t st = 0; st < o.refit_starts; ++st) {
+      if (st > 0) {
+        torch::NoGradGuard ng;
+        for (size_t i = 0; i < params.size(); ++i) {
+          RandomStream rs(ctx.seed, 0x2EF1'7000ULL + uint64_t(st), i);
+          std::vector<double> noise(size_t(start[i].numel()));
+          for (auto& x : noise) x = rs.normal();
+          const double rms = start[i].pow(2).mean().sqrt().item<double>();
+          params[i].copy_(start[i] +
+                          o.refit_jitter * rms * torch::tensor(noise, torch::kDouble).view(start[i].sizes()));
+        }
+      }
+      const LbfgsRun run = run_lbfgs(
+          params, o.refit_steps, 20,
+          [&]() -> torch::Tensor {
+            at::Tensor l = (dec->forward(P) - C).pow(2).mean();
+            l.backward();
+            return l;
+          },
+          [&](int64_t step, double rc) {
+            interrupted(step);
+            std::ostringstream extra;
+            extra.precision(3);
+            extra << "L_RC " << rc;
+            if (o.refit_starts > 1) extra << "  start " << st + 1 << "/" << o.refit_starts;
+            progress.update(st * o.refit_steps + step, extra.str());
+          });
+      double rc = 0.0;
+      {
+        torch::NoGradGuard ng;
+        rc = (dec->forward(P) - C).pow(2).mean().item<double>();
+      }
+      s.start_rc.push_back(rc);
+      s.lbfgs_restarts += run.restarts;
+      s.steps += run.iterations;
+      if (st == 0 || rc < best_rc) {
+        torch::NoGradGuard ng;
+        best_rc = rc;
+        s.start_kept = st + 1;
+        best.clear();
+        for (const auto& p : params) best.push_back(p.detach().clone());
+      }
+    }
+    {
+      torch::NoGradGuard ng;
+      for (size_t i = 0; i < params.size(); ++i) params[i].copy_(best[i]);
+    }
     dec->to(dtype);
   } else {
     torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));

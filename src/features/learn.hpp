@@ -127,8 +127,10 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
 // frozen; Adam on minibatches of data.train by a seeded permutation per
 // epoch, or L-BFGS on a seeded subset of refit_states of them (refit_optimizer).
 struct RefitSummary {
-  int64_t steps = 0;           // iterations run (L-BFGS: fewer once converged)
-  int64_t lbfgs_restarts = 0;  // fresh L-BFGS starts after a stalled chunk (core/lbfgs.hpp)
+  int64_t steps = 0;           // iterations run (L-BFGS: fewer once converged; all starts)
+  int64_t lbfgs_restarts = 0;  // fresh L-BFGS starts after a stalled chunk (core/lbfgs.hpp), all starts
+  std::vector<double> start_rc;  // L-BFGS: L_RC on the refit states at the end of each start
+  int64_t start_kept = 1;        // 1-based: the start with the lowest of them
   double rc_before = 0.0, rc_after = 0.0;  // L_RC over the training states
   double train_s = 0.0;
 };

@@ -93,6 +93,13 @@ struct FeaturesOptions {
   // features' information limit where Adam's noise floor stops short.
   std::string refit_optimizer = "adam";
   int64_t refit_states = 20000;
+  // L-BFGS refit: starts of the fit, the first from the trained decoder, the
+  // others from it with each parameter tensor jittered by refit_jitter times
+  // its RMS; the start with the lowest L_RC on the refit states is kept (the
+  // fit is non-convex: the same decoder and states can end in minima 5x
+  // apart).
+  int64_t refit_starts = 1;
+  double refit_jitter = 0.1;
   // Closing the loop: after learning, run the whole pipeline (`pirl run`) on
   // the learned features with the decoder as the cost, and on the config's
   // analytic features, and compare both at states of the box (app/cmd_features.cpp).

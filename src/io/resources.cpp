@@ -349,16 +349,20 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
       dunits += double(h);
     }
     dmacs += din;
-    const double R = o.refit_optimizer == "lbfgs" ? std::min(train_states, double(o.refit_states)) : B;
+    const bool lbfgs = o.refit_optimizer == "lbfgs";
+    const double R = lbfgs ? std::min(train_states, double(o.refit_states)) : B;
+    const double starts = lbfgs ? double(o.refit_starts) : 1.0;  // every start runs up to refit_steps
     ResourceItem ref;
     ref.what = "decoder refit";
-    ref.detail = num(double(o.restarts)) + " x " + num(double(o.refit_steps)) + " " + o.refit_optimizer +
-                 " steps x " + num(R) + " states";
+    ref.detail = num(double(o.restarts)) + " x " + (starts > 1 ? num(starts) + " starts x " : std::string()) +
+                 num(double(o.refit_steps)) + " " + o.refit_optimizer + " steps x " + num(R) + " states";
     // The encoded training states and their costs, and the decoder's graph on R states.
     ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dunits * per_unit;
-    ref.seconds = double(o.restarts) * (train_states * kFeatEncodeStateS +
-                                        double(o.refit_steps) * R * (kFeatRefitUnitS * dunits + kFeatRefitMacS * dmacs));
-    ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder", "autoencoder.restarts"};
+    ref.seconds =
+        double(o.restarts) * (train_states * kFeatEncodeStateS +
+                              starts * double(o.refit_steps) * R * (kFeatRefitUnitS * dunits + kFeatRefitMacS * dmacs));
+    ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder", "autoencoder.restarts",
+                "autoencoder.refit_starts"};
     items.push_back(ref);
   }
 }

@@ -426,7 +426,7 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
     int stop = 0;            // distributed: a signal seen by any rank at this evaluation (all agree)
   } last;
   auto loss_fn = [&]() -> torch::Tensor {
-    auto j = pde.jet(field, XP, tP, jet_fn, cP);  // weighted by α: one second-order stream in the fused jet
+    auto j = pde.jet(field, XP, tP, jet_fn, cP);  // the generator L u as one stream of the fused jet
     auto R = pde.residual(j, cP, scale);
     auto Lp = comm ? R.pow(2).sum() / np_all : R.pow(2).mean();
     torch::Tensor ud = log_space ? (o.anchors ? j.g.narrow(0, nc, nd_l) : field->neg_log(Xd_t, td_t))

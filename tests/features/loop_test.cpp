@@ -3,6 +3,7 @@
 // (jet and TorchScript export), the state evaluation that compares a
 // pipeline with the ground truth at states x, and `pirl features` with
 // autoencoder.pipeline end to end.
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -209,6 +210,41 @@ TEST(DecoderRefit, LbfgsFitsAFloat32ModelAsWellAsItsFloat64Copy) {
   EXPECT_LT(s64.rc_after, 0.2 * s64.rc_before);
   // The two runs start 1e-7 apart (the float32 encoding) and part slowly.
   EXPECT_LT(s32.rc_after, 1.01 * s64.rc_after) << "float32 " << s32.rc_after << ", float64 " << s64.rc_after;
+}
+
+// Several starts of the L-BFGS refit: the first is the one-start fit, bit for
+// bit; the others begin from jittered copies of the trained decoder and end
+// elsewhere; the decoder kept is the start with the lowest L_RC on the refit
+// states (here all training states, in float64, so rc_after is that L_RC).
+TEST(DecoderRefit, SeveralStartsKeepTheLowestTrainingLoss) {
+  const auto data = box_data_3d(1000, 3);
+  features::FeaturesOptions o;
+  o.refit_steps = 60;
+  o.refit_optimizer = "lbfgs";
+  o.refit_states = 1000;
+  torch::manual_seed(2);
+  models::FeatureAutoencoder one(small_autoencoder());
+  one->to(torch::kDouble);
+  torch::manual_seed(2);
+  models::FeatureAutoencoder many(small_autoencoder());
+  many->to(torch::kDouble);
+  const auto before = encoder_copy(many);
+  const auto s1 = features::refit_decoder(one, o, data, quiet(1));
+  o.refit_starts = 4;
+  o.refit_jitter = 0.5;
+  const auto s4 = features::refit_decoder(many, o, data, quiet(1));
+  ASSERT_EQ(s1.start_rc.size(), 1u);
+  ASSERT_EQ(s4.start_rc.size(), 4u);
+  EXPECT_EQ(s4.start_rc[0], s1.start_rc[0]);
+  EXPECT_EQ(s1.rc_after, s1.start_rc[0]);
+  const auto lowest = std::min_element(s4.start_rc.begin(), s4.start_rc.end());
+  EXPECT_EQ(s4.start_kept, 1 + (lowest - s4.start_rc.begin()));
+  EXPECT_NEAR(s4.rc_after, *lowest, 1e-12 * *lowest);
+  EXPECT_LE(s4.rc_after, s1.rc_after);
+  // The jittered starts end in other places than the first.
+  for (size_t i = 1; i < 4; ++i) EXPECT_NE(s4.start_rc[i], s4.start_rc[0]) << "start " << i + 1;
+  EXPECT_LE(s4.steps, 4 * o.refit_steps);
+  expect_encoder_unchanged(many, before);
 }
 
 // The features of many states are evaluated in chunks (features::encode and
