@@ -143,53 +143,35 @@ std::vector<JetIsa> isas() {
   return v;
 }
 
-TEST(FusedJet, Float64MatchesAutogradToOneEMinus10) {
-  uint64_t seed = 11;
+// Every network shape, activation, k and instruction set in float64:
+// values, derivatives and the parameter gradients of a functional of them
+// within `tol` of autograd's.
+void expect_all_cases_match(JetMode mode, uint64_t seed, double tol) {
   for (JetIsa isa : isas()) {
     for (const auto& c : net_cases()) {
       // 150 points: two full blocks and a padded one.
-      Comparison r = compare(c, torch::kDouble, isa, 150, seed++);
+      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, mode);
       SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
-      EXPECT_LT(r.value, 1e-10);
-      EXPECT_LT(r.grad, 1e-10);
-      EXPECT_LT(r.hess, 1e-10);
-      EXPECT_LT(r.params, 1e-10);
+      EXPECT_LT(r.value, tol);
+      EXPECT_LT(r.grad, tol);
+      EXPECT_LT(r.hess, tol);
+      EXPECT_LT(r.params, tol);
     }
   }
 }
 
-// The weighted mode (one second-order stream carrying sum_j w_j u_jj with
-// per-point weights) against autograd's weighted diagonal, for every network
-// shape, activation, k and instruction set: values, derivatives and the
-// parameter gradients of a functional of them.
+TEST(FusedJet, Float64MatchesAutogradToOneEMinus10) { expect_all_cases_match(JetMode::diagonal, 11, 1e-10); }
+
+// The weighted mode: one second-order stream carrying sum_j w_j u_jj with
+// per-point weights, against autograd's weighted diagonal.
 TEST(FusedJet, WeightedModeFloat64MatchesAutogradToOneEMinus10) {
-  uint64_t seed = 3000;
-  for (JetIsa isa : isas()) {
-    for (const auto& c : net_cases()) {
-      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, JetMode::weighted);
-      SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
-      EXPECT_LT(r.value, 1e-10);
-      EXPECT_LT(r.grad, 1e-10);
-      EXPECT_LT(r.hess, 1e-10);
-      EXPECT_LT(r.params, 1e-10);
-    }
-  }
+  expect_all_cases_match(JetMode::weighted, 3000, 1e-10);
 }
 
-// The generator mode (the weighted stream also carries sum_k b_k du/dz_k,
-// with no first-order stream along the last input) likewise.
+// The generator mode: the weighted stream also carries sum_k b_k du/dz_k,
+// with no first-order stream along the last input.
 TEST(FusedJet, GeneratorModeFloat64MatchesAutogradToOneEMinus10) {
-  uint64_t seed = 6000;
-  for (JetIsa isa : isas()) {
-    for (const auto& c : net_cases()) {
-      Comparison r = compare(c, torch::kDouble, isa, 150, seed++, JetMode::generator);
-      SCOPED_TRACE(describe(c) + " isa=" + to_string(isa));
-      EXPECT_LT(r.value, 1e-10);
-      EXPECT_LT(r.grad, 1e-10);
-      EXPECT_LT(r.hess, 1e-10);
-      EXPECT_LT(r.params, 1e-10);
-    }
-  }
+  expect_all_cases_match(JetMode::generator, 6000, 1e-10);
 }
 
 TEST(FusedJet, Float32AgreesWithAutograd) {
