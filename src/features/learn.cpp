@@ -473,16 +473,19 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     dec->to(torch::kDouble);
     const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
     auto params = dec->parameters();
+    auto rc_of = [&] { return (dec->forward(P) - C).pow(2).mean(); };
+    auto snapshot = [&] {
+      torch::NoGradGuard ng;
+      std::vector<at::Tensor> copy;
+      for (const auto& p : params) copy.push_back(p.detach().clone());
+      return copy;
+    };
     // The fit is non-convex: start s > 0 begins from the trained decoder with
     // every parameter tensor jittered by refit_jitter times its RMS (Gaussian,
     // seeded by the run's seed and s), and the start with the lowest L_RC on
     // the refit states is kept.
-    std::vector<at::Tensor> start, best;
-    {
-      torch::NoGradGuard ng;
-      for (const auto& p : params) start.push_back(p.detach().clone());
-    }
-    double best_rc = 0.0;
+    const std::vector<at::Tensor> start = snapshot();
+    std::vector<at::Tensor> best;
     for (int64_t st = 0; st < o.refit_starts; ++st) {
       if (st > 0) {
         torch::NoGradGuard ng;
@@ -498,7 +501,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
       const LbfgsRun run = run_lbfgs(
           params, o.refit_steps, 20,
           [&]() -> torch::Tensor {
-            at::Tensor l = (dec->forward(P) - C).pow(2).mean();
+            at::Tensor l = rc_of();
             l.backward();
             return l;
           },
@@ -510,20 +513,18 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
             if (o.refit_starts > 1) extra << "  start " << st + 1 << "/" << o.refit_starts;
             progress.update(st * o.refit_steps + step, extra.str());
           });
+      s.lbfgs_restarts += run.restarts;
+      s.steps += run.iterations;
+      // At the final parameters (the last closure call may have been a line-search trial).
       double rc = 0.0;
       {
         torch::NoGradGuard ng;
-        rc = (dec->forward(P) - C).pow(2).mean().item<double>();
+        rc = rc_of().item<double>();
       }
       s.start_rc.push_back(rc);
-      s.lbfgs_restarts += run.restarts;
-      s.steps += run.iterations;
-      if (st == 0 || rc < best_rc) {
-        torch::NoGradGuard ng;
-        best_rc = rc;
+      if (best.empty() || rc < s.start_rc[size_t(s.start_kept - 1)]) {
         s.start_kept = st + 1;
-        best.clear();
-        for (const auto& p : params) best.push_back(p.detach().clone());
+        best = snapshot();
       }
     }
     {

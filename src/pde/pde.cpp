@@ -65,23 +65,23 @@ double FeaturePde::time_coefficient() const {
 }
 
 torch::Tensor FeaturePde::residual(const models::FieldJet& j, const Coefficients& c, ResidualScale scale) const {
-  if (j.u_gen.defined()) {
-    // The generator's jet (jet() below): L u = time·u_t + Σ αβ_i u_i + ½ Σ α_i u_ii.
-    if (model_.problem == reduction::ProblemKind::safety) return -j.u_gen;  // F_t − Σ αβ_i F_i − ½ Σ α_i F_ii
-    if (scale == ResidualScale::log) {
-      if (j.g.defined()) return c.r + j.g_gen - 0.5 * (c.alpha * j.g_x * j.g_x).sum(1, true);
-      return (c.r * j.u - j.u_gen) / j.u;
-    }
-    return c.r * j.u - j.u_gen;
-  }
-  auto gen = [&] { return (c.drift * j.u_x).sum(1, true) + 0.5 * (c.alpha * j.u_xx).sum(1, true); };
-  if (model_.problem == reduction::ProblemKind::safety) return j.u_t - gen();
+  // L u = time·u_t + Σ αβ_i u_i + ½ Σ α_i u_ii (and L g): as the generator's
+  // jet carries it (jet() below), or formed from a diagonal jet.
+  const double time = time_coefficient();
+  auto generator = [&](const torch::Tensor& f_t, const torch::Tensor& f_x, const torch::Tensor& f_xx) {
+    return time * f_t + (c.drift * f_x).sum(1, true) + 0.5 * (c.alpha * f_xx).sum(1, true);
+  };
+  const bool diagonal = !j.u_gen.defined();
+  auto u_gen = [&] { return diagonal ? generator(j.u_t, j.u_x, j.u_xx) : j.u_gen; };
+  if (model_.problem == reduction::ProblemKind::safety) return -u_gen();  // F_t − Σ αβ_i F_i − ½ Σ α_i F_ii
   if (scale == ResidualScale::log) {
-    if (j.g.defined())
-      return c.r + j.g_t + (c.drift * j.g_x).sum(1, true) - 0.5 * (c.alpha * (j.g_x * j.g_x - j.g_xx)).sum(1, true);
-    return (c.r * j.u - j.u_t - gen()) / j.u;
+    if (j.g.defined()) {
+      const torch::Tensor g_gen = diagonal ? generator(j.g_t, j.g_x, j.g_xx) : j.g_gen;
+      return c.r + g_gen - 0.5 * (c.alpha * j.g_x * j.g_x).sum(1, true);
+    }
+    return (c.r * j.u - u_gen()) / j.u;
   }
-  return c.r * j.u - j.u_t - gen();
+  return c.r * j.u - u_gen();
 }
 
 models::FieldJet FeaturePde::jet(models::PinnField& field, const torch::Tensor& xi, const torch::Tensor& t,
