@@ -34,9 +34,9 @@ FeatureAutoencoderImpl::FeatureAutoencoderImpl(const AutoencoderOptions& o) : op
   inv_half_ = register_buffer("inv_half", torch::tensor(h, torch::kFloat64).view({1, -1}).to(torch::kFloat32));
 }
 
-torch::Tensor FeatureAutoencoderImpl::encode(const torch::Tensor& x) {
-  return encoder_->forward((x - centre_) * inv_half_);
-}
+torch::Tensor FeatureAutoencoderImpl::normalise(const torch::Tensor& x) { return (x - centre_) * inv_half_; }
+
+torch::Tensor FeatureAutoencoderImpl::encode(const torch::Tensor& x) { return encoder_->forward(normalise(x)); }
 
 torch::Tensor FeatureAutoencoderImpl::decode(const torch::Tensor& xi) { return decoder_->forward(xi); }
 

@@ -29,7 +29,9 @@ class FeatureAutoencoderImpl : public torch::nn::Module {
  public:
   explicit FeatureAutoencoderImpl(const AutoencoderOptions& options);
 
-  torch::Tensor encode(const torch::Tensor& x);    // (B×n) -> (B×k)
+  torch::Tensor encode(const torch::Tensor& x);    // (B×n) -> (B×k) = encoder(normalise(x))
+  torch::Tensor normalise(const torch::Tensor& x);  // the encoder's input z = (x - centre) * input_scale
+  const torch::Tensor& input_scale() const { return inv_half_; }  // (1×n): dz_j/dx_j
   torch::Tensor decode(const torch::Tensor& xi);   // (B×k) -> (B×1)
   const AutoencoderOptions& options() const { return options_; }
   PinnMlp& encoder() { return encoder_; }

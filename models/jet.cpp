@@ -77,6 +77,46 @@ JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, bool fi
   return sh;
 }
 
+// The third-order jet of a multi-output MLP (jet3.inc): value, gradient,
+// Hessian (upper triangle, P = d(d+1)/2 pairs) and the gradient of a
+// constant operator M : grad^2, S = 1 + d + P + d streams per neuron.
+constexpr int kJet3MaxInputs = 8;
+
+struct Jet3Shape {
+  int64_t points = 0, d = 0, pairs = 0, streams = 0, blocks = 0;
+  std::vector<int64_t> widths;  // hidden widths, then K (the outputs)
+  std::vector<int64_t> pair;    // d x d: the stream index of the pair (j, k) in either order
+  std::vector<int64_t> offset_a, offset_v, offset_d, offset_h;
+  int64_t block_stride = 0;
+};
+
+Jet3Shape make_shape3(int64_t points, int64_t d, const std::vector<int64_t>& widths) {
+  Jet3Shape sh;
+  sh.points = points;
+  sh.d = d;
+  sh.pairs = d * (d + 1) / 2;
+  sh.streams = 1 + d + sh.pairs + d;
+  sh.blocks = (points + kBlock - 1) / kBlock;
+  sh.widths = widths;
+  sh.pair.assign(size_t(d * d), 0);
+  int64_t q = 0;
+  for (int64_t j = 0; j < d; ++j)
+    for (int64_t k = j; k < d; ++k, ++q) sh.pair[size_t(j * d + k)] = sh.pair[size_t(k * d + j)] = q;
+  int64_t off = 0;
+  for (size_t l = 0; l + 1 < widths.size(); ++l) {
+    sh.offset_a.push_back(off);
+    off += widths[l] * sh.streams * kBlock;
+    sh.offset_v.push_back(off);
+    off += widths[l] * kBlock;
+    sh.offset_d.push_back(off);
+    off += widths[l] * kBlock;
+    sh.offset_h.push_back(off);
+    off += widths[l] * sh.streams * kBlock;
+  }
+  sh.block_stride = off;
+  return sh;
+}
+
 // The kernels, once per instruction set (see jet.inc for why). Their
 // vector-typed helpers have internal linkage, so the ABI note is moot.
 #pragma GCC diagnostic push
@@ -88,6 +128,7 @@ namespace isa_generic {
 #define JET_TR 2
 #define JET_TK 2
 #include "models/jet.inc"
+#include "models/jet3.inc"
 #undef JET_MR
 #undef JET_VBYTES
 #undef JET_NV
@@ -104,6 +145,7 @@ namespace isa_avx2 {
 #define JET_TR 2
 #define JET_TK 4
 #include "models/jet.inc"
+#include "models/jet3.inc"
 #undef JET_MR
 #undef JET_VBYTES
 #undef JET_NV
@@ -121,6 +163,7 @@ namespace isa_avx512 {
 #define JET_TR 4
 #define JET_TK 4
 #include "models/jet.inc"
+#include "models/jet3.inc"
 #undef JET_MR
 #undef JET_VBYTES
 #undef JET_NV
@@ -160,6 +203,26 @@ void run_backward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* la
     case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
     case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
     default: return isa_generic::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
+  }
+}
+
+template <typename T>
+void run_forward3(JetIsa isa, int act, const Jet3Shape& sh, const JetLayer<T>* layers, const T* z, const T* M, T* ws,
+                  T* value, T* grad, T* hess, T* op) {
+  switch (isa) {
+    case JetIsa::avx512: return isa_avx512::jet3_forward<T>(act, sh, layers, z, M, ws, value, grad, hess, op);
+    case JetIsa::avx2: return isa_avx2::jet3_forward<T>(act, sh, layers, z, M, ws, value, grad, hess, op);
+    default: return isa_generic::jet3_forward<T>(act, sh, layers, z, M, ws, value, grad, hess, op);
+  }
+}
+
+template <typename T>
+void run_backward3(JetIsa isa, int act, const Jet3Shape& sh, const JetLayer<T>* layers, const T* z, const T* M,
+                   const T* ws, const T* gv, const T* gg, const T* gh, const T* go, T* const* dw, T* const* db) {
+  switch (isa) {
+    case JetIsa::avx512: return isa_avx512::jet3_backward<T>(act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db);
+    case JetIsa::avx2: return isa_avx2::jet3_backward<T>(act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db);
+    default: return isa_generic::jet3_backward<T>(act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db);
   }
 }
 
@@ -253,7 +316,161 @@ class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
   }
 };
 
+// The third-order jet as one autograd Function (same conventions as
+// FusedJetFunction; M is the constant d x d operator, no gradient).
+class FusedJet3Function : public torch::autograd::Function<FusedJet3Function> {
+ public:
+  static variable_list forward(AutogradContext* ctx, const torch::Tensor& z, const torch::Tensor& M, int64_t act,
+                               int64_t isa, at::TensorList params) {
+    const int64_t n = z.size(0), d = z.size(1);
+    std::vector<torch::Tensor> ps(params.begin(), params.end());
+    const Jet3Shape sh = make_shape3(n, d, widths_of(ps));
+    const int64_t K = sh.widths.back();
+    auto opt = z.options();
+    torch::Tensor ws = torch::empty({std::max<int64_t>(1, sh.blocks * sh.block_stride)}, opt);
+    torch::Tensor value = torch::empty({n, K}, opt), grad = torch::empty({n, K, d}, opt),
+                  hess = torch::empty({n, K, sh.pairs}, opt), op = torch::empty({n, K, d}, opt);
+    AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet3_fused", [&] {
+      auto layers = layer_views<scalar_t>(ps);
+      run_forward3<scalar_t>(JetIsa(isa), int(act), sh, layers.data(), z.data_ptr<scalar_t>(), M.data_ptr<scalar_t>(),
+                             ws.data_ptr<scalar_t>(), value.data_ptr<scalar_t>(), grad.data_ptr<scalar_t>(),
+                             hess.data_ptr<scalar_t>(), op.data_ptr<scalar_t>());
+    });
+    std::vector<torch::Tensor> saved = {z, M};
+    saved.insert(saved.end(), ps.begin(), ps.end());
+    ctx->save_for_backward(saved);
+    ctx->saved_data["workspace"] = ws;
+    ctx->saved_data["act"] = act;
+    ctx->saved_data["isa"] = isa;
+    return {value, grad, hess, op};
+  }
+
+  static variable_list backward(AutogradContext* ctx, variable_list upstream) {
+    auto saved = ctx->get_saved_variables();
+    torch::Tensor z = saved[0], M = saved[1];
+    std::vector<torch::Tensor> ps(saved.begin() + 2, saved.end());
+    const int act = int(ctx->saved_data["act"].toInt());
+    const JetIsa isa = JetIsa(ctx->saved_data["isa"].toInt());
+    torch::Tensor ws = ctx->saved_data["workspace"].toTensor();
+    const Jet3Shape sh = make_shape3(z.size(0), z.size(1), widths_of(ps));
+    std::vector<torch::Tensor> up;
+    for (size_t i = 0; i < 4; ++i) {
+      const auto& u = upstream[i];
+      up.push_back(u.defined() ? u.to(z.scalar_type()).contiguous() : torch::Tensor());
+    }
+    const int64_t n = z.size(0), K = sh.widths.back(), d = sh.d;
+    const std::vector<int64_t> sizes[4] = {{n, K}, {n, K, d}, {n, K, sh.pairs}, {n, K, d}};
+    for (size_t i = 0; i < 4; ++i)
+      if (!up[i].defined()) up[i] = torch::zeros(sizes[i], z.options());
+    std::vector<torch::Tensor> grads;
+    for (const auto& p : ps) grads.push_back(torch::zeros_like(p));
+    AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet3_fused_backward", [&] {
+      auto layers = layer_views<scalar_t>(ps);
+      std::vector<scalar_t*> dw, db;
+      for (size_t i = 0; i < grads.size(); i += 2) {
+        dw.push_back(grads[i].data_ptr<scalar_t>());
+        db.push_back(grads[i + 1].data_ptr<scalar_t>());
+      }
+      run_backward3<scalar_t>(isa, act, sh, layers.data(), z.data_ptr<scalar_t>(), M.data_ptr<scalar_t>(),
+                              ws.data_ptr<scalar_t>(), up[0].data_ptr<scalar_t>(), up[1].data_ptr<scalar_t>(),
+                              up[2].data_ptr<scalar_t>(), up[3].data_ptr<scalar_t>(), dw.data(), db.data());
+    });
+    // z, M, act, isa get none.
+    variable_list out(4);
+    out.insert(out.end(), grads.begin(), grads.end());
+    return out;
+  }
+};
+
+// The upper triangle (N x K x P) as the full symmetric N x K x d x d.
+torch::Tensor symmetric_from_pairs(const torch::Tensor& pairs, int64_t d) {
+  std::vector<int64_t> idx(size_t(d * d));
+  int64_t q = 0;
+  for (int64_t j = 0; j < d; ++j)
+    for (int64_t k = j; k < d; ++k, ++q) idx[size_t(j * d + k)] = idx[size_t(k * d + j)] = q;
+  auto index = torch::tensor(idx, torch::kLong).to(pairs.device());
+  auto sizes = pairs.sizes().vec();
+  sizes.pop_back();
+  sizes.push_back(d);
+  sizes.push_back(d);
+  return pairs.index_select(2, index).view(sizes);
+}
+
 }  // namespace
+
+bool jet3_supports(const PinnOptions& options, std::string* why) {
+  std::ostringstream reason;
+  if (activation_code(options.activation) < 0)
+    reason << "activation \"" << options.activation << "\" is not one of tanh, sin, softplus";
+  else if (options.inputs < 1 || options.inputs > kJet3MaxInputs)
+    reason << options.inputs << " inputs (the third-order jet carries d(d+3)/2 + 1 streams; at most "
+           << kJet3MaxInputs << " inputs)";
+  if (why) *why = reason.str();
+  return reason.str().empty();
+}
+
+EncoderJet mlp_jet3_fused(PinnMlp& net, const torch::Tensor& z, const torch::Tensor& M, JetIsa isa) {
+  const PinnOptions& o = net->options();
+  std::string why;
+  TORCH_CHECK(jet3_supports(o, &why), "mlp_jet3_fused: unsupported network: ", why);
+  TORCH_CHECK(!z.requires_grad(), "mlp_jet3_fused: z must not require grad (no gradient with respect to z)");
+  TORCH_CHECK(z.dim() == 2 && z.size(1) == o.inputs, "mlp_jet3_fused: z must be N x ", o.inputs, ", got ",
+              z.sizes());
+  TORCH_CHECK(z.device().is_cpu(), "mlp_jet3_fused: CPU tensors only");
+  TORCH_CHECK(z.scalar_type() == torch::kFloat || z.scalar_type() == torch::kDouble,
+              "mlp_jet3_fused: float32 or float64 only, got ", z.scalar_type());
+  TORCH_CHECK(M.dim() == 2 && M.size(0) == o.inputs && M.size(1) == o.inputs, "mlp_jet3_fused: M must be ",
+              o.inputs, " x ", o.inputs, ", got ", M.sizes());
+  std::vector<torch::Tensor> params;
+  for (const auto& lin : net->layers()) {
+    TORCH_CHECK(lin->weight.scalar_type() == z.scalar_type() && lin->bias.defined() &&
+                    lin->bias.scalar_type() == z.scalar_type(),
+                "mlp_jet3_fused: parameters and z must have the same dtype");
+    TORCH_CHECK(lin->weight.is_contiguous() && lin->bias.is_contiguous(),
+                "mlp_jet3_fused: parameters must be contiguous");
+    params.push_back(lin->weight);
+    params.push_back(lin->bias);
+  }
+  // The kernel reads M as symmetric.
+  const torch::Tensor Ms = (0.5 * (M + M.t())).detach().to(z.scalar_type()).contiguous();
+  auto out = FusedJet3Function::apply(z.contiguous(), Ms, int64_t(activation_code(o.activation)),
+                                      int64_t(resolve_isa(isa)), at::TensorList(params));
+  EncoderJet j;
+  j.value = out[0];
+  j.grad = out[1];
+  j.hess = symmetric_from_pairs(out[2], z.size(1));
+  j.op_grad = out[3];
+  return j;
+}
+
+EncoderJet mlp_jet3_autograd(PinnMlp& net, const torch::Tensor& z_in, const torch::Tensor& M) {
+  torch::AutoGradMode on(true);
+  const torch::Tensor z = z_in.detach().requires_grad_(true);
+  const torch::Tensor Ms = (0.5 * (M + M.t())).detach().to(z.scalar_type());
+  const torch::Tensor u = net->forward(z);
+  const int64_t K = u.size(1), d = z.size(1);
+  auto grad_of = [&](const torch::Tensor& y) {
+    torch::Tensor g = torch::autograd::grad({y.sum()}, {z}, {}, /*retain_graph=*/true, /*create_graph=*/true,
+                                            /*allow_unused=*/true)[0];
+    return g.defined() ? g : torch::zeros_like(z);
+  };
+  std::vector<torch::Tensor> gs, hs, os;
+  for (int64_t o = 0; o < K; ++o) {
+    const torch::Tensor g = grad_of(u.select(1, o));
+    std::vector<torch::Tensor> rows;
+    for (int64_t j = 0; j < d; ++j) rows.push_back(grad_of(g.select(1, j)));
+    const torch::Tensor H = torch::stack(rows, 1);  // N x d x d
+    gs.push_back(g);
+    hs.push_back(H);
+    os.push_back(grad_of((H * Ms).sum({1, 2})));
+  }
+  EncoderJet j;
+  j.value = u;
+  j.grad = torch::stack(gs, 1);
+  j.hess = torch::stack(hs, 1);
+  j.op_grad = torch::stack(os, 1);
+  return j;
+}
 
 bool jet_isa_available(JetIsa isa) {
   switch (isa) {

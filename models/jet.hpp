@@ -81,6 +81,30 @@ MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath p
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
                std::ostream* log);
 
+// ---------------------------------------------------------------------------
+// Third-order jet of a multi-output MLP (a feature encoder, d inputs, K
+// outputs): what the tangential comparison-theorem loss needs, the gradients
+// of a_i = ∇p_iᵀΣ∇p_i and of the drift ∇p_i·f + ½Σ:∇²p_i, in one pass.
+struct EncoderJet {
+  torch::Tensor value;    // N x K
+  torch::Tensor grad;     // N x K x d: ∂u_o/∂z_j
+  torch::Tensor hess;     // N x K x d x d (symmetric): ∂²u_o/∂z_j∂z_k
+  torch::Tensor op_grad;  // N x K x d: ∂/∂z_j (M : ∇²u_o)
+};
+
+// The same quantities by nested autograd (the reference; every output stays
+// differentiable with respect to the parameters). M: a constant d x d
+// operator (its symmetric part is used), no gradient.
+EncoderJet mlp_jet3_autograd(PinnMlp& net, const torch::Tensor& z, const torch::Tensor& M);
+
+// The fused kernel (jet3.inc): 1 + d + d(d+1)/2 + d streams per neuron through
+// the layers, blocked over points, with a hand-written backward for the
+// parameters; same contract as mlp_jet_fused (z must not require grad, CPU,
+// float32/float64, tanh/sin/softplus), d <= 8 inputs.
+EncoderJet mlp_jet3_fused(PinnMlp& net, const torch::Tensor& z, const torch::Tensor& M,
+                          JetIsa isa = JetIsa::automatic);
+bool jet3_supports(const PinnOptions& options, std::string* why = nullptr);
+
 // The fused jet's modes (see mlp_jet_autograd): they differ in their streams.
 enum class JetMode { diagonal, weighted, generator };
 

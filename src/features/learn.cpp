@@ -13,6 +13,7 @@
 #include "core/progress.hpp"
 #include "core/rng.hpp"
 #include "core/timer.hpp"
+#include "models/jet.hpp"
 #include "reduction/coefficients.hpp"
 
 namespace pirl::features {
@@ -127,34 +128,108 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
   return with_terms(total / double(k), co, sigma, terms);
 }
 
-at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
-                              const at::Tensor& P, double length, const CtTerms& terms) {
-  const auto co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
-  const int64_t k = P.size(1);
-  at::Tensor total = torch::zeros({}, X.options());
-  const at::Tensor zero = torch::zeros({}, X.options());
+TangentialTerms tangential_terms_autograd(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                                          const at::Tensor& P, bool advection) {
+  TangentialTerms t;
+  t.co = reduction::feature_coefficients(sde, sigma, X, P, /*create_graph=*/true);
+  auto grad_of = [&](const at::Tensor& v) -> at::Tensor {
+    if (!v.requires_grad()) return {};  // constant: no variation at all
+    return torch::autograd::grad({v.sum()}, {X}, {}, /*retain_graph=*/true, /*create_graph=*/true,
+                                 /*allow_unused=*/true)[0];
+  };
+  for (int64_t i = 0; i < P.size(1); ++i) {
+    t.grad_a.push_back(grad_of(t.co.a.select(1, i)));
+    t.grad_drift.push_back(grad_of(t.co.drift.select(1, i)));
+    t.grad_advection.push_back(advection ? grad_of(t.co.advection.select(1, i)) : at::Tensor());
+  }
+  return t;
+}
+
+TangentialTerms tangential_terms_jet(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                                     models::FeatureAutoencoder& model, at::Tensor* P) {
+  torch::AutoGradMode on(true);
+  const at::Tensor x = X.detach();
+  const int64_t B = x.size(0), n = x.size(1);
+  // z = (x - centre)·s: ∂_x = s ∂_z. With M = ½ (s sᵀ) ⊙ σσᵀ the jet's
+  // M : ∇²_z p is ½ σσᵀ : ∇²_x p, and its z-gradient times s the x-gradient.
+  const at::Tensor s = model->input_scale().to(x.scalar_type()).view({1, n});
+  const at::Tensor Sigma = torch::mm(sigma, sigma.t());
+  const at::Tensor M = 0.5 * torch::mm(s.t(), s) * Sigma;
+  const models::EncoderJet jet = models::mlp_jet3_fused(model->encoder(), model->normalise(x).detach(), M);
+  if (P) *P = jet.value;
+  // The drift and its Jacobian J[b, j, k] = ∂f_j/∂x_k (no parameters: detached).
+  at::Tensor f, J;
+  {
+    const at::Tensor xg = x.clone().requires_grad_(true);
+    const at::Tensor fg = sde.drift_torch(xg);
+    std::vector<at::Tensor> rows;
+    for (int64_t j = 0; j < n; ++j) {
+      at::Tensor r = fg.requires_grad() ? torch::autograd::grad({fg.select(1, j).sum()}, {xg}, {},
+                                                                /*retain_graph=*/true, false, /*allow_unused=*/true)[0]
+                                        : at::Tensor();
+      rows.push_back(r.defined() ? r : torch::zeros_like(x));
+    }
+    f = fg.detach();
+    J = torch::stack(rows, 1).detach();
+  }
+  const at::Tensor sv = s.view({1, 1, n});
+  const at::Tensor Gx = jet.grad * sv;                                      // B×k×n
+  const at::Tensor Hx = jet.hess * (sv.unsqueeze(3) * sv.unsqueeze(2));     // B×k×n×n
+  const at::Tensor Ox = jet.op_grad * sv;                                   // ∇_x(½σσᵀ : ∇²p)
+  TangentialTerms t;
+  std::vector<at::Tensor> a_cols, d_cols, v_cols;
+  for (int64_t i = 0; i < Gx.size(1); ++i) {
+    const at::Tensor g = Gx.select(1, i), H = Hx.select(1, i);
+    const at::Tensor Sg = torch::mm(g, Sigma);
+    const at::Tensor adv = (g * f).sum(1);
+    a_cols.push_back((g * Sg).sum(1));
+    v_cols.push_back(adv);
+    d_cols.push_back(adv + 0.5 * (H * Sigma).sum({1, 2}));
+    const at::Tensor grad_adv =
+        torch::bmm(H, f.unsqueeze(2)).squeeze(2) + torch::bmm(g.unsqueeze(1), J).squeeze(1);
+    t.co.grad.push_back(g);
+    t.grad_a.push_back(2.0 * torch::bmm(H, Sg.unsqueeze(2)).squeeze(2));
+    t.grad_drift.push_back(grad_adv + Ox.select(1, i));
+    t.grad_advection.push_back(grad_adv);
+  }
+  t.co.a = torch::stack(a_cols, 1);
+  t.co.drift = torch::stack(d_cols, 1);
+  t.co.advection = torch::stack(v_cols, 1);
+  (void)B;
+  return t;
+}
+
+at::Tensor ct_loss_tangential(const TangentialTerms& t, const at::Tensor& sigma, double length,
+                              const CtTerms& terms) {
+  const auto& co = t.co;
+  const int64_t k = co.a.size(1);
+  at::Tensor total = torch::zeros({}, co.a.options());
+  const at::Tensor zero = torch::zeros({}, co.a.options());
   const double l2 = length * length;
   for (int64_t i = 0; i < k; ++i) {
     const at::Tensor& G = co.grad[size_t(i)];
     at::Tensor ghat = G / G.norm(2, 1, true).clamp_min(1e-30);
     // Mean |P⊥∇v|²ℓ² and mean |∇v|²ℓ² over the batch (both zero for a constant v).
-    auto perp2 = [&](const at::Tensor& v) -> std::pair<at::Tensor, at::Tensor> {
-      if (!v.requires_grad()) return {zero, zero};  // constant: no variation at all
-      at::Tensor g = torch::autograd::grad({v.sum()}, {X}, {}, /*retain_graph=*/true, /*create_graph=*/true,
-                                           /*allow_unused=*/true)[0];
+    auto perp2 = [&](const at::Tensor& g) -> std::pair<at::Tensor, at::Tensor> {
       if (!g.defined()) return {zero, zero};
       at::Tensor perp = g - (g * ghat).sum(1, true) * ghat;
       return {perp.pow(2).sum(1).mean() * l2, g.pow(2).sum(1).mean() * l2};
     };
-    auto drift_part = [&](const at::Tensor& v) {
-      auto [perp, whole] = perp2(v);
+    auto drift_part = [&](const at::Tensor& v, const at::Tensor& g) {
+      auto [perp, whole] = perp2(g);
       return perp / (terms.by_variation ? whole + 1e-30 : drift_scale(v));
     };
     at::Tensor a = co.a.select(1, i), d = co.drift.select(1, i);
-    total = total + perp2(a).first / a.mean().pow(2) + drift_part(d);
-    if (terms.w_split > 0) total = total + terms.w_split * drift_part(co.advection.select(1, i));
+    total = total + perp2(t.grad_a[size_t(i)]).first / a.mean().pow(2) + drift_part(d, t.grad_drift[size_t(i)]);
+    if (terms.w_split > 0)
+      total = total + terms.w_split * drift_part(co.advection.select(1, i), t.grad_advection[size_t(i)]);
   }
   return with_terms(total / double(k), co, sigma, terms);
+}
+
+at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                              const at::Tensor& P, double length, const CtTerms& terms) {
+  return ct_loss_tangential(tangential_terms_autograd(sde, sigma, X, P, terms.w_split > 0), sigma, length, terms);
 }
 
 Representation representation_error(const Eigen::MatrixXd& L, const Eigen::MatrixXd& R) {
@@ -260,6 +335,31 @@ int64_t load_state(const std::string& bytes, models::FeatureAutoencoder& model, 
 
 }  // namespace
 
+bool tangential_by_jet(const FeaturesOptions& o, int64_t n, c10::Device device, std::ostream* log) {
+  if (o.derivatives == "autograd") return false;
+  const bool used = o.loss == "tangential" || (o.loss != "none" && o.polish_steps > 0);
+  std::string why;
+  if (!device.is_cpu())
+    why = "the fused jet runs on the CPU only, the device is " + device.str();
+  else if (models::jet3_supports(encoder_options(o, n), &why))
+    return true;
+  if (o.derivatives == "jet")
+    throw InputError("autoencoder.derivatives: \"jet\" does not support this encoder (" + why +
+                     "); use \"autograd\" or \"auto\"");
+  if (used && log) *log << "note: autoencoder.derivatives: the fused jet does not support this encoder (" << why
+                        << "); the tangential loss uses autograd\n";
+  return false;
+}
+
+models::PinnOptions encoder_options(const FeaturesOptions& o, int64_t n) {
+  models::PinnOptions e;
+  e.inputs = n;
+  e.outputs = o.k;
+  e.hidden = o.encoder;
+  e.activation = o.activation;
+  return e;
+}
+
 FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
                                    const RunContext& ctx, const FeaturesTrainControl& control) {
   const int n = sde.dim();
@@ -314,16 +414,26 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     at::Tensor total, rc, ct;
   };
   const CtTerms terms{o.w_cross, o.w_unit, o.w_split, o.drift_norm == "variation"};
+  // The tangential loss by the encoder's fused third-order jet where it
+  // applies (autoencoder.derivatives), else by nested autograd.
+  const bool jet3 = tangential_by_jet(o, n, opts.device(), ctx.log);
   auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
                      double w_rc) {
-    at::Tensor P = res.model->encode(X);
+    at::Tensor P;
+    TangentialTerms tangential;
+    const bool by_jet = kind == "tangential" && jet3;
+    if (by_jet)
+      tangential = tangential_terms_jet(sde, sigma, X, res.model, &P);
+    else
+      P = res.model->encode(X);
     at::Tensor rc = (res.model->decode(P) - c).pow(2).mean();
     at::Tensor ct = torch::zeros({}, X.options());
     if (kind == "preimage") {
       if (refresh) bins = preimage_bins(P, o.eps_fraction);
       ct = ct_loss_preimage(sde, sigma, X, P, bins, terms);
     } else if (kind == "tangential") {
-      ct = ct_loss_tangential(sde, sigma, X, P, length, terms);
+      ct = by_jet ? ct_loss_tangential(tangential, sigma, length, terms)
+                  : ct_loss_tangential(sde, sigma, X, P, length, terms);
     }
     return LossTerms{w_rc * rc + ramp * o.w_ct * ct, rc, ct};
   };

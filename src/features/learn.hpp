@@ -43,6 +43,7 @@
 #include "core/context.hpp"
 #include "features/options.hpp"
 #include "models/autoencoder.hpp"
+#include "reduction/coefficients.hpp"
 #include "systems/sde.hpp"
 
 namespace pirl::features {
@@ -77,6 +78,25 @@ at::Tensor ct_loss_preimage(const systems::Sde& sde, const at::Tensor& sigma, co
                             const at::Tensor& P, const PreimageBins& bins, const CtTerms& terms = {});
 at::Tensor ct_loss_tangential(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
                               const at::Tensor& P, double length, const CtTerms& terms = {});
+
+// What the tangential loss reads: the coefficients (a_i, a_ib_i, ∇p_i) and,
+// per feature, the x-gradients (B×n) of a_i, of a_ib_i and, when asked for,
+// of its advection part ∇p_i·f (undefined: constant, or not asked for).
+struct TangentialTerms {
+  reduction::FeatureCoefficients co;
+  std::vector<at::Tensor> grad_a, grad_drift, grad_advection;
+};
+// By nested autograd through P = p(X) (X requires grad): any encoder.
+TangentialTerms tangential_terms_autograd(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                                          const at::Tensor& P, bool advection);
+// By the encoder's fused third-order jet (models/jet.hpp, mlp_jet3_fused):
+// the same quantities, with ∇a_i = 2∇²p_i σσᵀ∇p_i and ∇(a_ib_i) = ∇²p_i f +
+// J_fᵀ∇p_i + ∇(½σσᵀ : ∇²p_i); the advection's gradient always. P (when
+// given) receives the features p(X), differentiable like encode(X).
+TangentialTerms tangential_terms_jet(const systems::Sde& sde, const at::Tensor& sigma, const at::Tensor& X,
+                                     models::FeatureAutoencoder& model, at::Tensor* P = nullptr);
+at::Tensor ct_loss_tangential(const TangentialTerms& t, const at::Tensor& sigma, double length,
+                              const CtTerms& terms = {});
 
 // Relative RMS residual (%) of the best affine least-squares map from the
 // learned features L (N×k̂) to the reference features R (N×k), per reference
@@ -116,6 +136,15 @@ struct FeaturesTrainControl {
   bool resume = false;
   int64_t checkpoint_every = 100;
 };
+
+// The encoder network p_θ of these options for n-dimensional states.
+models::PinnOptions encoder_options(const FeaturesOptions& o, int64_t n);
+// Whether the tangential loss (the Adam phase's, or the polish's) runs on the
+// fused third-order jet: autoencoder.derivatives "jet" or "auto" and an
+// encoder it supports on a CPU device. "jet" with an unsupported encoder is an
+// InputError; "auto" then falls back with a notice on `log` (when the
+// tangential loss is used at all).
+bool tangential_by_jet(const FeaturesOptions& o, int64_t n, c10::Device device, std::ostream* log);
 
 // Trains the autoencoder on data.train (Algorithm 1): Adam, batches drawn by
 // a seeded permutation per epoch, progress lines with losses, rate and ETA;

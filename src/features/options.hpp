@@ -59,6 +59,11 @@ struct FeaturesOptions {
   int64_t refresh = 1;       // d: preimage groups are recomputed every d batches
   double eps_fraction = 0.2; // ε = eps_fraction × mean |ξ_{b+1} − ξ_b| over the batch (appendix: 1/5)
   std::string dtype = "float32";
+  // Derivatives of the tangential loss (Adam phase or polish): "jet" (the
+  // encoder's fused third-order jet, models/jet.hpp; CPU, tanh/sin/softplus,
+  // n <= 8), "autograd" (nested autograd, any encoder) or "auto" (the jet
+  // where it applies).
+  std::string derivatives = "auto";
   // Independent trainings, restart i with seed + i - 1 (the first is the
   // run's seed itself). The one kept has the smallest Assumption-1
   // spread on held-out states (the reduce machinery's check, which needs no

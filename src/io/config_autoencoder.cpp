@@ -3,6 +3,7 @@
 
 #include "core/error.hpp"
 #include "io/config.hpp"
+#include "models/jet.hpp"
 
 namespace pirl::io {
 
@@ -77,6 +78,18 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.refresh = r.integer_in("refresh", o.refresh, 1, 1LL << 24);
   o.eps_fraction = r.positive("eps_fraction", o.eps_fraction);
   o.dtype = r.choice("dtype", o.dtype, {"float32", "float64"});
+  o.derivatives = r.choice("derivatives", o.derivatives, {"auto", "autograd", "jet"});
+  if (o.derivatives == "jet") {
+    std::string why;
+    models::PinnOptions e;  // the encoder (features::encoder_options)
+    e.inputs = n;
+    e.outputs = o.k;
+    e.hidden = o.encoder;
+    e.activation = o.activation;
+    if (!models::jet3_supports(e, &why))
+      throw_input(r.path_of("derivatives"), "\"jet\" does not support this encoder (" + why +
+                                                "); use \"autograd\" or \"auto\"");
+  }
   o.restarts = r.integer_in("restarts", o.restarts, 1, 1000);
   o.reduce_levels = r.integer_in("reduce_levels", o.reduce_levels, 2, 1000);
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);

@@ -225,6 +225,71 @@ TEST(FeatureLosses, OnlyTheBlockSumsAreExactOnTheRing) {
   EXPECT_NEAR(features::ct_loss_tangential(ring, sigma_of(ring), X, mixtures(X), 1.0, terms).item<double>(), 0.65, 0.05);
 }
 
+// The tangential loss's inputs from the encoder's fused third-order jet
+// against nested autograd, in float64: the coefficients, their x-gradients,
+// the loss and its parameter gradients, on the 3-d system (linear drift,
+// scalar σ) and on a cubic drift with a dense, correlated 3×2 σ (where the
+// drift's Jacobian and the off-diagonal σσᵀ enter every term).
+TEST(TangentialLoss, FusedJetMatchesNestedAutogradInFloat64) {
+  const std::string path = test::source_path("experiments/features_3d.json");
+  const auto linear = sde_3d();
+  const auto cubic = systems::Sde::from_options(
+      io::load_config(path, {"system.drift={\"type\":\"cubic\",\"theta\":0.7}",
+                             "system.sigma={\"dense\":[[1.0,0.3],[0.2,0.8],[0.5,-0.4]]}"})
+          .system,
+      false);
+  auto rel = [](const at::Tensor& a, const at::Tensor& b) {
+    const double scale = b.abs().max().item<double>();
+    return (a - b).abs().max().item<double>() / (scale > 0 ? scale : 1.0);
+  };
+  for (const auto* sde : {&linear, &cubic}) {
+    for (bool by_variation : {false, true}) {
+      SCOPED_TRACE(std::string(sde == &linear ? "linear" : "cubic") + (by_variation ? ", by variation" : ""));
+      models::AutoencoderOptions ao;
+      ao.n = 3;
+      ao.k = 2;
+      ao.encoder = {12, 7};
+      ao.decoder = {6};
+      ao.lower = {-0.5, 0.0, 0.0};
+      ao.upper = {1.0, 1.0, 2.0};
+      torch::manual_seed(5);
+      models::FeatureAutoencoder model(ao);
+      model->to(torch::kFloat64);
+      const at::Tensor sigma = sigma_of(*sde);
+      const at::Tensor X = (box(150, 3, 9) * torch::tensor({1.5, 1.0, 2.0}, torch::kFloat64) +
+                            torch::tensor({-0.5, 0.0, 0.0}, torch::kFloat64))
+                               .requires_grad_(true);
+      const features::CtTerms terms{1.0, 1.0, 1.0, by_variation};
+      auto params = model->parameters();
+      const at::Tensor P = model->encode(X);
+      const auto ref = features::tangential_terms_autograd(*sde, sigma, X, P, true);
+      const at::Tensor lref = features::ct_loss_tangential(ref, sigma, 0.7, terms) + model->decode(P).pow(2).mean();
+      auto gref = torch::autograd::grad({lref}, params, {}, /*retain_graph=*/true, false, /*allow_unused=*/true);
+      at::Tensor Pj;
+      const auto jet = features::tangential_terms_jet(*sde, sigma, X, model, &Pj);
+      const at::Tensor ljet = features::ct_loss_tangential(jet, sigma, 0.7, terms) + model->decode(Pj).pow(2).mean();
+      auto gjet = torch::autograd::grad({ljet}, params, {}, /*retain_graph=*/true, false, /*allow_unused=*/true);
+      EXPECT_LT(rel(Pj, P), 1e-12);
+      EXPECT_LT(rel(jet.co.a, ref.co.a), 1e-10);
+      EXPECT_LT(rel(jet.co.drift, ref.co.drift), 1e-10);
+      EXPECT_LT(rel(jet.co.advection, ref.co.advection), 1e-10);
+      for (size_t i = 0; i < 2; ++i) {
+        EXPECT_LT(rel(jet.co.grad[i], ref.co.grad[i]), 1e-10);
+        EXPECT_LT(rel(jet.grad_a[i], ref.grad_a[i]), 1e-10);
+        EXPECT_LT(rel(jet.grad_drift[i], ref.grad_drift[i]), 1e-10);
+        EXPECT_LT(rel(jet.grad_advection[i], ref.grad_advection[i]), 1e-10);
+      }
+      EXPECT_GT(lref.item<double>(), 1e-3);  // a random encoder violates Assumption 1
+      EXPECT_LT(std::abs(ljet.item<double>() - lref.item<double>()) / lref.item<double>(), 1e-10);
+      // The old entry point is the autograd path.
+      EXPECT_DOUBLE_EQ(features::ct_loss_tangential(*sde, sigma, X, P, 0.7, terms).item<double>(),
+                       features::ct_loss_tangential(ref, sigma, 0.7, terms).item<double>());
+      ASSERT_EQ(gref.size(), gjet.size());
+      for (size_t i = 0; i < gref.size(); ++i) EXPECT_LT(rel(gjet[i], gref[i]), 1e-10) << "parameter " << i;
+    }
+  }
+}
+
 TEST(FeatureMetrics, InvariantToAffineReparametrisation) {
   torch::manual_seed(3);
   Eigen::MatrixXd R = Eigen::MatrixXd::Random(500, 2);
