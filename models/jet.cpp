@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "models/jet_support.hpp"
 
 namespace pirl::models {
 namespace {
@@ -80,8 +81,6 @@ JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, bool fi
 // The third-order jet of a multi-output MLP (jet3.inc): value, gradient,
 // Hessian (upper triangle, P = d(d+1)/2 pairs) and the gradient of a
 // constant operator M : grad^2, S = 1 + d + P + d streams per neuron.
-constexpr int kJet3MaxInputs = 8;
-
 struct Jet3Shape {
   int64_t points = 0, d = 0, pairs = 0, streams = 0, blocks = 0;
   std::vector<int64_t> widths;  // hidden widths, then K (the outputs)
@@ -398,15 +397,19 @@ torch::Tensor symmetric_from_pairs(const torch::Tensor& pairs, int64_t d) {
 
 }  // namespace
 
-bool jet3_supports(const PinnOptions& options, std::string* why) {
+bool jet3_supports(const std::string& activation, int64_t inputs, std::string* why) {
   std::ostringstream reason;
-  if (activation_code(options.activation) < 0)
-    reason << "activation \"" << options.activation << "\" is not one of tanh, sin, softplus";
-  else if (options.inputs < 1 || options.inputs > kJet3MaxInputs)
-    reason << options.inputs << " inputs (the third-order jet carries d(d+3)/2 + 1 streams; at most "
-           << kJet3MaxInputs << " inputs)";
+  if (activation_code(activation) < 0)
+    reason << "activation \"" << activation << "\" is not one of tanh, sin, softplus";
+  else if (inputs < 1 || inputs > kJet3MaxInputs)
+    reason << inputs << " inputs (the third-order jet carries d(d+3)/2 + 1 streams; at most " << kJet3MaxInputs
+           << " inputs)";
   if (why) *why = reason.str();
   return reason.str().empty();
+}
+
+bool jet3_supports(const PinnOptions& options, std::string* why) {
+  return jet3_supports(options.activation, options.inputs, why);
 }
 
 EncoderJet mlp_jet3_fused(PinnMlp& net, const torch::Tensor& z, const torch::Tensor& M, JetIsa isa) {

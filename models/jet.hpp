@@ -29,6 +29,7 @@
 
 #include <torch/torch.h>
 
+#include "models/jet_support.hpp"
 #include "models/pinn.hpp"
 
 namespace pirl::models {

@@ -3,7 +3,7 @@
 
 #include "core/error.hpp"
 #include "io/config.hpp"
-#include "models/jet.hpp"
+#include "models/jet_support.hpp"
 
 namespace pirl::io {
 
@@ -81,12 +81,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.derivatives = r.choice("derivatives", o.derivatives, {"auto", "autograd", "jet"});
   if (o.derivatives == "jet") {
     std::string why;
-    models::PinnOptions e;  // the encoder (features::encoder_options)
-    e.inputs = n;
-    e.outputs = o.k;
-    e.hidden = o.encoder;
-    e.activation = o.activation;
-    if (!models::jet3_supports(e, &why))
+    if (!models::jet3_supports(o.activation, n, &why))
       throw_input(r.path_of("derivatives"), "\"jet\" does not support this encoder (" + why +
                                                 "); use \"autograd\" or \"auto\"");
   }

@@ -9,6 +9,7 @@
 
 #include "core/error.hpp"
 #include "core/progress.hpp"
+#include "models/jet_support.hpp"
 
 namespace pirl::io {
 
@@ -276,6 +277,17 @@ constexpr double kFeatPreimageMacS = 1.4e-10;  // ... per multiply-add
 // the polish's line-search evaluations are included.
 constexpr double kFeatTangentUnitS = 2.2e-8;
 constexpr double kFeatTangentMacS = 4.2e-10;
+// The tangential L_CT by the encoder's fused third-order jet (the default
+// where it applies, features/learn.cpp): per state and evaluation a fixed
+// a · k n² (the loss's tensor ops on the k n×n Hessians) plus b per
+// multiply-add and stream (S = 1 + 2n + n(n+1)/2 streams). Fitted to the
+// polish of [16], [16, 64, 128, 64, 16] and [64, 128, 128, 128, 64] on 5,000
+// states of features_3d (2026-12-17, one thread of a 2-core AMD EPYC VM that
+// ran ~2x slower than on 2026-12-15: 0.033, 0.227 and 0.918 s per
+// iteration; the estimate is within 1.3x of each). Wide layers cost more per
+// multiply-add: a block's jets outgrow the cache.
+constexpr double kFeatJet3FixedS = 3.6e-7;
+constexpr double kFeatJet3MacS = 2.1e-10;
 // Decoder refit: encoding every training state (in chunks: ~1 s for the 3-d
 // study's 824,241 states), then per iteration and refit state a · units +
 // b · MACs of the decoder, in float64 (features/learn.cpp). Fitted to
@@ -308,6 +320,13 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   auto passes_of = [&](const std::string& loss) {
     return loss == "none" ? 3.0 : loss == "tangential" ? 2.0 * (n + 6) : n + 6;
   };
+  // The tangential loss on the third-order jet: its cost per state and
+  // evaluation, and its workspace per state (every hidden layer's jets and
+  // the activation's values, kept for the backward, and the outputs).
+  const bool jet3 = o.derivatives != "autograd" && models::jet3_supports(o.activation, int64_t(n));
+  const double S3 = 1.0 + 2.0 * n + n * (n + 1.0) / 2.0;
+  const double jet3_state_s = kFeatJet3FixedS * double(o.k) * n * n + kFeatJet3MacS * S3 * macs;
+  const double jet3_state_bytes = ((units - double(o.k)) * (2.0 * S3 + 2.0) + 2.0 * double(o.k) * S3) * per_unit / 16.0;
   auto state_pass_s = [&](const std::string& loss) {
     return loss == "tangential" ? kFeatTangentUnitS * units + kFeatTangentMacS * macs
                                 : kFeatPreimageUnitS * units + kFeatPreimageMacS * macs;
@@ -324,6 +343,12 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
               " x " + num(passes) + " passes";
   it.bytes = B * units * passes * per_unit;
   it.seconds = steps * (kFeatStepS + B * passes * state_pass_s(o.loss));
+  if (o.loss == "tangential" && jet3) {
+    it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs) * per_epoch) + " steps x batch " + num(B) +
+                " on the third-order jet";
+    it.bytes = B * jet3_state_bytes;
+    it.seconds = steps * (kFeatStepS + B * jet3_state_s);
+  }
   it.keys = {"autoencoder.epochs", "autoencoder.iterations", "autoencoder.batch", "autoencoder.encoder",
              "autoencoder.restarts"};
   items.push_back(it);
@@ -338,6 +363,12 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
                  " states x " + num(tpasses) + " passes";
     pol.bytes = M * units * tpasses * per_unit;
     pol.seconds = double(o.restarts * o.polish_steps) * M * tpasses * state_pass_s(kind);
+    if (kind == "tangential" && jet3) {
+      pol.detail = num(double(o.restarts)) + " x " + num(double(o.polish_steps)) + " L-BFGS iterations x " + num(M) +
+                   " states on the third-order jet";
+      pol.bytes = M * jet3_state_bytes;
+      pol.seconds = double(o.restarts * o.polish_steps) * M * jet3_state_s;
+    }
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
     items.push_back(pol);
   }

@@ -113,22 +113,49 @@ void estimates_follow_the_config() {
   // 5,000 states peaked 2.35 GB above the process's start (2026-12-15); the
   // estimate was 22 GiB and made the run need --force. Linear in the states.
   auto deep = io::estimate_resources(
-      io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.encoder=[64,64,128,64,64]"}),
+      io::load_config(test::source_path("experiments/features_3d.json"),
+                      {"autoencoder.encoder=[64,64,128,64,64]", "autoencoder.derivatives=autograd"}),
       {"features", 1});
   EXPECT_GT(item(deep, "autoencoder polish")->bytes, 1.5e9);
   EXPECT_LT(item(deep, "autoencoder polish")->bytes, 4.0e9);
   auto deep2 = io::estimate_resources(
       io::load_config(test::source_path("experiments/features_3d.json"),
-                      {"autoencoder.encoder=[64,64,128,64,64]", "autoencoder.polish_states=10000"}),
+                      {"autoencoder.encoder=[64,64,128,64,64]", "autoencoder.polish_states=10000",
+                       "autoencoder.derivatives=autograd"}),
       {"features", 1});
   EXPECT_NEAR(item(deep2, "autoencoder polish")->bytes, 2 * item(deep, "autoencoder polish")->bytes,
               1e-9 * item(deep, "autoencoder polish")->bytes);
 
+  // On the third-order jet (the default for n = 3) the same polish peaked
+  // 204 MB above the same run without it (2026-12-17, /usr/bin/time's
+  // maximum resident set: 526 against 322 MB; by autograd 2,648 MB).
+  auto deep_jet = io::estimate_resources(
+      io::load_config(test::source_path("experiments/features_3d.json"), {"autoencoder.encoder=[64,64,128,64,64]"}),
+      {"features", 1});
+  EXPECT_GT(item(deep_jet, "autoencoder polish")->bytes, 1.4e8);
+  EXPECT_LT(item(deep_jet, "autoencoder polish")->bytes, 4.0e8);
+  EXPECT_NE(item(deep_jet, "autoencoder polish")->detail.find("third-order jet"), std::string::npos);
+  // The jet polish's time against measurements (2026-12-17, one thread of a
+  // 2-core AMD EPYC VM, ~2x slower that day than on 2026-12-15; metrics.json
+  // → polish.train_s over its iterations on 5,000 states).
+  const std::vector<std::pair<std::string, double>> jet_polish = {
+      {"[16]", 6.67 / 200}, {"[16,64,128,64,16]", 454.2 / 2000}, {"[64,128,128,128,64]", 36.7 / 40}};
+  for (const auto& [enc, per_iteration] : jet_polish) {
+    auto e = io::estimate_resources(io::load_config(test::source_path("experiments/features_3d.json"),
+                                                    {"autoencoder.restarts=1", "autoencoder.encoder=" + enc}),
+                                    {"features", 1});
+    const double est = item(e, "autoencoder polish")->seconds / 200.0;  // features_3d polishes 200 iterations
+    SCOPED_TRACE(enc);
+    EXPECT_GT(est, per_iteration / 1.5);
+    EXPECT_LT(est, per_iteration * 1.5);
+  }
+
   // Time against measurements (2026-12-15, one thread of the 2-core AMD
   // EPYC, metrics.json's train_s and refit.train_s): Adam plus polish of the
   // architecture study's encoders, features_3d with one restart and
-  // features_20d. The single per-MAC constant used before estimated the
-  // five-layer encoders 5-14x high ([16, 64, 128, 64, 16]: 49m59s).
+  // features_20d, all by nested autograd (the jet did not exist yet). The
+  // single per-MAC constant used before estimated the five-layer encoders
+  // 5-14x high ([16, 64, 128, 64, 16]: 49m59s).
   struct Measured {
     std::string config;
     std::vector<std::string> set;
@@ -145,6 +172,7 @@ void estimates_follow_the_config() {
   for (const auto& m : measured) {
     auto set = m.set;
     set.push_back("autoencoder.restarts=1");
+    set.push_back("autoencoder.derivatives=autograd");
     auto e = io::estimate_resources(io::load_config(test::source_path("experiments/" + m.config), set), {"features", 1});
     const double train = item(e, "autoencoder training")->seconds + item(e, "autoencoder polish")->seconds;
     SCOPED_TRACE(m.config + (m.set.empty() ? "" : " " + m.set[0]));
