@@ -185,45 +185,38 @@ JetIsa resolve_isa(JetIsa isa) {
   return isa;
 }
 
+// The kernel `fn` of the chosen instruction set.
+#define PIRL_JET_ISA_DISPATCH(isa, fn, ...)                          \
+  switch (isa) {                                                      \
+    case JetIsa::avx512: return isa_avx512::fn<T>(__VA_ARGS__);       \
+    case JetIsa::avx2: return isa_avx2::fn<T>(__VA_ARGS__);           \
+    default: return isa_generic::fn<T>(__VA_ARGS__);                  \
+  }
+
 template <typename T>
 void run_forward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w,
                  const T* fo, T* ws, T* value, T* grad, T* hess) {
-  switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet_forward<T>(act, sh, layers, z, w, fo, ws, value, grad, hess);
-    case JetIsa::avx2: return isa_avx2::jet_forward<T>(act, sh, layers, z, w, fo, ws, value, grad, hess);
-    default: return isa_generic::jet_forward<T>(act, sh, layers, z, w, fo, ws, value, grad, hess);
-  }
+  PIRL_JET_ISA_DISPATCH(isa, jet_forward, act, sh, layers, z, w, fo, ws, value, grad, hess)
 }
 
 template <typename T>
 void run_backward(JetIsa isa, int act, const JetShape& sh, const JetLayer<T>* layers, const T* z, const T* w,
                   const T* fo, const T* ws, const T* gv, const T* gg, const T* gh, T* const* dw, T* const* db) {
-  switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
-    case JetIsa::avx2: return isa_avx2::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
-    default: return isa_generic::jet_backward<T>(act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db);
-  }
+  PIRL_JET_ISA_DISPATCH(isa, jet_backward, act, sh, layers, z, w, fo, ws, gv, gg, gh, dw, db)
 }
 
 template <typename T>
 void run_forward3(JetIsa isa, int act, const Jet3Shape& sh, const JetLayer<T>* layers, const T* z, const T* M, T* ws,
                   T* value, T* grad, T* hess, T* op) {
-  switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet3_forward<T>(act, sh, layers, z, M, ws, value, grad, hess, op);
-    case JetIsa::avx2: return isa_avx2::jet3_forward<T>(act, sh, layers, z, M, ws, value, grad, hess, op);
-    default: return isa_generic::jet3_forward<T>(act, sh, layers, z, M, ws, value, grad, hess, op);
-  }
+  PIRL_JET_ISA_DISPATCH(isa, jet3_forward, act, sh, layers, z, M, ws, value, grad, hess, op)
 }
 
 template <typename T>
 void run_backward3(JetIsa isa, int act, const Jet3Shape& sh, const JetLayer<T>* layers, const T* z, const T* M,
                    const T* ws, const T* gv, const T* gg, const T* gh, const T* go, T* const* dw, T* const* db) {
-  switch (isa) {
-    case JetIsa::avx512: return isa_avx512::jet3_backward<T>(act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db);
-    case JetIsa::avx2: return isa_avx2::jet3_backward<T>(act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db);
-    default: return isa_generic::jet3_backward<T>(act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db);
-  }
+  PIRL_JET_ISA_DISPATCH(isa, jet3_backward, act, sh, layers, z, M, ws, gv, gg, gh, go, dw, db)
 }
+#undef PIRL_JET_ISA_DISPATCH
 
 template <typename T>
 std::vector<JetLayer<T>> layer_views(const std::vector<torch::Tensor>& params) {
@@ -395,6 +388,29 @@ torch::Tensor symmetric_from_pairs(const torch::Tensor& pairs, int64_t d) {
   return pairs.index_select(2, index).view(sizes);
 }
 
+// The checks both fused jets make on the points z and the network's
+// parameters, and the parameters {W_0, b_0, ..., W_L, b_L}; `who` names the
+// caller in the messages.
+std::vector<torch::Tensor> checked_jet_params(PinnMlp& net, const torch::Tensor& z, const char* who) {
+  const PinnOptions& o = net->options();
+  // z are collocation points: the jet has no backward for them.
+  TORCH_CHECK(!z.requires_grad(), who, ": z must not require grad (no gradient with respect to z)");
+  TORCH_CHECK(z.dim() == 2 && z.size(1) == o.inputs, who, ": z must be N x ", o.inputs, ", got ", z.sizes());
+  TORCH_CHECK(z.device().is_cpu(), who, ": CPU tensors only");
+  TORCH_CHECK(z.scalar_type() == torch::kFloat || z.scalar_type() == torch::kDouble, who,
+              ": float32 or float64 only, got ", z.scalar_type());
+  std::vector<torch::Tensor> params;
+  for (const auto& lin : net->layers()) {
+    TORCH_CHECK(lin->weight.scalar_type() == z.scalar_type() && lin->bias.defined() &&
+                    lin->bias.scalar_type() == z.scalar_type(),
+                who, ": parameters and z must have the same dtype");
+    TORCH_CHECK(lin->weight.is_contiguous() && lin->bias.is_contiguous(), who, ": parameters must be contiguous");
+    params.push_back(lin->weight);
+    params.push_back(lin->bias);
+  }
+  return params;
+}
+
 }  // namespace
 
 bool jet3_supports(const std::string& activation, int64_t inputs, std::string* why) {
@@ -416,24 +432,9 @@ EncoderJet mlp_jet3_fused(PinnMlp& net, const torch::Tensor& z, const torch::Ten
   const PinnOptions& o = net->options();
   std::string why;
   TORCH_CHECK(jet3_supports(o, &why), "mlp_jet3_fused: unsupported network: ", why);
-  TORCH_CHECK(!z.requires_grad(), "mlp_jet3_fused: z must not require grad (no gradient with respect to z)");
-  TORCH_CHECK(z.dim() == 2 && z.size(1) == o.inputs, "mlp_jet3_fused: z must be N x ", o.inputs, ", got ",
-              z.sizes());
-  TORCH_CHECK(z.device().is_cpu(), "mlp_jet3_fused: CPU tensors only");
-  TORCH_CHECK(z.scalar_type() == torch::kFloat || z.scalar_type() == torch::kDouble,
-              "mlp_jet3_fused: float32 or float64 only, got ", z.scalar_type());
+  const std::vector<torch::Tensor> params = checked_jet_params(net, z, "mlp_jet3_fused");
   TORCH_CHECK(M.dim() == 2 && M.size(0) == o.inputs && M.size(1) == o.inputs, "mlp_jet3_fused: M must be ",
               o.inputs, " x ", o.inputs, ", got ", M.sizes());
-  std::vector<torch::Tensor> params;
-  for (const auto& lin : net->layers()) {
-    TORCH_CHECK(lin->weight.scalar_type() == z.scalar_type() && lin->bias.defined() &&
-                    lin->bias.scalar_type() == z.scalar_type(),
-                "mlp_jet3_fused: parameters and z must have the same dtype");
-    TORCH_CHECK(lin->weight.is_contiguous() && lin->bias.is_contiguous(),
-                "mlp_jet3_fused: parameters must be contiguous");
-    params.push_back(lin->weight);
-    params.push_back(lin->bias);
-  }
   // The kernel reads M as symmetric.
   const torch::Tensor Ms = (0.5 * (M + M.t())).detach().to(z.scalar_type()).contiguous();
   auto out = FusedJet3Function::apply(z.contiguous(), Ms, int64_t(activation_code(o.activation)),
@@ -519,23 +520,7 @@ MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa
   const PinnOptions& o = net->options();
   std::string why;
   TORCH_CHECK(jet_supports(o, q, &why), "mlp_jet_fused: unsupported network: ", why);
-  // z are collocation points: the jet has no backward for them.
-  TORCH_CHECK(!z.requires_grad(), "mlp_jet_fused: z must not require grad (no gradient with respect to z)");
-  TORCH_CHECK(z.dim() == 2 && z.size(1) == o.inputs, "mlp_jet_fused: z must be N x ", o.inputs, ", got ",
-              z.sizes());
-  TORCH_CHECK(z.device().is_cpu(), "mlp_jet_fused: CPU tensors only");
-  TORCH_CHECK(z.scalar_type() == torch::kFloat || z.scalar_type() == torch::kDouble,
-              "mlp_jet_fused: float32 or float64 only, got ", z.scalar_type());
-  std::vector<torch::Tensor> params;
-  for (const auto& lin : net->layers()) {
-    TORCH_CHECK(lin->weight.scalar_type() == z.scalar_type() && lin->bias.defined() &&
-                    lin->bias.scalar_type() == z.scalar_type(),
-                "mlp_jet_fused: parameters and z must have the same dtype");
-    TORCH_CHECK(lin->weight.is_contiguous() && lin->bias.is_contiguous(),
-                "mlp_jet_fused: parameters must be contiguous");
-    params.push_back(lin->weight);
-    params.push_back(lin->bias);
-  }
+  const std::vector<torch::Tensor> params = checked_jet_params(net, z, "mlp_jet_fused");
   torch::Tensor w = torch::empty({0}, z.options()), b = torch::empty({0}, z.options());
   check_jet_generator(weights, first_order, z.size(0), z.size(1), q, "mlp_jet_fused");
   if (weights.defined()) w = weights.detach().to(z.scalar_type()).contiguous();

@@ -149,7 +149,7 @@ TangentialTerms tangential_terms_jet(const systems::Sde& sde, const at::Tensor& 
                                      models::FeatureAutoencoder& model, at::Tensor* P) {
   torch::AutoGradMode on(true);
   const at::Tensor x = X.detach();
-  const int64_t B = x.size(0), n = x.size(1);
+  const int64_t n = x.size(1);
   // z = (x - centre)·s: ∂_x = s ∂_z. With M = ½ (s sᵀ) ⊙ σσᵀ the jet's
   // M : ∇²_z p is ½ σσᵀ : ∇²_x p, and its z-gradient times s the x-gradient.
   const at::Tensor s = model->input_scale().to(x.scalar_type()).view({1, n});
@@ -195,7 +195,6 @@ TangentialTerms tangential_terms_jet(const systems::Sde& sde, const at::Tensor& 
   t.co.a = torch::stack(a_cols, 1);
   t.co.drift = torch::stack(d_cols, 1);
   t.co.advection = torch::stack(v_cols, 1);
-  (void)B;
   return t;
 }
 
@@ -379,7 +378,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   res.model->to(opts.device(), dtype);
   torch::optim::Adam opt(res.model->parameters(), torch::optim::AdamOptions(o.lr));
 
-  const at::Tensor sigma = matrix_to_tensor(sde.sigma().matrix(), opts);
+  at::Tensor sigma = matrix_to_tensor(sde.sigma().matrix(), opts);  // float64 during a float64 polish
   double length = 0.0;
   for (size_t j = 0; j < o.lower.size(); ++j) length += std::pow(0.5 * (o.upper[j] - o.lower[j]), 2);
   length = std::sqrt(length / double(o.lower.size()));
@@ -506,7 +505,16 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   const double adam_s = clock.seconds();
   if (o.polish_steps > 0) {
     const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
-    const at::Tensor X = Xall.index_select(0, idx).requires_grad_(true), c = Call.index_select(0, idx);
+    // polish_dtype "float64" on a float32 run: the model, the states and σ
+    // are widened for the polish and return to the run's dtype after it.
+    const auto pdtype = polish_dtype(o) == "float64" ? torch::kFloat64 : torch::kFloat32;
+    const bool widened = pdtype != dtype;
+    if (widened) {
+      res.model->to(pdtype);
+      sigma = sigma.to(pdtype);
+    }
+    const at::Tensor X = Xall.index_select(0, idx).to(pdtype).requires_grad_(true),
+                     c = Call.index_select(0, idx).to(pdtype);
     res.polish_states = idx.size(0);
     const std::string kind = o.loss == "none" ? "none" : "tangential";
     const double w_rc = polish_w_rc(o);
@@ -542,6 +550,10 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
     res.history.back() = {double(total + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
     res.polish_steps = done;
+    if (widened) {
+      res.model->to(dtype);
+      sigma = sigma.to(dtype);
+    }
   }
   res.train_s = clock.seconds();
   res.polish_s = res.train_s - adam_s;

@@ -84,6 +84,11 @@ struct FeaturesOptions {
   // minimum trades a small violation of Assumption 1 (a warp, a mixture of
   // features) for the decoder's residual, in proportion to w_RC/w_CT.
   double polish_w_rc = 0.0;
+  // dtype of the polish ("float32" or "float64"; unset: dtype). In float32
+  // the polish stalls where the loss reaches its rounding floor (L-BFGS finds
+  // no decrease along any line); a float32 run can polish in float64, the
+  // model returning to float32 afterwards.
+  std::string polish_dtype;
   // Decoder refit: after training, the encoder is frozen and the decoder alone
   // is fitted to c(x) for this many Adam steps (lr decaying geometrically
   // from refit_lr to refit_lr / 100). The features, and so every
@@ -112,6 +117,9 @@ struct FeaturesOptions {
 };
 
 inline double polish_w_rc(const FeaturesOptions& o) { return o.polish_w_rc > 0 ? o.polish_w_rc : o.w_rc; }
+inline const std::string& polish_dtype(const FeaturesOptions& o) {
+  return o.polish_dtype.empty() ? o.dtype : o.polish_dtype;
+}
 
 // Grid points along coordinate j of the box (grid_step > 0), and their
 // product over all coordinates (a double: it may exceed any integer type).

@@ -95,6 +95,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
     if (o.polish_w_rc == 0)
       throw_input(r.path_of("polish_w_rc"), "polish_w_rc = 0 leaves nothing to keep the features on the cost");
   }
+  if (r.has("polish_dtype")) o.polish_dtype = r.choice("polish_dtype", o.dtype, {"float32", "float64"});
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);
   o.refit_lr = r.positive("refit_lr", o.refit_lr);
   o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs"});

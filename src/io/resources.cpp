@@ -369,6 +369,11 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
       pol.bytes = M * jet3_state_bytes;
       pol.seconds = double(o.restarts * o.polish_steps) * M * jet3_state_s;
     }
+    if (features::polish_dtype(o) != o.dtype) {  // widened for the polish: twice the bytes and, roughly, the time
+      const double wider = features::polish_dtype(o) == "float64" ? 2.0 : 0.5;
+      pol.bytes *= wider;
+      pol.seconds *= wider;
+    }
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
     items.push_back(pol);
   }

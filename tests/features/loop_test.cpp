@@ -319,6 +319,22 @@ TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
   const auto same = features::train_features(sde, o, data, quiet(3, 1));
   auto ps = same.model->parameters();
   for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], ps[i])) << "parameter " << i;
+
+  // polish_dtype "float64" on a float32 run: the same Adam rows, a polish in
+  // float64 (its loss before the polish is the float32 model's, widened), and
+  // a float32 model afterwards, reproducibly.
+  o.polish_dtype = "float64";
+  const auto wide = features::train_features(sde, o, data, quiet(3, 1));
+  const auto wide2 = features::train_features(sde, o, data, quiet(3, 1));
+  for (size_t i = 0; i < 30; ++i) EXPECT_EQ(wide.history[i], adam.history[i]) << "Adam step " << i + 1;
+  EXPECT_NEAR(wide.polish_before, a.polish_before, 1e-5 * a.polish_before);
+  EXPECT_NE(wide.polish_before, a.polish_before);  // evaluated in float64
+  EXPECT_LT(wide.history.back()[1], 0.5 * wide.polish_before);
+  auto pw = wide.model->parameters(), pw2 = wide2.model->parameters();
+  for (size_t i = 0; i < pw.size(); ++i) {
+    EXPECT_EQ(pw[i].scalar_type(), torch::kFloat) << "parameter " << i;
+    EXPECT_TRUE(torch::equal(pw[i], pw2[i])) << "parameter " << i;
+  }
 }
 
 // The value transform with a learned terminal cost: at t = T the field is

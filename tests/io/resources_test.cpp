@@ -135,6 +135,13 @@ void estimates_follow_the_config() {
   EXPECT_GT(item(deep_jet, "autoencoder polish")->bytes, 1.4e8);
   EXPECT_LT(item(deep_jet, "autoencoder polish")->bytes, 4.0e8);
   EXPECT_NE(item(deep_jet, "autoencoder polish")->detail.find("third-order jet"), std::string::npos);
+  // A float64 polish of a float32 run: twice the bytes.
+  auto deep_wide = io::estimate_resources(io::load_config(test::source_path("experiments/features_3d.json"),
+                                                          {"autoencoder.encoder=[64,64,128,64,64]",
+                                                           "autoencoder.polish_dtype=\"float64\""}),
+                                          {"features", 1});
+  EXPECT_NEAR(item(deep_wide, "autoencoder polish")->bytes, 2 * item(deep_jet, "autoencoder polish")->bytes,
+              1e-9 * item(deep_jet, "autoencoder polish")->bytes);
   // The jet polish's time against measurements (2026-12-17, one thread of a
   // 2-core AMD EPYC VM, ~2x slower that day than on 2026-12-15; metrics.json
   // → polish.train_s over its iterations on 5,000 states).
