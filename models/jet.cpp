@@ -49,6 +49,34 @@ struct JetLayer {
   int64_t in;
 };
 
+// Per hidden layer, the offsets inside a block's workspace of A, V, D and H
+// (see JetShape), from sh.widths and sh.streams; both jets' shapes.
+template <class Shape>
+void lay_out_block(Shape& sh) {
+  int64_t off = 0;
+  for (size_t l = 0; l + 1 < sh.widths.size(); ++l) {
+    sh.offset_a.push_back(off);
+    off += sh.widths[l] * sh.streams * kBlock;
+    sh.offset_v.push_back(off);
+    off += sh.widths[l] * kBlock;
+    sh.offset_d.push_back(off);
+    off += sh.widths[l] * kBlock;
+    sh.offset_h.push_back(off);
+    off += sh.widths[l] * sh.streams * kBlock;
+  }
+  sh.block_stride = off;
+}
+
+// d x d: the index of the Hessian pair (j, k), in either order, in the
+// row-major upper triangle the third-order jet stores.
+std::vector<int64_t> pair_index(int64_t d) {
+  std::vector<int64_t> idx(size_t(d * d));
+  int64_t q = 0;
+  for (int64_t j = 0; j < d; ++j)
+    for (int64_t k = j; k < d; ++k, ++q) idx[size_t(j * d + k)] = idx[size_t(k * d + j)] = q;
+  return idx;
+}
+
 JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, bool first_order,
                     const std::vector<int64_t>& widths) {
   JetShape sh;
@@ -63,18 +91,7 @@ JetShape make_shape(int64_t points, int64_t d, int64_t q, bool weighted, bool fi
   sh.streams = 1 + sh.df + sh.second_streams();
   sh.blocks = (points + kBlock - 1) / kBlock;
   sh.widths = widths;
-  int64_t off = 0;
-  for (size_t l = 0; l + 1 < widths.size(); ++l) {
-    sh.offset_a.push_back(off);
-    off += widths[l] * sh.streams * kBlock;
-    sh.offset_v.push_back(off);
-    off += widths[l] * kBlock;
-    sh.offset_d.push_back(off);
-    off += widths[l] * kBlock;
-    sh.offset_h.push_back(off);
-    off += widths[l] * sh.streams * kBlock;
-  }
-  sh.block_stride = off;
+  lay_out_block(sh);
   return sh;
 }
 
@@ -97,22 +114,8 @@ Jet3Shape make_shape3(int64_t points, int64_t d, const std::vector<int64_t>& wid
   sh.streams = 1 + d + sh.pairs + d;
   sh.blocks = (points + kBlock - 1) / kBlock;
   sh.widths = widths;
-  sh.pair.assign(size_t(d * d), 0);
-  int64_t q = 0;
-  for (int64_t j = 0; j < d; ++j)
-    for (int64_t k = j; k < d; ++k, ++q) sh.pair[size_t(j * d + k)] = sh.pair[size_t(k * d + j)] = q;
-  int64_t off = 0;
-  for (size_t l = 0; l + 1 < widths.size(); ++l) {
-    sh.offset_a.push_back(off);
-    off += widths[l] * sh.streams * kBlock;
-    sh.offset_v.push_back(off);
-    off += widths[l] * kBlock;
-    sh.offset_d.push_back(off);
-    off += widths[l] * kBlock;
-    sh.offset_h.push_back(off);
-    off += widths[l] * sh.streams * kBlock;
-  }
-  sh.block_stride = off;
+  sh.pair = pair_index(d);
+  lay_out_block(sh);
   return sh;
 }
 
@@ -376,11 +379,7 @@ class FusedJet3Function : public torch::autograd::Function<FusedJet3Function> {
 
 // The upper triangle (N x K x P) as the full symmetric N x K x d x d.
 torch::Tensor symmetric_from_pairs(const torch::Tensor& pairs, int64_t d) {
-  std::vector<int64_t> idx(size_t(d * d));
-  int64_t q = 0;
-  for (int64_t j = 0; j < d; ++j)
-    for (int64_t k = j; k < d; ++k, ++q) idx[size_t(j * d + k)] = idx[size_t(k * d + j)] = q;
-  auto index = torch::tensor(idx, torch::kLong).to(pairs.device());
+  auto index = torch::tensor(pair_index(d), torch::kLong).to(pairs.device());
   auto sizes = pairs.sizes().vec();
   sizes.pop_back();
   sizes.push_back(d);

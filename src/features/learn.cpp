@@ -340,7 +340,7 @@ bool tangential_by_jet(const FeaturesOptions& o, int64_t n, c10::Device device, 
   std::string why;
   if (!device.is_cpu())
     why = "the fused jet runs on the CPU only, the device is " + device.str();
-  else if (models::jet3_supports(encoder_options(o, n), &why))
+  else if (models::jet3_supports(o.activation, n, &why))
     return true;
   if (o.derivatives == "jet")
     throw InputError("autoencoder.derivatives: \"jet\" does not support this encoder (" + why +
@@ -348,15 +348,6 @@ bool tangential_by_jet(const FeaturesOptions& o, int64_t n, c10::Device device, 
   if (used && log) *log << "note: autoencoder.derivatives: the fused jet does not support this encoder (" << why
                         << "); the tangential loss uses autograd\n";
   return false;
-}
-
-models::PinnOptions encoder_options(const FeaturesOptions& o, int64_t n) {
-  models::PinnOptions e;
-  e.inputs = n;
-  e.outputs = o.k;
-  e.hidden = o.encoder;
-  e.activation = o.activation;
-  return e;
 }
 
 FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,

@@ -137,8 +137,6 @@ struct FeaturesTrainControl {
   int64_t checkpoint_every = 100;
 };
 
-// The encoder network p_θ of these options for n-dimensional states.
-models::PinnOptions encoder_options(const FeaturesOptions& o, int64_t n);
 // Whether the tangential loss (the Adam phase's, or the polish's) runs on the
 // fused third-order jet: autoencoder.derivatives "jet" or "auto" and an
 // encoder it supports on a CPU device. "jet" with an unsupported encoder is an
