@@ -253,13 +253,19 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       std::filesystem::create_directories(rdir);
       log << "features: restart " << r + 1 << "/" << o.restarts << " (seed " << c.seed << ")\n";
     }
-    try {
-      c.res = features::train_features(sde, o, data, rctx, {rdir, resume && has_checkpoint(rdir), 100});
-    } catch (const Interrupted& e) {
-      throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line({"--resume"}));
-    }
+    // Interrupted in the training or after it (the refit, the evaluation):
+    // the checkpoint written at the training's end serves the resume.
+    auto resumable = [&](const char* note, const auto& step) {
+      try {
+        step();
+      } catch (const Interrupted& e) {
+        throw Interrupted(e.signal(), std::string(e.what()) + note + "\nresume with: " + a.command_line({"--resume"}));
+      }
+    };
+    resumable("", [&] { c.res = features::train_features(sde, o, data, rctx, {rdir, resume && has_checkpoint(rdir), 100}); });
     Stopwatch eval_clock;
-    evaluate(c);
+    resumable("; the checkpoint holds the trained encoder, so --resume redoes only the refit and the evaluation",
+              [&] { evaluate(c); });
     eval_total += eval_clock.seconds();
     train_total += c.res.train_s;
     restarts.push_back({{"seed", c.seed}, {"assumption1_spread", std::isfinite(c.spread) ? json(c.spread) : json()},

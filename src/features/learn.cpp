@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <optional>
 #include <sstream>
 
 #include "core/checked_file.hpp"
@@ -296,8 +297,27 @@ Eigen::VectorXd decode(models::FeatureAutoencoder& model, const Eigen::MatrixXd&
 
 namespace {
 
+// Module::to converts the parameters but not their gradients, and this
+// LibTorch's Optimizer::zero_grad zeroes a gradient in place, keeping its
+// dtype: a float32 gradient left on a widened parameter would round every
+// later backward pass's gradient to float32 (and make a fresh run's refit
+// differ from a resumed one's, whose parameters come without gradients).
+// The gradients are dropped with the old dtype.
+template <typename Module>
+void retype(Module& module, c10::ScalarType dtype) {
+  for (auto& p : module->parameters()) p.mutable_grad() = at::Tensor();
+  module->to(dtype);
+}
+
+// What a finished polish leaves in the checkpoint written after it: a
+// resume from there skips the polish (its encoder is in the checkpoint).
+struct PolishRecord {
+  int64_t requested = 0, iterations = 0, restarts = 0, states = 0;
+  double before = 0.0, seconds = 0.0;
+};
+
 std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& opt, int64_t step,
-                       const std::vector<std::array<double, 4>>& history) {
+                       const std::vector<std::array<double, 4>>& history, const PolishRecord* polish = nullptr) {
   torch::serialize::OutputArchive ar;
   model->save(ar);
   torch::serialize::OutputArchive oa;
@@ -307,13 +327,23 @@ std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& op
   std::vector<double> flat;
   for (const auto& h : history) flat.insert(flat.end(), h.begin(), h.end());
   ar.write("history", torch::tensor(flat, torch::kFloat64));
+  if (polish)
+    ar.write("polish", torch::tensor(std::vector<double>{double(polish->requested), double(polish->iterations),
+                                                         double(polish->restarts), double(polish->states),
+                                                         polish->before, polish->seconds},
+                                     torch::kFloat64));
   std::ostringstream s;
   ar.save_to(s);
   return s.str();
 }
 
-int64_t load_state(const std::string& bytes, models::FeatureAutoencoder& model, torch::optim::Adam& opt,
-                   std::vector<std::array<double, 4>>& history) {
+struct LoadedState {
+  int64_t step = 0;
+  std::optional<PolishRecord> polish;  // set when the checkpoint was written after the polish
+};
+
+LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& model, torch::optim::Adam& opt,
+                       std::vector<std::array<double, 4>>& history) {
   torch::serialize::InputArchive ar;
   std::istringstream s(bytes);
   ar.load_from(s);
@@ -321,7 +351,7 @@ int64_t load_state(const std::string& bytes, models::FeatureAutoencoder& model, 
   torch::serialize::InputArchive oa;
   ar.read("optimizer", oa);
   opt.load(oa);
-  at::Tensor step, h;
+  at::Tensor step, h, pr;
   ar.read("step", step);
   ar.read("history", h);
   history.clear();
@@ -329,7 +359,15 @@ int64_t load_state(const std::string& bytes, models::FeatureAutoencoder& model, 
   for (int64_t i = 0; i + 3 < hc.numel(); i += 4)
     history.push_back({hc[i].item<double>(), hc[i + 1].item<double>(), hc[i + 2].item<double>(),
                        hc[i + 3].item<double>()});
-  return step.item<int64_t>();
+  LoadedState st;
+  st.step = step.item<int64_t>();
+  if (ar.try_read("polish", pr)) {
+    const auto v = pr.contiguous();
+    st.polish = PolishRecord{int64_t(v[0].item<double>()), int64_t(v[1].item<double>()),
+                             int64_t(v[2].item<double>()),  int64_t(v[3].item<double>()),
+                             v[4].item<double>(),           v[5].item<double>()};
+  }
+  return st;
 }
 
 }  // namespace
@@ -382,6 +420,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   const std::filesystem::path ckpt = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.pt";
   const std::filesystem::path prev = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.prev.pt";
   int64_t start = 0;
+  std::optional<PolishRecord> polished;  // a resume from the checkpoint written after the polish
   if (control.resume) {
     std::string why;
     auto bytes = read_checked_file(ckpt, &why);
@@ -390,11 +429,17 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       bytes = read_checked_file(prev, &why);
     }
     if (!bytes) throw InputError("--resume: no usable checkpoint in " + control.dir.string() + " (" + why + ")");
-    start = load_state(*bytes, res.model, opt, res.history);
+    const LoadedState st = load_state(*bytes, res.model, opt, res.history);
+    start = st.step;
+    polished = st.polish;
+    if (polished && polished->requested != o.polish_steps)
+      throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish of " +
+                       std::to_string(polished->requested) + " iterations, the config asks " +
+                       std::to_string(o.polish_steps) + " (autoencoder.polish_steps); a resume continues the same run");
     res.resumed_from = start;
   }
-  auto checkpoint = [&](int64_t step) {
-    if (!ckpt.empty()) write_checked_file(ckpt, save_state(res.model, opt, step, res.history), prev);
+  auto checkpoint = [&](int64_t step, const PolishRecord* polish = nullptr) {
+    if (!ckpt.empty()) write_checked_file(ckpt, save_state(res.model, opt, step, res.history, polish), prev);
   };
 
   // The loss of states X (which require grad) with costs c; the preimage
@@ -435,7 +480,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   };
   // In the Adam phase the checkpoint is written at the interrupted step; in
   // the polish it is left at the end of the Adam phase (written there), so
-  // --resume redoes the whole polish and gives the uninterrupted result.
+  // --resume redoes the whole polish and gives the uninterrupted result. The
+  // polish's end writes another, from which a resume skips the polish.
   auto interrupt_now = [&](int64_t step, bool polishing) {
     if (const int sig = ctx.interrupted()) {
       if (!polishing) checkpoint(step);
@@ -482,7 +528,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     progress.update(step + 1, extra.str());
   }
   progress.finish();
-  if (!ckpt.empty()) checkpoint(total);
+  if (!ckpt.empty() && !polished) checkpoint(total);
   res.steps = total;
 
   // Polish: L-BFGS over one seeded subset of the training states (Adam's
@@ -494,6 +540,17 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // groups' trends use detached features). A resumed run redoes the polish
   // from the final Adam state (interrupt_now).
   const double adam_s = clock.seconds();
+  if (polished) {  // the checkpoint's model is the polished one
+    res.polish_steps = polished->iterations;
+    res.polish_restarts = polished->restarts;
+    res.polish_states = polished->states;
+    res.polish_before = polished->before;
+    res.polish_s = polished->seconds;
+    res.train_s = adam_s + polished->seconds;
+    *ctx.log << "features: the checkpoint holds the finished polish (" << polished->iterations
+             << " L-BFGS iterations); resuming after it\n";
+    return res;
+  }
   if (o.polish_steps > 0) {
     const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
     // polish_dtype "float64" on a float32 run: the model, the states and σ
@@ -501,7 +558,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     const auto pdtype = polish_dtype(o) == "float64" ? torch::kFloat64 : torch::kFloat32;
     const bool widened = pdtype != dtype;
     if (widened) {
-      res.model->to(pdtype);
+      retype(res.model, pdtype);
       sigma = sigma.to(pdtype);
     }
     const at::Tensor X = Xall.index_select(0, idx).to(pdtype).requires_grad_(true),
@@ -542,12 +599,17 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     res.history.back() = {double(total + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
     res.polish_steps = done;
     if (widened) {
-      res.model->to(dtype);
+      retype(res.model, dtype);
       sigma = sigma.to(dtype);
     }
   }
   res.train_s = clock.seconds();
   res.polish_s = res.train_s - adam_s;
+  if (o.polish_steps > 0 && !ckpt.empty()) {
+    const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
+                           res.polish_states,  res.polish_before, res.polish_s};
+    checkpoint(total, &rec);
+  }
   return res;
 }
 
@@ -583,7 +645,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     // The decoder is small; it returns to the run's dtype afterwards.
     const auto dtype = Pall.scalar_type();
     auto dec = model->decoder();
-    dec->to(torch::kDouble);
+    retype(dec, torch::kDouble);
     const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
     auto params = dec->parameters();
     auto rc_of = [&] { return (dec->forward(P) - C).pow(2).mean(); };
@@ -644,7 +706,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
       torch::NoGradGuard ng;
       for (size_t i = 0; i < params.size(); ++i) params[i].copy_(best[i]);
     }
-    dec->to(dtype);
+    retype(dec, dtype);
   } else {
     torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));
     const int64_t B = std::min<int64_t>(o.batch, N), per_epoch = std::max<int64_t>(1, N / B);

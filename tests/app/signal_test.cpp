@@ -2,6 +2,7 @@
 // binary: the command saves a checkpoint (train) or partial statistics and its
 // finished work (simulate), exits 130 / 143 saying how to resume, and the
 // resumed run ends bit-identical to an uninterrupted one.
+#include <algorithm>
 #include <csignal>
 
 #include <gtest/gtest.h>
@@ -65,9 +66,16 @@ TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical)
   ASSERT_TRUE(std::filesystem::exists(out / "dataset.partial.csv"));
   auto meta = test::read_json(out / "dataset.partial.meta.json");
   EXPECT_LT(meta["partial"]["units_done"].get<int64_t>(), meta["partial"]["units"].get<int64_t>());
-  // Rows of the partial statistics hold whole work units: fewer paths than asked.
-  auto partial = io::read_dataset_csv(out / "dataset.partial.csv");
-  for (const auto& row : partial.rows) EXPECT_LE(row.n_paths, 60000);
+  // Rows of the partial statistics hold whole work units: fewer paths than
+  // asked. On a loaded machine the signal can come before the first unit
+  // ends; the partial file is then the header alone.
+  if (meta["partial"]["units_done"].get<int64_t>() > 0) {
+    auto partial = io::read_dataset_csv(out / "dataset.partial.csv");
+    for (const auto& row : partial.rows) EXPECT_LE(row.n_paths, 60000);
+  } else {
+    const auto text = test::read_text(out / "dataset.partial.csv");
+    EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 1) << text;
+  }
 
   auto resumed = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "-q", "--resume"});
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
@@ -79,24 +87,31 @@ TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical)
   EXPECT_EQ(other.exit_code, 2) << other.err;
 }
 
-// SIGINT during the features polish (L-BFGS after the Adam steps): the
-// checkpoint stays at the end of the Adam steps (written as the polish
-// starts), the run exits 130 saying --resume redoes the polish, and the
-// resumed run's encoder is bit-identical to an uninterrupted run's.
-TEST(Signals, SigintDuringFeaturePolishResumesBitIdentical) {
-  auto dir = test::fresh_dir("features_polish");
+// features_3d.json, one restart of a [16] encoder on a 0.05 grid, with at
+// most 20 Adam steps (an epoch is capped at the training states / batch):
+// below checkpoint_every, so the Adam steps write one checkpoint, at their end.
+nlohmann::json tiny_features_config() {
   auto j = test::read_json(test::source_path("experiments/features_3d.json"));
   j.erase("scales");
   auto& ae = j["autoencoder"];
   ae["restarts"] = 1;
   ae["encoder"] = {16};
   ae["epochs"] = 1;
-  ae["iterations"] = 20;  // at most 20 Adam steps (an epoch is capped at the training states / batch):
-                          // below checkpoint_every, so the only checkpoint is at their end
+  ae["iterations"] = 20;
   ae["grid_step"] = 0.05;
-  ae["polish_steps"] = 200;
-  ae["polish_states"] = 2000;
-  ae["refit_steps"] = 20;
+  return j;
+}
+
+// SIGINT during the features polish (L-BFGS after the Adam steps): the
+// checkpoint stays at the end of the Adam steps (written as the polish
+// starts), the run exits 130 saying --resume redoes the polish, and the
+// resumed run's encoder is bit-identical to an uninterrupted run's.
+TEST(Signals, SigintDuringFeaturePolishResumesBitIdentical) {
+  auto dir = test::fresh_dir("features_polish");
+  auto j = tiny_features_config();
+  j["autoencoder"]["polish_steps"] = 200;
+  j["autoencoder"]["polish_states"] = 2000;
+  j["autoencoder"]["refit_steps"] = 20;
   auto cfg = test::write_config(dir, "features.json", j);
   auto full = test::run_pirl_in_process({"features", cfg, "--out", (dir / "full").string(), "-q"});
   ASSERT_EQ(full.exit_code, 0) << full.err;
@@ -121,6 +136,54 @@ TEST(Signals, SigintDuringFeaturePolishResumesBitIdentical) {
   EXPECT_EQ(mr["resumed_from"].get<int64_t>(), mf["steps"].get<int64_t>());  // the end of the Adam steps
   EXPECT_EQ(mr["polish"]["loss_after"].get<double>(), mf["polish"]["loss_after"].get<double>());
   EXPECT_EQ(mr["representation_err_pct"].get<double>(), mf["representation_err_pct"].get<double>());
+}
+
+// SIGINT during the decoder refit, after the polish: the polish's end wrote
+// a checkpoint of its own (the Adam steps' end moves to checkpoint.prev.pt),
+// the run exits 130 saying --resume redoes only the refit and the
+// evaluation, and the resumed run skips the polish and ends bit-identical to
+// an uninterrupted run. A resume that asks a different polish is exit 2.
+TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
+  auto dir = test::fresh_dir("features_refit");
+  auto j = tiny_features_config();
+  auto& ae = j["autoencoder"];
+  ae["polish_steps"] = 30;
+  ae["polish_states"] = 1000;
+  ae["refit_steps"] = 3000;  // the float64 L-BFGS refit runs all of them (on 1,000 states: ~3 ms each),
+  ae["refit_states"] = 1000; // long enough to interrupt
+  auto cfg = test::write_config(dir, "features.json", j);
+  auto full = test::run_pirl_in_process({"features", cfg, "--out", (dir / "full").string(), "-q"});
+  ASSERT_EQ(full.exit_code, 0) << full.err;
+
+  const auto out = dir / "interrupted";
+  test::PirlProcess p({"features", cfg, "--out", out.string(), "-q"});
+  ASSERT_TRUE(sig::wait_for(out / "checkpoint.prev.pt", 180)) << "no checkpoint after the polish appeared";
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // into the refit
+  p.signal(SIGINT);
+  auto r = p.wait();
+  ASSERT_EQ(r.exit_code, 130) << "signal " << r.signal << "\n" << r.err;
+  EXPECT_NE(r.err.find("features: decoder refit interrupted by SIGINT at step"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("--resume redoes only the refit and the evaluation"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("resume with: pirl features " + cfg + " --out " + out.string()), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
+
+  auto other = test::run_pirl_in_process(
+      {"features", cfg, "--out", out.string(), "-q", "--resume", "--set", "autoencoder.polish_steps=31"});
+  EXPECT_EQ(other.exit_code, 2) << other.err;
+  EXPECT_NE(other.err.find("holds a polish of 30 iterations, the config asks 31"), std::string::npos) << other.err;
+
+  auto resumed = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume"});
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  EXPECT_NE(resumed.err.find("the checkpoint holds the finished polish (30 L-BFGS iterations)"), std::string::npos)
+      << resumed.err;
+  sig::expect_same_model(dir / "full" / "encoder.pt", out / "encoder.pt");
+  const auto mf = test::read_json(dir / "full" / "metrics.json"), mr = test::read_json(out / "metrics.json");
+  EXPECT_EQ(mr["polish"]["iterations"].get<int64_t>(), mf["polish"]["iterations"].get<int64_t>());
+  EXPECT_EQ(mr["polish"]["loss_before"].get<double>(), mf["polish"]["loss_before"].get<double>());
+  EXPECT_EQ(mr["polish"]["loss_after"].get<double>(), mf["polish"]["loss_after"].get<double>());
+  EXPECT_EQ(mr["refit"]["rc_after"].get<double>(), mf["refit"]["rc_after"].get<double>());
+  EXPECT_EQ(mr["representation_err_pct"].get<double>(), mf["representation_err_pct"].get<double>());
+  EXPECT_EQ(mr["reconstruction_err_pct"].get<double>(), mf["reconstruction_err_pct"].get<double>());
 }
 
 }  // namespace

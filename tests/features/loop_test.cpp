@@ -212,6 +212,32 @@ TEST(DecoderRefit, LbfgsFitsAFloat32ModelAsWellAsItsFloat64Copy) {
   EXPECT_LT(s32.rc_after, 1.01 * s64.rc_after) << "float32 " << s32.rc_after << ", float64 " << s64.rc_after;
 }
 
+// Gradients left on the decoder by the training (float32 here) change
+// nothing: the refit's float64 copy starts without them. (LibTorch's
+// Module::to converts no gradient and zero_grad zeroes one in place, so a
+// leftover float32 gradient rounded every refit gradient to float32, and a
+// fresh run's refit differed from a resumed run's.)
+TEST(DecoderRefit, LeftoverFloat32GradientsChangeNothing) {
+  const auto data = box_data_3d(1000, 3);
+  features::FeaturesOptions o;
+  o.refit_steps = 100;
+  o.refit_optimizer = "lbfgs";
+  o.refit_states = 1000;
+  torch::manual_seed(2);
+  models::FeatureAutoencoder clean(small_autoencoder());
+  torch::manual_seed(2);
+  models::FeatureAutoencoder trained(small_autoencoder());
+  const at::Tensor X = torch::rand({64, 3});
+  trained->decode(trained->encode(X)).pow(2).mean().backward();
+  for (const auto& p : trained->decoder()->parameters()) ASSERT_TRUE(p.grad().defined());
+  const auto sc = features::refit_decoder(clean, o, data, quiet(1));
+  const auto st = features::refit_decoder(trained, o, data, quiet(1));
+  EXPECT_EQ(st.rc_after, sc.rc_after);
+  auto pc = clean->decoder()->parameters(), pt = trained->decoder()->parameters();
+  ASSERT_EQ(pc.size(), pt.size());
+  for (size_t i = 0; i < pc.size(); ++i) EXPECT_TRUE(torch::equal(pc[i], pt[i])) << "decoder tensor " << i;
+}
+
 // Several starts of the L-BFGS refit: the first is the one-start fit, bit for
 // bit; the others begin from jittered copies of the trained decoder and end
 // elsewhere; the decoder kept is the start with the lowest L_RC on the refit
