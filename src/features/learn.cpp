@@ -528,7 +528,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     progress.update(step + 1, extra.str());
   }
   progress.finish();
-  if (!ckpt.empty() && !polished) checkpoint(total);
+  if (!polished) checkpoint(total);
   res.steps = total;
 
   // Polish: L-BFGS over one seeded subset of the training states (Adam's
@@ -537,8 +537,9 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // whatever the Adam phase used (unless that was "none"): L-BFGS line-
   // searches the function whose gradient it follows, and the preimage loss
   // is piecewise in θ (states change groups) with a surrogate gradient (the
-  // groups' trends use detached features). A resumed run redoes the polish
-  // from the final Adam state (interrupt_now).
+  // groups' trends use detached features). A run resumed from the Adam
+  // steps' checkpoint redoes the polish (interrupt_now); one resumed from
+  // the polish's own checkpoint skips it.
   const double adam_s = clock.seconds();
   if (polished) {  // the checkpoint's model is the polished one
     res.polish_steps = polished->iterations;
@@ -605,7 +606,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   }
   res.train_s = clock.seconds();
   res.polish_s = res.train_s - adam_s;
-  if (o.polish_steps > 0 && !ckpt.empty()) {
+  if (o.polish_steps > 0) {
     const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
                            res.polish_states,  res.polish_before, res.polish_s};
     checkpoint(total, &rec);
