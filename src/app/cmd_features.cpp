@@ -335,6 +335,12 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
                          {"w_rc", features::polish_w_rc(o)},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
                          {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};
+    if (o.polish_decoder_every > 0) {
+      metrics["polish"]["decoder_every"] = o.polish_decoder_every;
+      metrics["polish"]["decoder_fits"] = nlohmann::json::array();
+      for (const auto& f : res.polish_decoder_rc)
+        metrics["polish"]["decoder_fits"].push_back({{"step", int64_t(f[0])}, {"rc_before", f[1]}, {"rc_after", f[2]}});
+    }
   }
   if (res.resumed_from >= 0) metrics["resumed_from"] = res.resumed_from;
   if (!res.history.empty()) {
@@ -495,6 +501,12 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
                   << "): loss "
                   << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in " << fmt(res.polish_s, 3)
                   << " s\n";
+    if (!res.polish_decoder_rc.empty())
+      polish_line << "- Decoder fits in the polish: " << res.polish_decoder_rc.size() << " (every "
+                  << o.polish_decoder_every << " iterations, " << o.polish_decoder_steps
+                  << " L-BFGS iterations each); L_RC " << fmt(res.polish_decoder_rc.front()[1], 3) << " -> "
+                  << fmt(res.polish_decoder_rc.front()[2], 3) << " at the first, " << fmt(res.polish_decoder_rc.back()[1], 3)
+                  << " -> " << fmt(res.polish_decoder_rc.back()[2], 3) << " at the last\n";
     if (o.refit_steps > 0)
       polish_line << "- Decoder refit: " << best.refit.steps << " " << o.refit_optimizer << " steps: L_RC "
                   << fmt(best.refit.rc_before, 3) << " -> " << fmt(best.refit.rc_after, 3) << " in "

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <limits>
 #include <memory>
+#include <type_traits>
 #include <vector>
 
 #include <torch/torch.h>
@@ -65,7 +66,12 @@ struct LbfgsRun {
 // chunks of at most `chunk`, with LbfgsStall's restarts and early end.
 // `loss()` evaluates the loss, backpropagates it and returns it (the
 // gradients are zeroed before each call); `after(done, chunk_start_loss)`
-// runs after every chunk (progress lines, interrupt checks, history).
+// runs after every chunk (progress lines, interrupt checks, history). An
+// `after` that returns bool may move the parameters itself (the feature
+// polish fits its decoder alone between chunks): returning true says it did,
+// and the next chunk starts a fresh optimiser, because torch's L-BFGS would
+// pair its last step with a gradient taken elsewhere and corrupt its
+// curvature history. Such a move counts as progress for the stall guard.
 template <class Loss, class After>
 LbfgsRun run_lbfgs(const std::vector<torch::Tensor>& params, int64_t iterations, int64_t chunk, Loss&& loss,
                    After&& after) {
@@ -82,12 +88,22 @@ LbfgsRun run_lbfgs(const std::vector<torch::Tensor>& params, int64_t iterations,
                              })
                              .template item<double>();
     run.iterations += iters;
-    after(run.iterations, start);
+    bool moved = false;
+    if constexpr (std::is_same_v<decltype(after(run.iterations, start)), bool>)
+      moved = after(run.iterations, start);
+    else
+      after(run.iterations, start);
+    if (moved) {
+      opt = make();
+      run.restarts += stall.restarts();
+      stall = LbfgsStall();  // the next chunk starts from the moved parameters' loss
+      continue;
+    }
     const auto v = stall.next(start);
     if (v == LbfgsStall::Verdict::converged) break;
     if (v == LbfgsStall::Verdict::restart) opt = make();
   }
-  run.restarts = stall.restarts();
+  run.restarts += stall.restarts();
   return run;
 }
 

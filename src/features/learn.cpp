@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <functional>
 #include <optional>
 #include <sstream>
 
@@ -314,6 +315,8 @@ void retype(Module& module, c10::ScalarType dtype) {
 struct PolishRecord {
   int64_t requested = 0, iterations = 0, restarts = 0, states = 0;
   double before = 0.0, seconds = 0.0;
+  int64_t decoder_every = 0;                        // polish_decoder_every asked (0 in older checkpoints)
+  std::vector<std::array<double, 3>> decoder_rc;  // FeaturesTrainResult::polish_decoder_rc
 };
 
 std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& opt, int64_t step,
@@ -327,11 +330,16 @@ std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& op
   std::vector<double> flat;
   for (const auto& h : history) flat.insert(flat.end(), h.begin(), h.end());
   ar.write("history", torch::tensor(flat, torch::kFloat64));
-  if (polish)
+  if (polish) {
     ar.write("polish", torch::tensor(std::vector<double>{double(polish->requested), double(polish->iterations),
                                                          double(polish->restarts), double(polish->states),
-                                                         polish->before, polish->seconds},
+                                                         polish->before, polish->seconds,
+                                                         double(polish->decoder_every)},
                                      torch::kFloat64));
+    std::vector<double> fits;
+    for (const auto& f : polish->decoder_rc) fits.insert(fits.end(), f.begin(), f.end());
+    ar.write("polish_decoder", torch::tensor(fits, torch::kFloat64));
+  }
   std::ostringstream s;
   ar.save_to(s);
   return s.str();
@@ -351,7 +359,7 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
   torch::serialize::InputArchive oa;
   ar.read("optimizer", oa);
   opt.load(oa);
-  at::Tensor step, h, pr;
+  at::Tensor step, h, pr, fits;
   ar.read("step", step);
   ar.read("history", h);
   history.clear();
@@ -363,11 +371,88 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
   st.step = step.item<int64_t>();
   if (ar.try_read("polish", pr)) {
     const auto v = pr.contiguous();
-    st.polish = PolishRecord{int64_t(v[0].item<double>()), int64_t(v[1].item<double>()),
-                             int64_t(v[2].item<double>()),  int64_t(v[3].item<double>()),
-                             v[4].item<double>(),           v[5].item<double>()};
+    PolishRecord rec;
+    rec.requested = int64_t(v[0].item<double>());
+    rec.iterations = int64_t(v[1].item<double>());
+    rec.restarts = int64_t(v[2].item<double>());
+    rec.states = int64_t(v[3].item<double>());
+    rec.before = v[4].item<double>();
+    rec.seconds = v[5].item<double>();
+    if (v.numel() > 6) rec.decoder_every = int64_t(v[6].item<double>());
+    st.polish = rec;
+    if (ar.try_read("polish_decoder", fits)) {
+      const auto f = fits.contiguous();
+      for (int64_t i = 0; i + 2 < f.numel(); i += 3)
+        st.polish->decoder_rc.push_back({f[i].item<double>(), f[i + 1].item<double>(), f[i + 2].item<double>()});
+    }
   }
   return st;
+}
+
+// L-BFGS fits of the decoder alone to costs C at fixed features P, `starts`
+// of them of `steps` iterations each (chunks of 20). The fit is non-convex:
+// start 0 begins from the decoder as it is, start s > 0 from it with every
+// parameter tensor jittered by `jitter` times its RMS (Gaussian, from
+// RandomStream(seed, stream + s, tensor index)), and the decoder ends as the
+// start with the lowest L_RC on P. `after(start, step, rc)` runs after every
+// chunk (progress, interrupt checks).
+struct DecoderFit {
+  std::vector<double> start_rc;  // L_RC at the end of each start
+  int64_t kept = 1;              // 1-based
+  int64_t steps = 0, lbfgs_restarts = 0;
+};
+
+DecoderFit fit_decoder_starts(models::PinnMlp& dec, const at::Tensor& P, const at::Tensor& C, int64_t steps,
+                              int64_t starts, double jitter, uint64_t seed, uint64_t stream,
+                              const std::function<void(int64_t, int64_t, double)>& after) {
+  DecoderFit fit;
+  auto params = dec->parameters();
+  auto rc_of = [&] { return (dec->forward(P) - C).pow(2).mean(); };
+  auto snapshot = [&] {
+    torch::NoGradGuard ng;
+    std::vector<at::Tensor> copy;
+    for (const auto& p : params) copy.push_back(p.detach().clone());
+    return copy;
+  };
+  const std::vector<at::Tensor> start = snapshot();
+  std::vector<at::Tensor> best;
+  for (int64_t st = 0; st < starts; ++st) {
+    if (st > 0) {
+      torch::NoGradGuard ng;
+      for (size_t i = 0; i < params.size(); ++i) {
+        RandomStream rs(seed, stream + uint64_t(st), i);
+        std::vector<double> noise(size_t(start[i].numel()));
+        for (auto& x : noise) x = rs.normal();
+        const double rms = start[i].pow(2).mean().sqrt().item<double>();
+        params[i].copy_(start[i] +
+                        jitter * rms * torch::tensor(noise, start[i].options()).view(start[i].sizes()));
+      }
+    }
+    const LbfgsRun run = run_lbfgs(
+        params, steps, 20,
+        [&]() -> torch::Tensor {
+          at::Tensor l = rc_of();
+          l.backward();
+          return l;
+        },
+        [&](int64_t step, double rc) { after(st, step, rc); });
+    fit.lbfgs_restarts += run.restarts;
+    fit.steps += run.iterations;
+    // At the final parameters (the last closure call may have been a line-search trial).
+    double rc = 0.0;
+    {
+      torch::NoGradGuard ng;
+      rc = rc_of().item<double>();
+    }
+    fit.start_rc.push_back(rc);
+    if (best.empty() || rc < fit.start_rc[size_t(fit.kept - 1)]) {
+      fit.kept = st + 1;
+      best = snapshot();
+    }
+  }
+  torch::NoGradGuard ng;
+  for (size_t i = 0; i < params.size(); ++i) params[i].copy_(best[i]);
+  return fit;
 }
 
 }  // namespace
@@ -436,6 +521,11 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish of " +
                        std::to_string(polished->requested) + " iterations, the config asks " +
                        std::to_string(o.polish_steps) + " (autoencoder.polish_steps); a resume continues the same run");
+    if (polished && polished->decoder_every != o.polish_decoder_every)
+      throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish with a decoder fit every " +
+                       std::to_string(polished->decoder_every) + " iterations, the config asks " +
+                       std::to_string(o.polish_decoder_every) +
+                       " (autoencoder.polish_decoder_every; 0: none); a resume continues the same run");
     res.resumed_from = start;
   }
   auto checkpoint = [&](int64_t step, const PolishRecord* polish = nullptr) {
@@ -547,6 +637,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     res.polish_states = polished->states;
     res.polish_before = polished->before;
     res.polish_s = polished->seconds;
+    res.polish_decoder_rc = polished->decoder_rc;
     res.train_s = adam_s + polished->seconds;
     *ctx.log << "features: the checkpoint holds the finished polish (" << polished->iterations
              << " L-BFGS iterations); resuming after it\n";
@@ -569,6 +660,26 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     const double w_rc = polish_w_rc(o);
     bool first = true;
     double rv = 0.0, cv = 0.0, lv = 0.0;
+    // polish_decoder_every: the decoder alone, fitted by L-BFGS to these
+    // states' cost with the encoder's current features held fixed. Joint
+    // L-BFGS leaves the decoder's misfit far above what the features allow
+    // (the refit after a polish lowers it 8-30x), and that misfit, not the
+    // features' own deficit, is what L_RC's gradient then pulls the encoder
+    // by. The polish's L-BFGS then starts afresh (run_lbfgs, `after`
+    // returning true).
+    auto fit_decoder = [&](int64_t done) {
+      at::Tensor P;
+      {
+        torch::NoGradGuard ng;
+        P = res.model->encode(X);
+      }
+      const double before = (res.model->decode(P) - c).pow(2).mean().item<double>();
+      const uint64_t stream = 0xDEC0'0000ULL + 1024ULL * uint64_t(res.polish_decoder_rc.size());
+      const DecoderFit fit = fit_decoder_starts(res.model->decoder(), P, c, o.polish_decoder_steps,
+                                                o.polish_decoder_starts, o.refit_jitter, ctx.seed, stream,
+                                                [&](int64_t, int64_t, double) { interrupt_now(total + done, true); });
+      res.polish_decoder_rc.push_back({double(total + done), before, fit.start_rc[size_t(fit.kept - 1)]});
+    };
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
     const LbfgsRun run = run_lbfgs(
         res.model->parameters(), o.polish_steps, 20,
@@ -589,7 +700,16 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
           std::ostringstream extra;
           extra.precision(3);
           extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
+          // At the first chunk end at or past each multiple of polish_decoder_every.
+          const bool fit = o.polish_decoder_every > 0 &&
+                           done / o.polish_decoder_every > int64_t(res.polish_decoder_rc.size());
+          if (fit) {
+            fit_decoder(done);
+            extra << "  decoder fit L_RC " << res.polish_decoder_rc.back()[1] << " -> "
+                  << res.polish_decoder_rc.back()[2];
+          }
           polish.update(done, extra.str());
+          return fit;
         });
     polish.finish();
     const int64_t done = run.iterations;
@@ -608,7 +728,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   res.polish_s = res.train_s - adam_s;
   if (o.polish_steps > 0) {
     const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
-                           res.polish_states,  res.polish_before, res.polish_s};
+                           res.polish_states,  res.polish_before, res.polish_s,
+                           o.polish_decoder_every, res.polish_decoder_rc};
     checkpoint(total, &rec);
   }
   return res;
@@ -648,65 +769,20 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     auto dec = model->decoder();
     retype(dec, torch::kDouble);
     const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
-    auto params = dec->parameters();
-    auto rc_of = [&] { return (dec->forward(P) - C).pow(2).mean(); };
-    auto snapshot = [&] {
-      torch::NoGradGuard ng;
-      std::vector<at::Tensor> copy;
-      for (const auto& p : params) copy.push_back(p.detach().clone());
-      return copy;
-    };
-    // The fit is non-convex: start s > 0 begins from the trained decoder with
-    // every parameter tensor jittered by refit_jitter times its RMS (Gaussian,
-    // seeded by the run's seed and s), and the start with the lowest L_RC on
-    // the refit states is kept.
-    const std::vector<at::Tensor> start = snapshot();
-    std::vector<at::Tensor> best;
-    for (int64_t st = 0; st < o.refit_starts; ++st) {
-      if (st > 0) {
-        torch::NoGradGuard ng;
-        for (size_t i = 0; i < params.size(); ++i) {
-          RandomStream rs(ctx.seed, 0x2EF1'7000ULL + uint64_t(st), i);
-          std::vector<double> noise(size_t(start[i].numel()));
-          for (auto& x : noise) x = rs.normal();
-          const double rms = start[i].pow(2).mean().sqrt().item<double>();
-          params[i].copy_(start[i] +
-                          o.refit_jitter * rms * torch::tensor(noise, torch::kDouble).view(start[i].sizes()));
-        }
-      }
-      const LbfgsRun run = run_lbfgs(
-          params, o.refit_steps, 20,
-          [&]() -> torch::Tensor {
-            at::Tensor l = rc_of();
-            l.backward();
-            return l;
-          },
-          [&](int64_t step, double rc) {
-            interrupted(step);
-            std::ostringstream extra;
-            extra.precision(3);
-            extra << "L_RC " << rc;
-            if (o.refit_starts > 1) extra << "  start " << st + 1 << "/" << o.refit_starts;
-            progress.update(st * o.refit_steps + step, extra.str());
-          });
-      s.lbfgs_restarts += run.restarts;
-      s.steps += run.iterations;
-      // At the final parameters (the last closure call may have been a line-search trial).
-      double rc = 0.0;
-      {
-        torch::NoGradGuard ng;
-        rc = rc_of().item<double>();
-      }
-      s.start_rc.push_back(rc);
-      if (best.empty() || rc < s.start_rc[size_t(s.start_kept - 1)]) {
-        s.start_kept = st + 1;
-        best = snapshot();
-      }
-    }
-    {
-      torch::NoGradGuard ng;
-      for (size_t i = 0; i < params.size(); ++i) params[i].copy_(best[i]);
-    }
+    const DecoderFit fit = fit_decoder_starts(
+        dec, P, C, o.refit_steps, o.refit_starts, o.refit_jitter, ctx.seed, 0x2EF1'7000ULL,
+        [&](int64_t st, int64_t step, double rc) {
+          interrupted(step);
+          std::ostringstream extra;
+          extra.precision(3);
+          extra << "L_RC " << rc;
+          if (o.refit_starts > 1) extra << "  start " << st + 1 << "/" << o.refit_starts;
+          progress.update(st * o.refit_steps + step, extra.str());
+        });
+    s.lbfgs_restarts = fit.lbfgs_restarts;
+    s.steps = fit.steps;
+    s.start_rc = fit.start_rc;
+    s.start_kept = fit.kept;
     retype(dec, dtype);
   } else {
     torch::optim::Adam opt(model->decoder()->parameters(), torch::optim::AdamOptions(o.refit_lr));

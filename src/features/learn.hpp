@@ -128,6 +128,9 @@ struct FeaturesTrainResult {
   int64_t polish_steps = 0;  // L-BFGS iterations after them (rows of history beyond `steps`)
   int64_t polish_restarts = 0;  // fresh L-BFGS starts after a stalled chunk (core/lbfgs.hpp)
   int64_t polish_states = 0; // the states they were run on
+  // The decoder fits inside the polish (polish_decoder_every): the history
+  // step each followed, and L_RC on the polish states before and after it.
+  std::vector<std::array<double, 3>> polish_decoder_rc;
   int64_t resumed_from = -1;
 };
 

@@ -89,6 +89,19 @@ struct FeaturesOptions {
   // no decrease along any line); a float32 run can polish in float64, the
   // model returning to float32 afterwards.
   std::string polish_dtype;
+  // Every this many polish iterations (at the first 20-iteration chunk end
+  // at or past each multiple, and so also at the polish's end when it is
+  // one), the decoder alone is fitted to the polish states' cost for
+  // polish_decoder_steps L-BFGS iterations, the encoder held fixed, and the
+  // polish's L-BFGS starts afresh. Joint L-BFGS leaves the decoder's misfit
+  // well above what the features allow, and L_RC's gradient pulls the
+  // encoder by that misfit. 0: off.
+  // Each fit has polish_decoder_starts starts, jittered as the refit's
+  // (refit_jitter), and keeps the best: the fit is non-convex, and from the
+  // decoder as it is it may not move at all.
+  int64_t polish_decoder_every = 0;
+  int64_t polish_decoder_steps = 200;
+  int64_t polish_decoder_starts = 1;
   // Decoder refit: after training, the encoder is frozen and the decoder alone
   // is fitted to c(x) for this many Adam steps (lr decaying geometrically
   // from refit_lr to refit_lr / 100). The features, and so every

@@ -96,6 +96,9 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
       throw_input(r.path_of("polish_w_rc"), "polish_w_rc = 0 leaves nothing to keep the features on the cost");
   }
   if (r.has("polish_dtype")) o.polish_dtype = r.choice("polish_dtype", o.dtype, {"float32", "float64"});
+  o.polish_decoder_every = r.integer_in("polish_decoder_every", o.polish_decoder_every, 0, 1LL << 24);
+  o.polish_decoder_steps = r.integer_in("polish_decoder_steps", o.polish_decoder_steps, 1, 1LL << 24);
+  o.polish_decoder_starts = r.integer_in("polish_decoder_starts", o.polish_decoder_starts, 1, 1000);
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);
   o.refit_lr = r.positive("refit_lr", o.refit_lr);
   o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs"});

@@ -149,6 +149,7 @@ TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
   auto& ae = j["autoencoder"];
   ae["polish_steps"] = 30;
   ae["polish_states"] = 1000;
+  ae["polish_decoder_every"] = 20;  // one decoder fit, after iteration 20, which the checkpoint records
   ae["refit_steps"] = 3000;  // the float64 L-BFGS refit runs all of them (on 1,000 states: ~3 ms each),
   ae["refit_states"] = 1000; // long enough to interrupt
   auto cfg = test::write_config(dir, "features.json", j);
@@ -171,6 +172,12 @@ TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
       {"features", cfg, "--out", out.string(), "-q", "--resume", "--set", "autoencoder.polish_steps=31"});
   EXPECT_EQ(other.exit_code, 2) << other.err;
   EXPECT_NE(other.err.find("holds a polish of 30 iterations, the config asks 31"), std::string::npos) << other.err;
+  auto no_fits = test::run_pirl_in_process(
+      {"features", cfg, "--out", out.string(), "-q", "--resume", "--set", "autoencoder.polish_decoder_every=0"});
+  EXPECT_EQ(no_fits.exit_code, 2) << no_fits.err;
+  EXPECT_NE(no_fits.err.find("holds a polish with a decoder fit every 20 iterations, the config asks 0"),
+            std::string::npos)
+      << no_fits.err;
 
   auto resumed = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume"});
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
@@ -181,6 +188,9 @@ TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
   EXPECT_EQ(mr["polish"]["iterations"].get<int64_t>(), mf["polish"]["iterations"].get<int64_t>());
   EXPECT_EQ(mr["polish"]["loss_before"].get<double>(), mf["polish"]["loss_before"].get<double>());
   EXPECT_EQ(mr["polish"]["loss_after"].get<double>(), mf["polish"]["loss_after"].get<double>());
+  ASSERT_EQ(mf["polish"]["decoder_fits"].size(), 1u);
+  EXPECT_EQ(mf["polish"]["decoder_fits"][0]["step"].get<int64_t>(), mf["steps"].get<int64_t>() + 20);
+  EXPECT_EQ(mr["polish"]["decoder_fits"], mf["polish"]["decoder_fits"]);
   EXPECT_EQ(mr["refit"]["rc_after"].get<double>(), mf["refit"]["rc_after"].get<double>());
   EXPECT_EQ(mr["representation_err_pct"].get<double>(), mf["representation_err_pct"].get<double>());
   EXPECT_EQ(mr["reconstruction_err_pct"].get<double>(), mf["reconstruction_err_pct"].get<double>());

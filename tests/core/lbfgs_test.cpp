@@ -51,5 +51,40 @@ TEST(LbfgsStall, Float32FitStallsAtItsFloorAndIsDetected) {
   EXPECT_LT((x.detach().to(torch::kDouble) - xs).abs().max().item<double>(), 1e-4);
 }
 
+// An `after` that moves the parameters and returns true gets a fresh
+// optimiser: the chunks after the move retrace a new run_lbfgs started at
+// the moved point, bit for bit (torch's L-BFGS, kept, would pair its last
+// step with the gradient at the moved point).
+TEST(LbfgsRun, AParameterMoveBetweenChunksStartsAFreshOptimiser) {
+  torch::manual_seed(5);
+  const auto A = torch::randn({60, 8}, torch::kDouble);
+  const auto b = torch::randn({60, 1}, torch::kDouble);
+  const auto q = torch::randn({8, 1}, torch::kDouble);
+  auto loss_of = [&](torch::Tensor& x) {
+    return [&]() -> torch::Tensor {
+      auto l = (torch::mm(A, x) - b).pow(2).mean() + 0.1 * x.pow(4).sum();  // not quadratic: curvature varies
+      l.backward();
+      return l;
+    };
+  };
+  auto x = torch::zeros({8, 1}, torch::kDouble).requires_grad_(true);
+  std::vector<double> moved_losses;
+  const LbfgsRun run = run_lbfgs({x}, 60, 3, loss_of(x), [&](int64_t done, double start) -> bool {
+    if (done > 3) moved_losses.push_back(start);
+    if (done != 3) return false;
+    torch::NoGradGuard ng;
+    x.copy_(q);
+    return true;
+  });
+  auto y = q.clone().requires_grad_(true);
+  std::vector<double> fresh_losses;
+  const LbfgsRun fresh = run_lbfgs({y}, 57, 3, loss_of(y), [&](int64_t, double start) { fresh_losses.push_back(start); });
+  EXPECT_EQ(run.iterations, 3 + fresh.iterations);
+  EXPECT_EQ(run.restarts, fresh.restarts);
+  ASSERT_EQ(moved_losses.size(), fresh_losses.size());
+  for (size_t i = 0; i < moved_losses.size(); ++i) EXPECT_EQ(moved_losses[i], fresh_losses[i]) << "chunk " << i;
+  EXPECT_TRUE(torch::equal(x.detach(), y.detach()));
+}
+
 }  // namespace
 }  // namespace pirl

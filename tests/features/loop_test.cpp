@@ -363,6 +363,70 @@ TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
   }
 }
 
+// polish_decoder_every: the decoder alone is fitted between polish chunks.
+// A fit at the polish's end only (every = polish_steps) leaves the encoder of
+// the polish without it bit for bit and lowers L_RC on the polish states from
+// the polish's own end value, and with three starts to at most the one
+// start's; fits every chunk are reproducible, each lowers L_RC, and the last
+// one is the history's final L_RC.
+TEST(FeaturePolish, DecoderFitsLowerTheMisfitTheEncoderSees) {
+  auto cfg = io::load_config(test::source_path("experiments/features_3d.json"));
+  const auto sde = systems::Sde::from_options(cfg.system, false);
+  const auto data = box_data_3d(1500, 4);
+  features::FeaturesOptions o;
+  o.encoder = {8};
+  o.decoder = {16};
+  o.lower = {0, 0, 0};
+  o.upper = {1, 1, 1};
+  o.w_rc = 2;
+  o.w_unit = 1;
+  o.w_split = 1;
+  o.epochs = 3;
+  o.iterations = 10;
+  o.batch = 150;
+  o.lr = 1e-2;
+  o.lr_final = 1e-2;
+  o.polish_steps = 40;
+  o.polish_states = 600;
+  o.polish_dtype = "float64";
+  auto plain = features::train_features(sde, o, data, quiet(3, 1));
+  EXPECT_TRUE(plain.polish_decoder_rc.empty());
+
+  o.polish_decoder_every = 40;
+  o.polish_decoder_steps = 100;
+  auto end = features::train_features(sde, o, data, quiet(3, 1));
+  ASSERT_EQ(end.polish_decoder_rc.size(), 1u);
+  EXPECT_DOUBLE_EQ(end.polish_decoder_rc[0][0], 70.0);
+  const double rc_plain = plain.history.back()[2];
+  EXPECT_NEAR(end.polish_decoder_rc[0][1], rc_plain, 1e-6 * rc_plain);  // the same model, by encode rather than the jet
+  EXPECT_LT(end.polish_decoder_rc[0][2], 0.9 * rc_plain);
+  EXPECT_NEAR(end.history.back()[2], end.polish_decoder_rc[0][2], 1e-6 * rc_plain);
+  EXPECT_DOUBLE_EQ(end.history.back()[3], plain.history.back()[3]);  // L_CT: the encoder alone
+  auto pe = end.model->encoder()->parameters(), pp = plain.model->encoder()->parameters();
+  ASSERT_EQ(pe.size(), pp.size());
+  for (size_t i = 0; i < pe.size(); ++i) EXPECT_TRUE(torch::equal(pe[i], pp[i])) << "encoder parameter " << i;
+
+  // Three starts (the first from the decoder as it is, as above) keep the best.
+  o.polish_decoder_starts = 3;
+  auto three = features::train_features(sde, o, data, quiet(3, 1));
+  ASSERT_EQ(three.polish_decoder_rc.size(), 1u);
+  EXPECT_EQ(three.polish_decoder_rc[0][1], end.polish_decoder_rc[0][1]);
+  EXPECT_LE(three.polish_decoder_rc[0][2], end.polish_decoder_rc[0][2]);
+  auto p3 = three.model->encoder()->parameters();
+  for (size_t i = 0; i < pe.size(); ++i) EXPECT_TRUE(torch::equal(p3[i], pp[i])) << "encoder parameter " << i;
+  o.polish_decoder_starts = 1;
+
+  o.polish_decoder_every = 20;
+  const auto a = features::train_features(sde, o, data, quiet(3, 1));
+  const auto b = features::train_features(sde, o, data, quiet(3, 1));
+  ASSERT_EQ(a.polish_decoder_rc.size(), 2u);
+  EXPECT_EQ(a.polish_decoder_rc, b.polish_decoder_rc);
+  for (const auto& f : a.polish_decoder_rc) EXPECT_LT(f[2], f[1]) << "the fit after step " << f[0];
+  EXPECT_NEAR(a.history.back()[2], a.polish_decoder_rc.back()[2], 1e-6 * a.polish_decoder_rc.back()[2]);
+  auto pa = a.model->parameters(), pb = b.model->parameters();
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
+}
+
 // The value transform with a learned terminal cost: at t = T the field is
 // exp(−g(ξ)) and its jet is g's, by forward mode through the decoder; the
 // TorchScript export computes the same field.
