@@ -295,13 +295,14 @@ TEST(FeatureEval, ChunkedEncodeAndDecodeMatchOneBatch) {
   EXPECT_LT(dr, 1e-5);
 }
 
-// The polish (L-BFGS on the whole loss after Adam) lowers the loss of its
-// states, appends its rows to the history, is reproducible from the seed,
-// and leaves the Adam phase as it was.
-TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
+// The polish tests' system (features_3d's) and a small network with 30 Adam
+// steps before the polish.
+systems::Sde polish_sde() {
   auto cfg = io::load_config(test::source_path("experiments/features_3d.json"));
-  const auto sde = systems::Sde::from_options(cfg.system, false);
-  const auto data = box_data_3d(1500, 4);
+  return systems::Sde::from_options(cfg.system, false);
+}
+
+features::FeaturesOptions tiny_polish_options() {
   features::FeaturesOptions o;
   o.encoder = {8};
   o.decoder = {16};
@@ -315,6 +316,16 @@ TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
   o.batch = 150;
   o.lr = 1e-2;
   o.lr_final = 1e-2;
+  return o;
+}
+
+// The polish (L-BFGS on the whole loss after Adam) lowers the loss of its
+// states, appends its rows to the history, is reproducible from the seed,
+// and leaves the Adam phase as it was.
+TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
+  const auto sde = polish_sde();
+  const auto data = box_data_3d(1500, 4);
+  features::FeaturesOptions o = tiny_polish_options();
   const auto adam = features::train_features(sde, o, data, quiet(3, 1));
   o.polish_steps = 40;
   o.polish_states = 600;
@@ -370,22 +381,9 @@ TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
 // start's; fits every chunk are reproducible, each lowers L_RC, and the last
 // one is the history's final L_RC.
 TEST(FeaturePolish, DecoderFitsLowerTheMisfitTheEncoderSees) {
-  auto cfg = io::load_config(test::source_path("experiments/features_3d.json"));
-  const auto sde = systems::Sde::from_options(cfg.system, false);
+  const auto sde = polish_sde();
   const auto data = box_data_3d(1500, 4);
-  features::FeaturesOptions o;
-  o.encoder = {8};
-  o.decoder = {16};
-  o.lower = {0, 0, 0};
-  o.upper = {1, 1, 1};
-  o.w_rc = 2;
-  o.w_unit = 1;
-  o.w_split = 1;
-  o.epochs = 3;
-  o.iterations = 10;
-  o.batch = 150;
-  o.lr = 1e-2;
-  o.lr_final = 1e-2;
+  features::FeaturesOptions o = tiny_polish_options();
   o.polish_steps = 40;
   o.polish_states = 600;
   o.polish_dtype = "float64";
