@@ -133,6 +133,22 @@ models::AutoencoderOptions small_autoencoder() {
   return ao;
 }
 
+// small_autoencoder() initialised from torch's generator seeded with `seed`:
+// two calls with one seed give the same network.
+models::FeatureAutoencoder seeded_autoencoder(uint64_t seed) {
+  torch::manual_seed(seed);
+  return models::FeatureAutoencoder(small_autoencoder());
+}
+
+// An L-BFGS decoder refit of `steps` iterations on `states` training states.
+features::FeaturesOptions lbfgs_refit(int64_t steps, int64_t states) {
+  features::FeaturesOptions o;
+  o.refit_steps = steps;
+  o.refit_optimizer = "lbfgs";
+  o.refit_states = states;
+  return o;
+}
+
 std::vector<at::Tensor> encoder_copy(models::FeatureAutoencoder& ae) {
   std::vector<at::Tensor> out;
   for (const auto& p : ae->encoder()->parameters()) out.push_back(p.detach().clone());
@@ -148,8 +164,7 @@ void expect_encoder_unchanged(models::FeatureAutoencoder& ae, const std::vector<
 // The refit trains the decoder alone: the encoder (the features) is
 // untouched, and L_RC falls.
 TEST(DecoderRefit, FitsTheDecoderAloneAndLowersTheReconstructionLoss) {
-  torch::manual_seed(2);
-  models::FeatureAutoencoder ae(small_autoencoder());
+  models::FeatureAutoencoder ae = seeded_autoencoder(2);
   const auto data = box_data_3d(2000, 2);
   const auto before = encoder_copy(ae);
   features::FeaturesOptions o;
@@ -172,10 +187,8 @@ TEST(DecoderRefit, LbfgsFitsBelowAdamInTheSameSteps) {
   o.batch = 200;
   o.refit_steps = 200;
   o.refit_lr = 1e-2;
-  torch::manual_seed(2);
-  models::FeatureAutoencoder adam(small_autoencoder());
-  torch::manual_seed(2);
-  models::FeatureAutoencoder lbfgs(small_autoencoder());
+  models::FeatureAutoencoder adam = seeded_autoencoder(2);
+  models::FeatureAutoencoder lbfgs = seeded_autoencoder(2);
   const auto before = encoder_copy(lbfgs);
   const auto sa = features::refit_decoder(adam, o, data, quiet(1));
   o.refit_optimizer = "lbfgs";
@@ -194,14 +207,9 @@ TEST(DecoderRefit, LbfgsFitsBelowAdamInTheSameSteps) {
 // decoder is float32 again afterwards.
 TEST(DecoderRefit, LbfgsFitsAFloat32ModelAsWellAsItsFloat64Copy) {
   const auto data = box_data_3d(2000, 2);
-  features::FeaturesOptions o;
-  o.refit_steps = 200;
-  o.refit_optimizer = "lbfgs";
-  o.refit_states = 1500;
-  torch::manual_seed(2);
-  models::FeatureAutoencoder f32(small_autoencoder());
-  torch::manual_seed(2);
-  models::FeatureAutoencoder f64(small_autoencoder());
+  features::FeaturesOptions o = lbfgs_refit(200, 1500);
+  models::FeatureAutoencoder f32 = seeded_autoencoder(2);
+  models::FeatureAutoencoder f64 = seeded_autoencoder(2);
   f64->to(torch::kDouble);
   const auto s32 = features::refit_decoder(f32, o, data, quiet(1));
   const auto s64 = features::refit_decoder(f64, o, data, quiet(1));
@@ -219,14 +227,9 @@ TEST(DecoderRefit, LbfgsFitsAFloat32ModelAsWellAsItsFloat64Copy) {
 // fresh run's refit differed from a resumed run's.)
 TEST(DecoderRefit, LeftoverFloat32GradientsChangeNothing) {
   const auto data = box_data_3d(1000, 3);
-  features::FeaturesOptions o;
-  o.refit_steps = 100;
-  o.refit_optimizer = "lbfgs";
-  o.refit_states = 1000;
-  torch::manual_seed(2);
-  models::FeatureAutoencoder clean(small_autoencoder());
-  torch::manual_seed(2);
-  models::FeatureAutoencoder trained(small_autoencoder());
+  features::FeaturesOptions o = lbfgs_refit(100, 1000);
+  models::FeatureAutoencoder clean = seeded_autoencoder(2);
+  models::FeatureAutoencoder trained = seeded_autoencoder(2);
   const at::Tensor X = torch::rand({64, 3});
   trained->decode(trained->encode(X)).pow(2).mean().backward();
   for (const auto& p : trained->decoder()->parameters()) ASSERT_TRUE(p.grad().defined());
@@ -244,15 +247,10 @@ TEST(DecoderRefit, LeftoverFloat32GradientsChangeNothing) {
 // states (here all training states, in float64, so rc_after is that L_RC).
 TEST(DecoderRefit, SeveralStartsKeepTheLowestTrainingLoss) {
   const auto data = box_data_3d(1000, 3);
-  features::FeaturesOptions o;
-  o.refit_steps = 60;
-  o.refit_optimizer = "lbfgs";
-  o.refit_states = 1000;
-  torch::manual_seed(2);
-  models::FeatureAutoencoder one(small_autoencoder());
+  features::FeaturesOptions o = lbfgs_refit(60, 1000);
+  models::FeatureAutoencoder one = seeded_autoencoder(2);
   one->to(torch::kDouble);
-  torch::manual_seed(2);
-  models::FeatureAutoencoder many(small_autoencoder());
+  models::FeatureAutoencoder many = seeded_autoencoder(2);
   many->to(torch::kDouble);
   const auto before = encoder_copy(many);
   const auto s1 = features::refit_decoder(one, o, data, quiet(1));
