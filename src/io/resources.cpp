@@ -311,6 +311,19 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     units += double(h);
   }
   macs += in * double(o.k);
+  // The decoder's units and multiply-adds (the refit and the polish's decoder fits).
+  struct {
+    double macs = 0.0, units = 1.0;
+  } dec;
+  {
+    double din = double(o.k);
+    for (int64_t h : o.decoder) {
+      dec.macs += din * double(h);
+      din = double(h);
+      dec.units += double(h);
+    }
+    dec.macs += din;
+  }
   // Memory: per state and pass, ~16 retained elements per encoder unit
   // (pre-activations, activations and their tangents for the backward).
   // Measured: the [64, 64, 128, 64, 64] polish on 5,000 states (18 passes)
@@ -376,15 +389,38 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     }
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
     items.push_back(pol);
+    if (o.polish_decoder_every > 0 && o.polish_decoder_steps > 0) {
+      // The decoder fits inside the polish (features/learn.cpp): one at the
+      // first chunk end at or past each multiple of polish_decoder_every,
+      // each polish_decoder_starts L-BFGS runs of up to polish_decoder_steps
+      // iterations on the polish states, after encoding them once. It is
+      // the refit's multi-start fit, so it costs what the refit costs per
+      // iteration and state (in the polish's dtype; the constants are
+      // float64's).
+      // (An L-BFGS chunk is 20 iterations, so at most one fit per 20.)
+      const double fits = std::min(std::floor(double(o.polish_steps) / double(o.polish_decoder_every)),
+                                   std::ceil(double(o.polish_steps) / 20.0));
+      if (fits > 0) {
+        const double f64 = features::polish_dtype(o) == "float64" ? 1.0 : 0.5;
+        ResourceItem fit;
+        fit.what = "decoder fits in the polish";
+        fit.detail = num(double(o.restarts)) + " x " + num(fits) + " fits x " +
+                     (o.polish_decoder_starts > 1 ? num(double(o.polish_decoder_starts)) + " starts x " : std::string()) +
+                     num(double(o.polish_decoder_steps)) + " L-BFGS iterations x " + num(M) + " states";
+        const double wider = features::polish_dtype(o) == o.dtype ? 1.0 : f64 == 1.0 ? 2.0 : 0.5;
+        // The encoded states and their costs, and the decoder's graph, as the refit's.
+        fit.bytes = M * (dec.units * per_unit + (double(o.k) + 1.0) * per_unit / 16.0) * wider;
+        fit.seconds = double(o.restarts) * fits *
+                      (M * kFeatEncodeStateS + f64 * double(o.polish_decoder_starts * o.polish_decoder_steps) * M *
+                                                   (kFeatRefitUnitS * dec.units + kFeatRefitMacS * dec.macs));
+        fit.keys = {"autoencoder.polish_decoder_every", "autoencoder.polish_decoder_steps",
+                    "autoencoder.polish_decoder_starts", "autoencoder.decoder"};
+        items.push_back(fit);
+      }
+    }
   }
   if (o.refit_steps > 0) {
-    double dmacs = 0.0, din = double(o.k), dunits = 1.0;
-    for (int64_t h : o.decoder) {
-      dmacs += din * double(h);
-      din = double(h);
-      dunits += double(h);
-    }
-    dmacs += din;
+    const double dmacs = dec.macs, dunits = dec.units;
     const bool lbfgs = o.refit_optimizer == "lbfgs";
     const double R = lbfgs ? std::min(train_states, double(o.refit_states)) : B;
     const double starts = lbfgs ? double(o.refit_starts) : 1.0;  // every start runs up to refit_steps

@@ -157,6 +157,39 @@ void estimates_follow_the_config() {
     EXPECT_LT(est, per_iteration * 1.5);
   }
 
+  // The decoder fits inside the polish are their own item: one per
+  // polish_decoder_every iterations (at most one per 20-iteration L-BFGS
+  // chunk), each polish_decoder_starts x polish_decoder_steps iterations on
+  // the polish states; absent when off.
+  auto fits_of = [&](std::vector<std::string> set) {
+    set.push_back("autoencoder.polish_dtype=\"float64\"");
+    set.push_back("autoencoder.restarts=1");
+    return io::estimate_resources(io::load_config(test::source_path("experiments/features_3d.json"), set),
+                                  {"features", 1});
+  };
+  EXPECT_EQ(item(fits_of({"autoencoder.polish_steps=4000"}), "decoder fits"), nullptr);
+  const auto f20fits = fits_of({"autoencoder.polish_steps=4000", "autoencoder.polish_decoder_every=200"});
+  const auto* fit20 = item(f20fits, "decoder fits in the polish");
+  ASSERT_NE(fit20, nullptr);
+  EXPECT_NE(fit20->detail.find("20 fits x 200 L-BFGS iterations x 5000 states"), std::string::npos) << fit20->detail;
+  const auto f10fits = fits_of({"autoencoder.polish_steps=200", "autoencoder.polish_decoder_every=10"});
+  const auto* fit10 = item(f10fits, "decoder fits in the polish");
+  ASSERT_NE(fit10, nullptr);
+  EXPECT_NE(fit10->detail.find("10 fits x"), std::string::npos) << fit10->detail;  // one per chunk
+  const auto three = fits_of({"autoencoder.polish_steps=4000", "autoencoder.polish_decoder_every=200",
+                              "autoencoder.polish_decoder_starts=3"});
+  EXPECT_GT(item(three, "decoder fits")->seconds, 2.9 * fit20->seconds);
+  EXPECT_LT(item(three, "decoder fits")->seconds, 3.0 * fit20->seconds);
+  EXPECT_NE(item(three, "decoder fits")->detail.find("3 starts"), std::string::npos);
+  // A fit costs what a float64 refit of the same decoder costs per iteration
+  // and state (it is the refit's multi-start fit, on the polish states).
+  const auto* refit = item(f20fits, "decoder refit");
+  ASSERT_NE(refit, nullptr);
+  const double train_states = std::floor(101.0 * 101 * 101 * 0.8);
+  const double per_fit_iteration = (fit20->seconds - 20 * 5000 * 1.2e-6) / (20.0 * 200 * 5000);
+  const double per_refit_iteration = (refit->seconds - train_states * 1.2e-6) / (1000.0 * 20000);
+  EXPECT_NEAR(per_fit_iteration, per_refit_iteration, 1e-6 * per_refit_iteration);
+
   // Time against measurements (2026-12-15, one thread of the 2-core AMD
   // EPYC, metrics.json's train_s and refit.train_s): Adam plus polish of the
   // architecture study's encoders, features_3d with one restart and
