@@ -170,6 +170,11 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     data.xi_test.row(r) = xi.transpose();
   }
   X.resize(0, 0);
+  if (o.polish_steps > 0 && o.polish_sampling == "sobol") {  // one set for every restart, from --seed
+    data.polish = features::sobol_box_states(o, n, o.polish_states, a.seed);
+    data.c_polish.resize(data.polish.rows());
+    for (int64_t r = 0; r < data.polish.rows(); ++r) data.c_polish[r] = c_of(data.polish.row(r).transpose()).first;
+  }
   log << "features: " << n_train << " training and " << n_test << " held-out states in " << n
       << " dimensions; encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
       << json(o.decoder).dump() << ", loss " << o.loss << "\n";
@@ -332,6 +337,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     metrics["polish"] = {{"iterations", res.polish_steps},
                          {"lbfgs_restarts", res.polish_restarts},
                          {"states", res.polish_states},
+                         {"sampling", o.polish_sampling},
                          {"w_rc", features::polish_w_rc(o)},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
                          {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};
@@ -497,7 +503,8 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     std::ostringstream polish_line;
     if (res.polish_steps > 0)
       polish_line << "- Polish: " << res.polish_steps << " L-BFGS iterations on "
-                  << res.polish_states << " states (tangential L_CT, w_RC " << fmt(features::polish_w_rc(o), 3)
+                  << res.polish_states << (o.polish_sampling == "sobol" ? " scrambled Sobol" : "")
+                  << " states (tangential L_CT, w_RC " << fmt(features::polish_w_rc(o), 3)
                   << "): loss "
                   << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in " << fmt(res.polish_s, 3)
                   << " s\n";

@@ -70,6 +70,41 @@ at::Tensor seeded_subset(int64_t N, int64_t M, uint64_t seed, uint64_t salt, con
 
 }  // namespace
 
+Eigen::MatrixXd sobol_box_states(const FeaturesOptions& o, int n, int64_t count, uint64_t seed) {
+  constexpr int64_t kBits = 30;  // torch.quasirandom.SobolEngine.MAXBIT
+  if (n < 1 || n > 21201) throw std::invalid_argument("sobol_box_states: 1 <= n <= 21201");
+  if (count < 1) throw std::invalid_argument("sobol_box_states: count >= 1");
+  if (int64_t(o.lower.size()) != n || int64_t(o.upper.size()) != n)
+    throw std::invalid_argument("sobol_box_states: the box needs n bounds");
+  at::Tensor state = torch::zeros({n, kBits}, torch::kLong);
+  at::_sobol_engine_initialize_state_(state, n);
+  // Scramble: a random lower-triangular binary matrix per dimension (unit
+  // diagonal, so it is invertible and the net property is kept) and a random
+  // digital shift, which is also the first point.
+  RandomStream rng(seed, 0x50B01u);
+  auto bit = [&] { return rng.uniform() < 0.5 ? int64_t(1) : int64_t(0); };
+  std::vector<int64_t> shift(size_t(n), 0), ltm(size_t(n * kBits * kBits), 0);
+  for (int64_t d = 0; d < n; ++d) {
+    for (int64_t b = 0; b < kBits; ++b) shift[size_t(d)] |= bit() << b;
+    for (int64_t i = 0; i < kBits; ++i)
+      for (int64_t j = 0; j <= i; ++j) ltm[size_t((d * kBits + i) * kBits + j)] = j == i ? 1 : bit();
+  }
+  at::_sobol_engine_scramble_(state, torch::from_blob(ltm.data(), {n, kBits, kBits}, torch::kLong).clone(), n);
+  at::Tensor quasi = torch::from_blob(shift.data(), {n}, torch::kLong).clone();
+  at::Tensor U = quasi.to(torch::kFloat64).div(double(int64_t(1) << kBits)).view({1, n});
+  if (count > 1) {
+    auto drawn = at::_sobol_engine_draw(quasi, count - 1, state, n, 0, torch::kFloat64);
+    U = torch::cat({U, std::get<0>(drawn)}, 0);
+  }
+  U = U.contiguous();
+  Eigen::MatrixXd X(count, n);
+  const double* u = U.data_ptr<double>();
+  for (int64_t r = 0; r < count; ++r)
+    for (int64_t j = 0; j < n; ++j)
+      X(r, j) = o.lower[size_t(j)] + (o.upper[size_t(j)] - o.lower[size_t(j)]) * u[r * n + j];
+  return X;
+}
+
 PreimageBins preimage_bins(const at::Tensor& P, double eps_fraction) {
   PreimageBins b;
   at::Tensor Pd = P.detach().to(torch::kFloat64);
@@ -316,6 +351,7 @@ struct PolishRecord {
   int64_t requested = 0, iterations = 0, restarts = 0, states = 0;
   double before = 0.0, seconds = 0.0;
   int64_t decoder_every = 0;                        // polish_decoder_every asked (0 in older checkpoints)
+  int64_t sampling = 0;                             // polish_sampling: 0 "subset" (older checkpoints), 1 "sobol"
   std::vector<std::array<double, 3>> decoder_rc;  // FeaturesTrainResult::polish_decoder_rc
 };
 
@@ -334,7 +370,7 @@ std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& op
     ar.write("polish", torch::tensor(std::vector<double>{double(polish->requested), double(polish->iterations),
                                                          double(polish->restarts), double(polish->states),
                                                          polish->before, polish->seconds,
-                                                         double(polish->decoder_every)},
+                                                         double(polish->decoder_every), double(polish->sampling)},
                                      torch::kFloat64));
     std::vector<double> fits;
     for (const auto& f : polish->decoder_rc) fits.insert(fits.end(), f.begin(), f.end());
@@ -379,6 +415,7 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
     rec.before = v[4].item<double>();
     rec.seconds = v[5].item<double>();
     if (v.numel() > 6) rec.decoder_every = int64_t(v[6].item<double>());
+    if (v.numel() > 7) rec.sampling = int64_t(v[7].item<double>());
     st.polish = rec;
     if (ar.try_read("polish_decoder", fits)) {
       const auto f = fits.contiguous();
@@ -526,6 +563,10 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
                        std::to_string(polished->decoder_every) + " iterations, the config asks " +
                        std::to_string(o.polish_decoder_every) +
                        " (autoencoder.polish_decoder_every; 0: none); a resume continues the same run");
+    if (polished && polished->sampling != int64_t(o.polish_sampling == "sobol"))
+      throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish on " +
+                       (polished->sampling ? "Sobol" : "subset") + " states, the config asks \"" +
+                       o.polish_sampling + "\" (autoencoder.polish_sampling); a resume continues the same run");
     res.resumed_from = start;
   }
   auto checkpoint = [&](int64_t step, const PolishRecord* polish = nullptr) {
@@ -644,7 +685,6 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     return res;
   }
   if (o.polish_steps > 0) {
-    const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
     // polish_dtype "float64" on a float32 run: the model, the states and σ
     // are widened for the polish and return to the run's dtype after it.
     const auto pdtype = polish_dtype(o) == "float64" ? torch::kFloat64 : torch::kFloat32;
@@ -653,9 +693,18 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       retype(res.model, pdtype);
       sigma = sigma.to(pdtype);
     }
-    const at::Tensor X = Xall.index_select(0, idx).to(pdtype).requires_grad_(true),
-                     c = Call.index_select(0, idx).to(pdtype);
-    res.polish_states = idx.size(0);
+    at::Tensor X, c;
+    if (o.polish_sampling == "sobol") {  // the caller's own states (FeaturesData::polish)
+      if (data.polish.rows() == 0 || data.polish.rows() != data.c_polish.size())
+        throw std::logic_error("train_features: polish_sampling \"sobol\" needs FeaturesData::polish and c_polish");
+      X = matrix_to_tensor(data.polish, opts).to(pdtype).requires_grad_(true);
+      c = matrix_to_tensor(data.c_polish, opts).to(pdtype);
+    } else {
+      const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
+      X = Xall.index_select(0, idx).to(pdtype).requires_grad_(true);
+      c = Call.index_select(0, idx).to(pdtype);
+    }
+    res.polish_states = X.size(0);
     const std::string kind = o.loss == "none" ? "none" : "tangential";
     const double w_rc = polish_w_rc(o);
     bool first = true;
@@ -729,7 +778,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   if (o.polish_steps > 0) {
     const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
                            res.polish_states,  res.polish_before, res.polish_s,
-                           o.polish_decoder_every, res.polish_decoder_rc};
+                           o.polish_decoder_every, int64_t(o.polish_sampling == "sobol"),
+                           res.polish_decoder_rc};
     checkpoint(total, &rec);
   }
   return res;

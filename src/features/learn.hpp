@@ -116,7 +116,18 @@ struct FeaturesData {
   Eigen::MatrixXd train, test;   // states, one per row
   Eigen::VectorXd c_train, c_test;
   Eigen::MatrixXd xi_test;       // reference features of the test states (for the metrics)
+  // The polish's own states and costs (autoencoder.polish_sampling "sobol":
+  // sobol_box_states); empty for "subset", whose states come from `train`.
+  Eigen::MatrixXd polish;
+  Eigen::VectorXd c_polish;
 };
+
+// `count` points of a scrambled Sobol sequence in the box [lower, upper] of
+// `o` (n dimensions, n <= 21201), one per row: ATen's Sobol direction
+// numbers, with a random linear matrix scramble and digital shift drawn from
+// RandomStream(seed, 0x50B01) (the scheme of torch.quasirandom.SobolEngine,
+// with pirl's generator), so the set depends on the seed alone.
+Eigen::MatrixXd sobol_box_states(const FeaturesOptions& o, int n, int64_t count, uint64_t seed);
 
 struct FeaturesTrainResult {
   models::FeatureAutoencoder model{nullptr};

@@ -79,6 +79,15 @@ struct FeaturesOptions {
   // polish_states training states. 0: off.
   int64_t polish_steps = 0;
   int64_t polish_states = 5000;
+  // Which states the polish runs on. "subset": a seeded random subset of the
+  // training states. "sobol": polish_states points of a scrambled Sobol
+  // sequence in the box (seeded; neither training nor held-out states). The
+  // polish fits its few thousand states closely, and a random subset's
+  // sampling noise is what it then fits: on features_3d's [16, 64, 128, 64,
+  // 16] the x3-like feature took up an (x1 - x2) component that the polish
+  // subset's L_RC favours and the whole grid's removes. A Sobol set's error
+  // in the mean of a smooth function is far smaller (8x in that gradient).
+  std::string polish_sampling = "subset";
   // w_RC of the polish (> 0; unset: w_rc). The Adam phase needs the
   // reconstruction to find the cost's features; at the end of it the loss's
   // minimum trades a small violation of Assumption 1 (a warp, a mixture of

@@ -90,6 +90,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
   o.polish_steps = r.integer_in("polish_steps", o.polish_steps, 0, 1LL << 24);
   o.polish_states = r.integer_in("polish_states", o.polish_states, 16, 1LL << 26);
+  o.polish_sampling = r.choice("polish_sampling", o.polish_sampling, {"subset", "sobol"});
   if (r.has("polish_w_rc")) {
     o.polish_w_rc = r.nonnegative("polish_w_rc", o.polish_w_rc);
     if (o.polish_w_rc == 0)

@@ -367,7 +367,8 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   items.push_back(it);
   if (o.polish_steps > 0) {
     // Full-batch L-BFGS on the tangential loss (unless the loss is "none").
-    const double M = std::min(train_states, double(o.polish_states));
+    // A subset of the training states, or (polish_sampling "sobol") its own.
+    const double M = o.polish_sampling == "sobol" ? double(o.polish_states) : std::min(train_states, double(o.polish_states));
     const std::string kind = o.loss == "none" ? "none" : "tangential";  // the polish's L_CT
     const double tpasses = passes_of(kind);
     ResourceItem pol;

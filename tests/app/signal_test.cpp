@@ -168,16 +168,17 @@ TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
   EXPECT_NE(r.err.find("resume with: pirl features " + cfg + " --out " + out.string()), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(out / "metrics.json"));
 
-  auto other = test::run_pirl_in_process(
-      {"features", cfg, "--out", out.string(), "-q", "--resume", "--set", "autoencoder.polish_steps=31"});
-  EXPECT_EQ(other.exit_code, 2) << other.err;
-  EXPECT_NE(other.err.find("holds a polish of 30 iterations, the config asks 31"), std::string::npos) << other.err;
-  auto no_fits = test::run_pirl_in_process(
-      {"features", cfg, "--out", out.string(), "-q", "--resume", "--set", "autoencoder.polish_decoder_every=0"});
-  EXPECT_EQ(no_fits.exit_code, 2) << no_fits.err;
-  EXPECT_NE(no_fits.err.find("holds a polish with a decoder fit every 20 iterations, the config asks 0"),
-            std::string::npos)
-      << no_fits.err;
+  // A resume that asks another polish than the checkpoint's is exit 2.
+  auto refused = [&](const std::string& set, const std::string& why) {
+    auto run = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume", "--set", set});
+    EXPECT_EQ(run.exit_code, 2) << set << "\n" << run.err;
+    EXPECT_NE(run.err.find(why), std::string::npos) << set << "\n" << run.err;
+  };
+  refused("autoencoder.polish_steps=31", "holds a polish of 30 iterations, the config asks 31");
+  refused("autoencoder.polish_decoder_every=0",
+          "holds a polish with a decoder fit every 20 iterations, the config asks 0");
+  refused("autoencoder.polish_sampling=sobol",
+          "holds a polish on subset states, the config asks \"sobol\" (autoencoder.polish_sampling)");
 
   auto resumed = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume"});
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;

@@ -423,6 +423,73 @@ TEST(FeaturePolish, DecoderFitsLowerTheMisfitTheEncoderSees) {
   for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
 }
 
+// sobol_box_states: a scrambled Sobol set in the box. Each 1-D projection of
+// its first 2^m points is stratified, one point in each of 2^m equal cells
+// (the net property, which a scramble with a unit diagonal keeps); the set
+// is reproducible from the seed; and it estimates the mean of a smooth
+// function far inside a uniform random sample's standard error.
+TEST(SobolStates, StratifiedSeededAndFarMoreAccurateThanRandomStates) {
+  features::FeaturesOptions o;
+  o.lower = {0, -1, 2};
+  o.upper = {1, 1, 5};
+  const Eigen::MatrixXd X = features::sobol_box_states(o, 3, 1024, 7);
+  ASSERT_EQ(X.rows(), 1024);
+  ASSERT_EQ(X.cols(), 3);
+  for (int j = 0; j < 3; ++j) {
+    std::vector<int> cells(1024, 0);
+    for (int64_t r = 0; r < X.rows(); ++r) {
+      const double u = (X(r, j) - o.lower[size_t(j)]) / (o.upper[size_t(j)] - o.lower[size_t(j)]);
+      ASSERT_GE(u, 0.0);
+      ASSERT_LT(u, 1.0);
+      ++cells[size_t(std::floor(u * 1024))];
+    }
+    EXPECT_EQ(*std::min_element(cells.begin(), cells.end()), 1) << "coordinate " << j;
+    EXPECT_EQ(*std::max_element(cells.begin(), cells.end()), 1) << "coordinate " << j;
+  }
+  EXPECT_EQ(features::sobol_box_states(o, 3, 1024, 7), X);
+  EXPECT_NE(features::sobol_box_states(o, 3, 1024, 8), X);
+  EXPECT_EQ(features::sobol_box_states(o, 3, 100, 7), X.topRows(100));  // a prefix of the same sequence
+
+  // E[u1 u2 u3] = 1/8 on the unit cube. A uniform sample of N = 4096 has a
+  // standard error of sqrt((1/27 - 1/64) / N) = 0.0023; each seed's Sobol
+  // estimate is inside a twentieth of it.
+  features::FeaturesOptions unit;
+  unit.lower = {0, 0, 0};
+  unit.upper = {1, 1, 1};
+  const double se = std::sqrt((1.0 / 27 - 1.0 / 64) / 4096);
+  for (uint64_t seed = 1; seed <= 8; ++seed) {
+    const Eigen::MatrixXd U = features::sobol_box_states(unit, 3, 4096, seed);
+    const double mean = U.rowwise().prod().mean();
+    EXPECT_LT(std::abs(mean - 0.125), se / 20) << "seed " << seed << ": " << mean;
+  }
+  EXPECT_THROW(features::sobol_box_states(unit, 2, 16, 1), std::invalid_argument);  // the box has 3 bounds
+}
+
+// polish_sampling "sobol": the polish runs on the caller's own states
+// (FeaturesData::polish), reproducibly, from the same Adam phase as a
+// subset polish; without them it is a logic error.
+TEST(FeaturePolish, RunsOnItsOwnSobolStates) {
+  const auto sde = polish_sde();
+  auto data = box_data_3d(1500, 4);
+  features::FeaturesOptions o = tiny_polish_options();
+  o.polish_steps = 40;
+  o.polish_states = 512;
+  const auto subset = features::train_features(sde, o, data, quiet(3, 1));
+  o.polish_sampling = "sobol";
+  EXPECT_THROW(features::train_features(sde, o, data, quiet(3, 1)), std::logic_error);
+  data.polish = features::sobol_box_states(o, 3, 512, 3);
+  data.c_polish =
+      0.5 * (data.polish.col(0) + data.polish.col(1)).array().square() + 0.5 * data.polish.col(2).array().square();
+  const auto a = features::train_features(sde, o, data, quiet(3, 1));
+  const auto b = features::train_features(sde, o, data, quiet(3, 1));
+  EXPECT_EQ(a.polish_states, 512);
+  for (size_t i = 0; i < 30; ++i) EXPECT_EQ(a.history[i], subset.history[i]) << "Adam step " << i + 1;
+  EXPECT_NE(a.polish_before, subset.polish_before);  // other states
+  EXPECT_LT(a.history.back()[1], 0.5 * a.polish_before) << "polish: " << a.polish_before << " -> " << a.history.back()[1];
+  auto pa = a.model->parameters(), pb = b.model->parameters();
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
+}
+
 // The value transform with a learned terminal cost: at t = T the field is
 // exp(−g(ξ)) and its jet is g's, by forward mode through the decoder; the
 // TorchScript export computes the same field.
