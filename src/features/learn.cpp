@@ -351,9 +351,12 @@ struct PolishRecord {
   int64_t requested = 0, iterations = 0, restarts = 0, states = 0;
   double before = 0.0, seconds = 0.0;
   int64_t decoder_every = 0;                        // polish_decoder_every asked (0 in older checkpoints)
-  int64_t sampling = 0;                             // polish_sampling: 0 "subset" (older checkpoints), 1 "sobol"
+  int64_t sampling = 0;                             // sampling_code: 0 "subset" (older checkpoints), 1 "sobol"
   std::vector<std::array<double, 3>> decoder_rc;  // FeaturesTrainResult::polish_decoder_rc
 };
+
+// PolishRecord::sampling of autoencoder.polish_sampling.
+int64_t sampling_code(const FeaturesOptions& o) { return o.polish_sampling == "sobol" ? 1 : 0; }
 
 std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& opt, int64_t step,
                        const std::vector<std::array<double, 4>>& history, const PolishRecord* polish = nullptr) {
@@ -554,19 +557,22 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     const LoadedState st = load_state(*bytes, res.model, opt, res.history);
     start = st.step;
     polished = st.polish;
-    if (polished && polished->requested != o.polish_steps)
-      throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish of " +
-                       std::to_string(polished->requested) + " iterations, the config asks " +
-                       std::to_string(o.polish_steps) + " (autoencoder.polish_steps); a resume continues the same run");
-    if (polished && polished->decoder_every != o.polish_decoder_every)
-      throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish with a decoder fit every " +
-                       std::to_string(polished->decoder_every) + " iterations, the config asks " +
-                       std::to_string(o.polish_decoder_every) +
-                       " (autoencoder.polish_decoder_every; 0: none); a resume continues the same run");
-    if (polished && polished->sampling != int64_t(o.polish_sampling == "sobol"))
-      throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish on " +
-                       (polished->sampling ? "Sobol" : "subset") + " states, the config asks \"" +
-                       o.polish_sampling + "\" (autoencoder.polish_sampling); a resume continues the same run");
+    // A checkpoint written after the polish serves only a resume that asks the same polish.
+    auto same_polish = [&](bool same, const std::string& holds, const std::string& asks, const std::string& key) {
+      if (!same)
+        throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish " + holds +
+                         ", the config asks " + asks + " (autoencoder." + key + "); a resume continues the same run");
+    };
+    if (polished) {
+      same_polish(polished->requested == o.polish_steps, "of " + std::to_string(polished->requested) + " iterations",
+                  std::to_string(o.polish_steps), "polish_steps");
+      same_polish(polished->decoder_every == o.polish_decoder_every,
+                  "with a decoder fit every " + std::to_string(polished->decoder_every) + " iterations",
+                  std::to_string(o.polish_decoder_every), "polish_decoder_every; 0: none");
+      same_polish(polished->sampling == sampling_code(o),
+                  std::string("on ") + (polished->sampling ? "Sobol" : "subset") + " states",
+                  "\"" + o.polish_sampling + "\"", "polish_sampling");
+    }
     res.resumed_from = start;
   }
   auto checkpoint = [&](int64_t step, const PolishRecord* polish = nullptr) {
@@ -778,7 +784,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   if (o.polish_steps > 0) {
     const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
                            res.polish_states,  res.polish_before, res.polish_s,
-                           o.polish_decoder_every, int64_t(o.polish_sampling == "sobol"),
+                           o.polish_decoder_every, sampling_code(o),
                            res.polish_decoder_rc};
     checkpoint(total, &rec);
   }

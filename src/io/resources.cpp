@@ -304,26 +304,24 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   items.push_back({"feature-learning states", num(states) + " states x n = " + num(n),
                    states * (2 * n + 4) * 8.0, states * n * 2e-8, false,
                    {"autoencoder.grid_step", "autoencoder.samples", "autoencoder.lower", "autoencoder.upper"}});
-  double macs = 0.0, in = n, units = double(o.k);
-  for (int64_t h : o.encoder) {
-    macs += in * double(h);
-    in = double(h);
-    units += double(h);
-  }
-  macs += in * double(o.k);
-  // The decoder's units and multiply-adds (the refit and the polish's decoder fits).
-  struct {
-    double macs = 0.0, units = 1.0;
-  } dec;
-  {
-    double din = double(o.k);
-    for (int64_t h : o.decoder) {
-      dec.macs += din * double(h);
-      din = double(h);
-      dec.units += double(h);
+  // An MLP's multiply-adds and units (hidden and output) from `in` inputs to `out` outputs.
+  struct MlpSize {
+    double macs = 0.0, units = 0.0;
+  };
+  auto mlp_size = [](double in, const std::vector<int64_t>& hidden, double out) {
+    MlpSize m;
+    for (int64_t h : hidden) {
+      m.macs += in * double(h);
+      in = double(h);
+      m.units += double(h);
     }
-    dec.macs += din;
-  }
+    m.macs += in * out;
+    m.units += out;
+    return m;
+  };
+  const MlpSize enc = mlp_size(n, o.encoder, double(o.k));
+  const double macs = enc.macs, units = enc.units;
+  const MlpSize dec = mlp_size(double(o.k), o.decoder, 1.0);  // the refit and the polish's decoder fits
   // Memory: per state and pass, ~16 retained elements per encoder unit
   // (pre-activations, activations and their tangents for the backward).
   // Measured: the [64, 64, 128, 64, 64] polish on 5,000 states (18 passes)
@@ -368,7 +366,8 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   if (o.polish_steps > 0) {
     // Full-batch L-BFGS on the tangential loss (unless the loss is "none").
     // A subset of the training states, or (polish_sampling "sobol") its own.
-    const double M = o.polish_sampling == "sobol" ? double(o.polish_states) : std::min(train_states, double(o.polish_states));
+    const double M =
+        o.polish_sampling == "sobol" ? double(o.polish_states) : std::min(train_states, double(o.polish_states));
     const std::string kind = o.loss == "none" ? "none" : "tangential";  // the polish's L_CT
     const double tpasses = passes_of(kind);
     ResourceItem pol;
@@ -383,11 +382,11 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
       pol.bytes = M * jet3_state_bytes;
       pol.seconds = double(o.restarts * o.polish_steps) * M * jet3_state_s;
     }
-    if (features::polish_dtype(o) != o.dtype) {  // widened for the polish: twice the bytes and, roughly, the time
-      const double wider = features::polish_dtype(o) == "float64" ? 2.0 : 0.5;
-      pol.bytes *= wider;
-      pol.seconds *= wider;
-    }
+    // Widened (or narrowed) for the polish: twice the bytes and, roughly, the time.
+    const std::string pdtype = features::polish_dtype(o);
+    const double wider = pdtype == o.dtype ? 1.0 : pdtype == "float64" ? 2.0 : 0.5;
+    pol.bytes *= wider;
+    pol.seconds *= wider;
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
     items.push_back(pol);
     if (o.polish_decoder_every > 0 && o.polish_decoder_steps > 0) {
@@ -397,18 +396,17 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
       // iterations on the polish states, after encoding them once. It is
       // the refit's multi-start fit, so it costs what the refit costs per
       // iteration and state (in the polish's dtype; the constants are
-      // float64's).
-      // (An L-BFGS chunk is 20 iterations, so at most one fit per 20.)
+      // float64's). An L-BFGS chunk is 20 iterations, so there is at most
+      // one fit per 20.
       const double fits = std::min(std::floor(double(o.polish_steps) / double(o.polish_decoder_every)),
                                    std::ceil(double(o.polish_steps) / 20.0));
       if (fits > 0) {
-        const double f64 = features::polish_dtype(o) == "float64" ? 1.0 : 0.5;
+        const double f64 = pdtype == "float64" ? 1.0 : 0.5;  // the refit constants are float64's
         ResourceItem fit;
         fit.what = "decoder fits in the polish";
         fit.detail = num(double(o.restarts)) + " x " + num(fits) + " fits x " +
                      (o.polish_decoder_starts > 1 ? num(double(o.polish_decoder_starts)) + " starts x " : std::string()) +
                      num(double(o.polish_decoder_steps)) + " L-BFGS iterations x " + num(M) + " states";
-        const double wider = features::polish_dtype(o) == o.dtype ? 1.0 : f64 == 1.0 ? 2.0 : 0.5;
         // The encoded states and their costs, and the decoder's graph, as the refit's.
         fit.bytes = M * (dec.units * per_unit + (double(o.k) + 1.0) * per_unit / 16.0) * wider;
         fit.seconds = double(o.restarts) * fits *
@@ -421,7 +419,6 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     }
   }
   if (o.refit_steps > 0) {
-    const double dmacs = dec.macs, dunits = dec.units;
     const bool lbfgs = o.refit_optimizer == "lbfgs";
     const double R = lbfgs ? std::min(train_states, double(o.refit_states)) : B;
     const double starts = lbfgs ? double(o.refit_starts) : 1.0;  // every start runs up to refit_steps
@@ -430,10 +427,11 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     ref.detail = num(double(o.restarts)) + " x " + (starts > 1 ? num(starts) + " starts x " : std::string()) +
                  num(double(o.refit_steps)) + " " + o.refit_optimizer + " steps x " + num(R) + " states";
     // The encoded training states and their costs, and the decoder's graph on R states.
-    ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dunits * per_unit;
+    ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dec.units * per_unit;
     ref.seconds =
         double(o.restarts) * (train_states * kFeatEncodeStateS +
-                              starts * double(o.refit_steps) * R * (kFeatRefitUnitS * dunits + kFeatRefitMacS * dmacs));
+                              starts * double(o.refit_steps) * R *
+                                  (kFeatRefitUnitS * dec.units + kFeatRefitMacS * dec.macs));
     ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder", "autoencoder.restarts",
                 "autoencoder.refit_starts"};
     items.push_back(ref);
