@@ -1,6 +1,7 @@
 #include "models/jet.hpp"
 
 #include <algorithm>
+#include <cstdlib>
 #include <ostream>
 #include <sstream>
 
@@ -489,6 +490,21 @@ bool jet_isa_available(JetIsa isa) {
 }
 
 JetIsa jet_isa_selected() {
+  // PIRL_JET_ISA pins the variant: the kernels round differently, so a run
+  // made on an AVX2 CPU is reproduced bit for bit on an AVX-512 one only with
+  // PIRL_JET_ISA=avx2.
+  if (const char* env = std::getenv("PIRL_JET_ISA"); env && *env) {
+    const std::string want(env);
+    for (JetIsa isa : {JetIsa::generic, JetIsa::avx2, JetIsa::avx512})
+      if (want == to_string(isa)) {
+        if (!jet_isa_available(isa))
+          throw InputError("PIRL_JET_ISA=" + want + ": this CPU does not have " + want + " (it has up to " +
+                           to_string(jet_isa_available(JetIsa::avx512) ? JetIsa::avx512
+                                     : jet_isa_available(JetIsa::avx2) ? JetIsa::avx2 : JetIsa::generic) + ")");
+        return isa;
+      }
+    throw InputError("PIRL_JET_ISA=" + want + ": expected one of generic, avx2, avx512 (or unset: the widest the CPU has)");
+  }
   if (jet_isa_available(JetIsa::avx512)) return JetIsa::avx512;
   if (jet_isa_available(JetIsa::avx2)) return JetIsa::avx2;
   return JetIsa::generic;

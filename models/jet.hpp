@@ -38,7 +38,9 @@ namespace pirl::models {
 // has; the others exist so that tests can check every variant.
 enum class JetIsa { automatic, generic, avx2, avx512 };
 bool jet_isa_available(JetIsa isa);
-// The variant `automatic` resolves to on this CPU.
+// The variant `automatic` resolves to on this CPU: the widest it has, or the
+// one the environment variable PIRL_JET_ISA names (generic, avx2, avx512;
+// InputError when unknown or not on this CPU).
 JetIsa jet_isa_selected();
 std::string to_string(JetIsa isa);
 

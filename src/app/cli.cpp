@@ -10,6 +10,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/threads.hpp"
+#include "models/jet.hpp"
 #include "parallel/options.hpp"
 
 namespace {
@@ -122,6 +123,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
       pirl::validate_device(a.device, "--device");
     }
     a.sets = sets;
+    pirl::models::jet_isa_selected();  // a bad PIRL_JET_ISA fails here, before any work
     a.quiet = parsed.count("quiet") > 0;
     a.force = parsed.count("force") > 0;
     a.log = &err;

@@ -1,4 +1,4 @@
-// pirl features CONFIG [--resume]: learns features ξ̂ = p_θ(x) with the
+// pirl features CONFIG [--resume] [--points N,N]: learns features ξ̂ = p_θ(x) with the
 // autoencoder-like network (features/learn.hpp), exports the encoder as
 // TorchScript (encoder.pt, usable as features.type = "torchscript"), and
 // measures what it learned against the config's analytic features: the
@@ -11,6 +11,7 @@
 #include <iomanip>
 #include <limits>
 #include <numeric>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -23,8 +24,10 @@
 #include "core/timer.hpp"
 #include "features/learn.hpp"
 #include "io/config.hpp"
+#include "io/json_reader.hpp"
 #include "io/plot.hpp"
 #include "io/reduced_model_json.hpp"
+#include "models/jet.hpp"
 #include "reduction/reduce.hpp"
 #include "systems/cost.hpp"
 #include "systems/features.hpp"
@@ -114,10 +117,28 @@ std::string loss_history_csv(const std::vector<std::array<double, 4>>& history) 
 }  // namespace
 
 void add_features_options(cxxopts::Options& o) {
-  o.add_options()("resume", "continue from <out>/checkpoint.pt");
+  o.add_options()("resume",
+                  "continue from <out>/checkpoint.pt; for a sweep: keep the finished points, resume or run the others")(
+      "points", "for a sweep: run only these points (1-based, comma-separated), e.g. to run them in parallel processes",
+      cxxopts::value<std::vector<int>>());
 }
 
 namespace {
+
+// Each restart trains in a folder of its own (the run folder itself when
+// there is one) and keeps its checkpoints there.
+std::filesystem::path restart_folder(const features::FeaturesOptions& o, const std::filesystem::path& dir, int64_t r) {
+  return o.restarts == 1 ? dir : dir / ("restart_" + std::to_string(r + 1));
+}
+
+bool has_checkpoint(const std::filesystem::path& d) {
+  return std::filesystem::exists(d / "checkpoint.pt") || std::filesystem::exists(d / "checkpoint.prev.pt");
+}
+
+// Whether --resume has something to continue from in `dir`.
+bool has_features_checkpoint(const features::FeaturesOptions& o, const std::filesystem::path& dir) {
+  return has_checkpoint(restart_folder(o, dir, 0));
+}
 
 // One feature-learning run of a validated config into `dir`; returns its
 // metrics.json.
@@ -131,15 +152,8 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   const systems::Sde sde = systems::Sde::from_options(cfg.system, safety);
   const auto truth = systems::make_features(cfg.features, n, run_device(ctx));
   const systems::FeatureCost cost(cfg.cost);
-  // Each restart trains in a folder of its own (the run folder itself when
-  // there is one) and keeps its checkpoints there.
-  auto restart_dir = [&](int64_t r) {
-    return o.restarts == 1 ? dir.path() : dir.path() / ("restart_" + std::to_string(r + 1));
-  };
-  auto has_checkpoint = [&](const std::filesystem::path& d) {
-    return std::filesystem::exists(d / "checkpoint.pt") || std::filesystem::exists(d / "checkpoint.prev.pt");
-  };
-  if (resume && !has_checkpoint(restart_dir(0)))
+  auto restart_dir = [&](int64_t r) { return restart_folder(o, dir.path(), r); };
+  if (resume && !has_features_checkpoint(o, dir.path()))
     throw InputError("--resume: no checkpoint in " + restart_dir(0).string() + ": nothing to resume");
 
   // States, split into training and held-out by a seeded permutation.
@@ -331,6 +345,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   metrics["restarts"] = restarts;
   metrics["restart_kept"] = kept + 1;  // 1-based, as in restart_<i>/
   metrics["steps"] = res.steps;
+  metrics["jet_isa"] = models::to_string(models::jet_isa_selected());  // the kernels' rounding (PIRL_JET_ISA)
   const double adam_s = res.train_s - res.polish_s;
   metrics["steps_per_s"] = adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / adam_s : 0.0;
   if (res.polish_steps > 0) {
@@ -549,10 +564,37 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   return metrics;
 }
 
+// A point of a sweep that an earlier invocation finished: its metrics.json,
+// when its folder holds one written for this very point (the same resolved
+// config and seed); null when it has none. A finished run of another config
+// is an input error: it would be neither kept nor overwritten silently.
+json finished_point(const io::SweepPoint& p, const std::filesystem::path& sub, uint64_t seed) {
+  const auto metrics = sub / "metrics.json", config = sub / "config.resolved.json";
+  if (!std::filesystem::exists(metrics)) return json();
+  json had = std::filesystem::exists(config) ? io::read_json_file(config.string()) : json::object();
+  const json run = had.value("run", json::object());
+  had.erase("run");
+  std::string differs;
+  if (run.value("seed", uint64_t(0)) != seed) differs = "the seed (" + run.value("seed", json()).dump() + ")";
+  for (auto it = p.config.resolved.begin(); differs.empty() && it != p.config.resolved.end(); ++it)
+    if (!had.contains(it.key()) || had[it.key()] != it.value()) differs = "its " + it.key() + " section";
+  for (auto it = had.begin(); differs.empty() && it != had.end(); ++it)
+    if (!p.config.resolved.contains(it.key())) differs = "its " + it.key() + " section";
+  if (!differs.empty())
+    throw InputError("--resume: " + sub.string() + " holds a finished run that is not sweep point " + p.label +
+                     " (it differs in " + differs + "); remove that folder or choose another --out");
+  return io::read_json_file(metrics.string());
+}
+
 // A sweep (the paper's architecture tables: autoencoder.encoder over widths):
 // one run per point in dir/<point>/, the same seed for each, then sweep.csv,
-// metrics.json (points[*]) and report.md comparing them.
-void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& dir) {
+// metrics.json (points[*]) and report.md comparing them. `only` (0-based,
+// from --points) runs those points and writes no comparison; --resume keeps
+// the finished points, continues an interrupted one from its checkpoint and
+// runs the rest, so points run in parallel processes are gathered by one
+// last invocation with --resume.
+void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& dir, bool resume,
+                          const std::set<size_t>& only) {
   Stopwatch total;
   dir.write_resolved_config(ex.base.resolved, a.command, a.seed, a.threads);
   // The measures compared across points: each point's metrics.json value, one
@@ -565,11 +607,28 @@ void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const 
   for (const char* key : kMeasures) csv += std::string(",") + key;
   csv += "\n";
   std::ostream& log = a.log ? *a.log : std::cerr;
+  int kept = 0;
+  double points_wall = 0;
   for (size_t i = 0; i < ex.points.size(); ++i) {
+    if (!only.empty() && !only.count(i)) continue;
     const auto& p = ex.points[i];
-    if (!a.quiet) log << "\n=== features sweep point " << i + 1 << "/" << ex.points.size() << ": " << p.label << "\n";
-    json m = learn_features(a, p.config, io::RunDir(dir.path() / p.slug), false);
+    const auto sub = dir.path() / p.slug;
+    json m = resume ? finished_point(p, sub, a.seed) : json();
+    const std::string head = "=== features sweep point " + std::to_string(i + 1) + "/" + std::to_string(ex.points.size());
+    if (!m.is_null()) {
+      ++kept;
+      if (!a.quiet) log << "\n" << head << ": " << p.label << ": finished earlier, kept (" << sub.string() << ")\n";
+    } else {
+      const bool cont = resume && has_features_checkpoint(p.config.autoencoder, sub);
+      if (!a.quiet) log << "\n" << head << ": " << p.label << (cont ? " (resumed from its checkpoint)" : "") << "\n";
+      m = learn_features(a, p.config, io::RunDir(sub), cont);
+    }
+    points_wall += m["wall_s"].get<double>();
     json point = {{"label", p.label}, {"dir", p.slug}, {"values", json::object()}, {"wall_s", m["wall_s"]}};
+    if (!p.with.empty()) {
+      point["with"] = json::object();
+      for (const auto& [k, v] : p.with) point["with"][k] = v;
+    }
     csv += p.slug;
     for (const auto& [k, v] : p.assignment) {
       point["values"][k] = v;
@@ -582,16 +641,28 @@ void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const 
     csv += "\n";
     points.push_back(point);
   }
+  if (!only.empty()) {
+    std::cout << "features sweep " << ex.base.name << ": ran " << points.size() << " of " << ex.points.size()
+              << " points, " << format_duration(total.seconds()) << "\nwrote " << dir.path().string()
+              << "/<point>/; gather every point with --resume\n";
+    return;
+  }
   dir.write_text("sweep.csv", csv);
   json axes = json::array();
   for (const auto& ax : ex.axes) axes.push_back({{"key", ax.key}, {"values", ax.values}});
-  json metrics = {{"name", ex.base.name}, {"scale", ex.scale}, {"sweep", axes}, {"points", points},
-                  {"wall_s", total.seconds()}};
+  // wall_s: the points' own wall times summed (what one invocation running
+  // them in turn takes), kept points included.
+  json metrics = {{"name", ex.base.name}, {"scale", ex.scale},         {"sweep", axes},
+                  {"points", points},     {"wall_s", points_wall},     {"invocation_wall_s", total.seconds()},
+                  {"kept_points", kept}};
   std::ostringstream r;
   r << "# " << ex.base.name << ": feature-learning sweep\n\n"
     << "Generated by `pirl features " << ex.base.source << "` on " << today_utc() << ", " << cpu_model_name()
     << ", seed " << a.seed << " for every point, scale `" << ex.scale << "`. Wall time "
-    << format_duration(total.seconds()) << ".\n\n"
+    << format_duration(points_wall) << " (the points' own, summed)";
+  if (kept > 0)
+    r << "; " << kept << " of the " << points.size() << " points were run by earlier invocations and kept (--resume)";
+  r << ".\n\n"
     << "| point | representation error % | reconstruction error % | Assumption-1 spread | train s | run |\n"
     << "|---|---|---|---|---|---|\n";
   for (const auto& p : points) {
@@ -599,11 +670,24 @@ void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const 
     for (const char* key : kMeasures) r << fmt(p[key].get<double>(), 3) << " | ";
     r << "[" << p["dir"].get<std::string>() << "](" << p["dir"].get<std::string>() << "/report.md) |\n";
   }
+  bool any_with = false;
+  for (const auto& p : points) any_with |= p.contains("with");
+  if (any_with) {
+    r << "\nSettings bound to a swept value (the `with` of its entry in the sweep):\n\n";
+    for (const auto& p : points)
+      if (p.contains("with")) {
+        r << "- " << p["label"].get<std::string>() << ":";
+        for (auto it = p["with"].begin(); it != p["with"].end(); ++it)
+          r << " `" << it.key() << "=" << (it.value().is_string() ? it.value().get<std::string>() : it.value().dump())
+            << "`";
+        r << "\n";
+      }
+  }
   dir.write_text("report.md", r.str());
   dir.write_json("metrics.json", metrics);
   std::cout << "features sweep " << ex.base.name << ": " << points.size() << " points, "
-            << format_duration(total.seconds()) << "\nwrote " << dir.path().string()
-            << "/{sweep.csv,metrics.json,report.md,<point>/}\n";
+            << format_duration(total.seconds()) << (kept > 0 ? " (" + std::to_string(kept) + " kept)" : "")
+            << "\nwrote " << dir.path().string() << "/{sweep.csv,metrics.json,report.md,<point>/}\n";
 }
 
 }  // namespace
@@ -611,12 +695,20 @@ void learn_features_sweep(const CommandArgs& a, const io::Experiment& ex, const 
 int run_features(const CommandArgs& a) {
   io::Experiment ex = a.load_experiment();
   const bool resume = a.parsed && a.parsed->count("resume") > 0;
+  std::set<size_t> only;
+  if (a.parsed && a.parsed->count("points")) {
+    if (!ex.is_sweep()) throw_input("--points", "selects points of a sweep, and this config is not a sweep");
+    for (int k : (*a.parsed)["points"].as<std::vector<int>>()) {
+      if (k < 1 || size_t(k) > ex.points.size())
+        throw_input("--points", "no point " + std::to_string(k) + " (the sweep has points 1 to " +
+                                    std::to_string(ex.points.size()) + ")");
+      only.insert(size_t(k - 1));
+    }
+  }
   if (ex.is_sweep()) {
-    if (resume)
-      throw InputError("--resume continues one run, and this config is a sweep (" + std::to_string(ex.points.size()) +
-                       " points); resume a point with --out <sweep dir>/<point> and --set for its values");
-    for (const auto& p : ex.points) a.check_resources(p.config);  // every point must fit before the first starts
-    learn_features_sweep(a, ex, a.run_dir(ex.base));
+    for (size_t i = 0; i < ex.points.size(); ++i)  // every point must fit before the first starts
+      if (only.empty() || only.count(i)) a.check_resources(ex.points[i].config);
+    learn_features_sweep(a, ex, a.run_dir(ex.base), resume, only);
     return 0;
   }
   a.check_resources(ex.base);

@@ -112,6 +112,15 @@ Assignment scale_assignments(const json& root, const std::string& scale) {
   return out;
 }
 
+namespace {
+
+// {"value": v, "with": {...}}: an axis value with settings of its own.
+bool is_bound_value(const json& v) {
+  return v.is_object() && v.size() == 2 && v.contains("value") && v.contains("with");
+}
+
+}  // namespace
+
 std::vector<SweepAxis> read_sweep(const json& sweep) {
   if (!sweep.is_object() || sweep.empty())
     throw_input("sweep", "expected a non-empty object of \"key.path\": [values...], got " + show(sweep));
@@ -125,7 +134,29 @@ std::vector<SweepAxis> read_sweep(const json& sweep) {
       throw_input(path, "cannot sweep over the sweep or the scale itself");
     SweepAxis a;
     a.key = it.key();
-    for (const auto& v : it.value()) a.values.push_back(v);
+    for (size_t i = 0; i < it.value().size(); ++i) {
+      const json& v = it.value()[i];
+      Assignment with;
+      if (is_bound_value(v)) {
+        const std::string wpath = path + "[" + std::to_string(i) + "].with";
+        const json& w = v["with"];
+        if (!w.is_object() || w.empty())
+          throw_input(wpath, "expected a non-empty object of \"key.path\": value, got " + show(w));
+        for (auto wt = w.begin(); wt != w.end(); ++wt) {
+          split_path(wt.key(), wpath + "." + wt.key());
+          if (wt.key() == "sweep" || wt.key().rfind("scale", 0) == 0)
+            throw_input(wpath + "." + wt.key(), "cannot set the sweep or the scale from a sweep value");
+          for (auto other = sweep.begin(); other != sweep.end(); ++other)
+            if (overlaps(wt.key(), other.key()))
+              throw_input(wpath + "." + wt.key(), "sets the swept key " + other.key() + " (a value's settings may not)");
+          with.emplace_back(wt.key(), wt.value());
+        }
+        a.values.push_back(v["value"]);
+      } else {
+        a.values.push_back(v);
+      }
+      a.with.push_back(std::move(with));
+    }
     axes.push_back(std::move(a));
   }
   size_t n = 1;
@@ -136,14 +167,12 @@ std::vector<SweepAxis> read_sweep(const json& sweep) {
   return axes;
 }
 
-std::vector<Assignment> expand_product(const std::vector<SweepAxis>& axes) {
-  std::vector<Assignment> out;
+std::vector<std::vector<size_t>> expand_indices(const std::vector<SweepAxis>& axes) {
+  std::vector<std::vector<size_t>> out;
   if (axes.empty()) return out;
   std::vector<size_t> idx(axes.size(), 0);
   while (true) {
-    Assignment a;
-    for (size_t i = 0; i < axes.size(); ++i) a.emplace_back(axes[i].key, axes[i].values[idx[i]]);
-    out.push_back(std::move(a));
+    out.push_back(idx);
     size_t d = axes.size();
     while (d > 0) {
       --d;
@@ -152,6 +181,16 @@ std::vector<Assignment> expand_product(const std::vector<SweepAxis>& axes) {
       if (d == 0) return out;
     }
   }
+}
+
+std::vector<Assignment> expand_product(const std::vector<SweepAxis>& axes) {
+  std::vector<Assignment> out;
+  for (const auto& idx : expand_indices(axes)) {
+    Assignment a;
+    for (size_t i = 0; i < axes.size(); ++i) a.emplace_back(axes[i].key, axes[i].values[idx[i]]);
+    out.push_back(std::move(a));
+  }
+  return out;
 }
 
 std::string label_of(const Assignment& a) {
@@ -193,8 +232,18 @@ Experiment load_experiment(const std::string& path, const std::vector<std::strin
     if (!root["scale"].is_string()) throw_input("scale", "expected a scale name (a string), got " + show(root["scale"]));
     ex.scale = root["scale"].get<std::string>();
   }
-  for (const auto& [key, value] : scale_assignments(root, ex.scale))
+  // Keys the scale sets: a swept value's "with" settings yield to them (a
+  // smoke scale stays tiny), as everything yields to --set.
+  std::vector<std::string> scale_keys;
+  for (const auto& [key, value] : scale_assignments(root, ex.scale)) {
+    scale_keys.push_back(key);
     if (!pinned(key)) set_path(root, key, value, "scales." + ex.scale + "." + key);
+  }
+  auto scaled = [&](const std::string& key) {
+    for (const auto& e : scale_keys)
+      if (overlaps(e, key)) return true;
+    return false;
+  };
   root.erase("scale");
   root.erase("scales");
 
@@ -209,12 +258,26 @@ Experiment load_experiment(const std::string& path, const std::vector<std::strin
   ex.base = parse_config(root, path);
   ex.base.resolved["scale"] = ex.scale;
   if (!sweep_json.is_null()) ex.base.resolved["sweep"] = sweep_json;
-  for (auto& assignment : expand_product(ex.axes)) {
+  for (const auto& idx : expand_indices(ex.axes)) {
     SweepPoint p;
-    p.label = label_of(assignment);
+    for (size_t i = 0; i < ex.axes.size(); ++i) {
+      const SweepAxis& ax = ex.axes[i];
+      p.assignment.emplace_back(ax.key, ax.values[idx[i]]);
+      for (const auto& [key, value] : ax.with[idx[i]]) {
+        if (pinned(key) || scaled(key)) continue;
+        for (const auto& [k2, v2] : p.with)
+          if (overlaps(key, k2) && !(key == k2 && value == v2))
+            throw_input("sweep." + ax.key,
+                        "the settings of two swept values conflict: " + k2 + " and " + key + " (point " +
+                            label_of(p.assignment) + ")");
+        p.with.emplace_back(key, value);
+      }
+    }
+    p.label = label_of(p.assignment);
     p.slug = slug_of(p.label);
     json point = root;
-    for (const auto& [key, value] : assignment) set_path(point, key, value, "sweep." + key);
+    for (const auto& [key, value] : p.assignment) set_path(point, key, value, "sweep." + key);
+    for (const auto& [key, value] : p.with) set_path(point, key, value, "sweep point " + p.label + ": with " + key);
     try {
       p.config = parse_config(point, path);
     } catch (const InputError& e) {
@@ -222,7 +285,6 @@ Experiment load_experiment(const std::string& path, const std::vector<std::strin
     }
     p.config.resolved["scale"] = ex.scale;
     p.config.resolved["sweep_point"] = p.label;
-    p.assignment = std::move(assignment);
     ex.points.push_back(std::move(p));
   }
   return ex;

@@ -17,6 +17,15 @@
 // A sweep expands into the Cartesian product of its axes (the last axis
 // varies fastest). Every point is validated when the experiment is loaded,
 // so a bad value fails in seconds, not after the first runs.
+//
+// An axis value may carry settings of its own, applied with it:
+//
+//   "sweep": {"autoencoder.encoder": [[16], {"value": [16, 64, 16], "with": {"autoencoder.polish_steps": 4000}}]}
+//
+// The point's label names the value alone ("autoencoder.encoder=[16,64,16]");
+// its "with" settings are in its config.resolved.json. An explicit --set of a
+// key, and the scale's setting of it, win over a "with" setting of it; a
+// --set of the swept key itself drops the axis, "with" settings and all.
 #pragma once
 #include <set>
 #include <string>
@@ -29,17 +38,19 @@
 
 namespace pirl::io {
 
+using Assignment = std::vector<std::pair<std::string, nlohmann::json>>;
+
 struct SweepAxis {
   std::string key;                   // dotted config path, e.g. "train.adam_steps"
   std::vector<nlohmann::json> values;
+  std::vector<Assignment> with;      // per value: its own settings (empty: none); as long as values
 };
-
-using Assignment = std::vector<std::pair<std::string, nlohmann::json>>;
 
 struct SweepPoint {
   std::string label;   // "train.adam_steps=10000,train.lr=0.001"
   std::string slug;    // the label made safe as a folder name
-  Assignment assignment;
+  Assignment assignment;  // one (axis key, value) per axis, in axis order
+  Assignment with;        // the settings bound to those values ("with"), in axis order
   ExperimentConfig config;
 };
 
@@ -69,9 +80,13 @@ void set_path(nlohmann::json& root, const std::string& dotted, const nlohmann::j
               const std::string& context);
 // The assignments of `scale` (built-in entries first, then the config's).
 Assignment scale_assignments(const nlohmann::json& root, const std::string& scale);
-// Validates a "sweep" object: keys are dotted paths, values non-empty arrays.
+// Validates a "sweep" object: keys are dotted paths, values non-empty arrays
+// whose elements are values or {"value": v, "with": {"key.path": value, ...}}.
 std::vector<SweepAxis> read_sweep(const nlohmann::json& sweep);
-// The Cartesian product of the axes, last axis fastest.
+// The Cartesian product of the axes, last axis fastest: for each point, the
+// index of its value on every axis.
+std::vector<std::vector<size_t>> expand_indices(const std::vector<SweepAxis>& axes);
+// The same as (key, value) assignments.
 std::vector<Assignment> expand_product(const std::vector<SweepAxis>& axes);
 std::string label_of(const Assignment& a);
 std::string slug_of(const std::string& label);

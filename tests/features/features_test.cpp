@@ -471,31 +471,42 @@ nlohmann::json tiny_features_3d() {
 }
 
 // A features config with a sweep (the paper's architecture tables): one run
-// per point, each the same as a single run with that point's values, and a
-// comparison; --resume on a sweep is a located input error.
+// per point, each the same as a single run with that point's values (and
+// the settings bound to its value), and a comparison. --points runs some
+// points only; --resume then keeps the finished ones and gathers them, and
+// refuses a folder that holds another config's run.
 TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
   auto dir = test::fresh_dir("features_sweep");
   auto cfg = tiny_features_3d();
-  cfg["sweep"] = {{"autoencoder.encoder", {{8}, {8, 8}}}};
+  cfg["sweep"] = {{"autoencoder.encoder", {{8}, {{"value", {8, 8}}, {"with", {{"autoencoder.polish_steps", 6}}}}}}};
   auto path = test::write_config(dir, "sweep.json", cfg);
   auto r = test::run_pirl({"features", path, "--out", (dir / "sweep").string(), "-q"});
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto m = test::read_json(dir / "sweep" / "metrics.json");
   ASSERT_EQ(m["points"].size(), 2u);
   EXPECT_EQ(m["points"][1]["label"], "autoencoder.encoder=[8,8]");
+  EXPECT_FALSE(m["points"][0].contains("with"));
+  EXPECT_EQ(m["points"][1]["with"], nlohmann::json({{"autoencoder.polish_steps", 6}}));
+  EXPECT_EQ(m["kept_points"], 0);
   for (const auto& p : m["points"]) {
     for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread", "train_s"})
       EXPECT_TRUE(p[key].is_number()) << key;
     EXPECT_TRUE(std::filesystem::exists(dir / "sweep" / p["dir"].get<std::string>() / "encoder.pt"));
   }
+  auto c2 = test::read_json(dir / "sweep" / m["points"][1]["dir"].get<std::string>() / "config.resolved.json");
+  EXPECT_EQ(c2["autoencoder"]["polish_steps"], 6);
+  EXPECT_EQ(c2["sweep_point"], "autoencoder.encoder=[8,8]");
   const std::string csv = test::read_text(dir / "sweep" / "sweep.csv");
   EXPECT_NE(csv.find("representation_err_pct"), std::string::npos);
   EXPECT_EQ(std::count(csv.begin(), csv.end(), '\n'), 3);  // header and two points
+  EXPECT_NE(test::read_text(dir / "sweep" / "report.md").find("autoencoder.encoder=[8,8]: `autoencoder.polish_steps=6`"),
+            std::string::npos);
 
-  // The second point is what a single run with its values gives.
+  // The second point is what a single run with its value and settings gives.
   auto one = cfg;
   one.erase("sweep");
   one["autoencoder"]["encoder"] = {8, 8};
+  one["autoencoder"]["polish_steps"] = 6;
   auto op = test::write_config(dir, "one.json", one);
   auto r1 = test::run_pirl({"features", op, "--out", (dir / "one").string(), "-q"});
   ASSERT_EQ(r1.exit_code, 0) << r1.err;
@@ -503,9 +514,36 @@ TEST(FeaturesCli, SweepRunsEveryPointLikeASingleRun) {
   EXPECT_EQ(m1["representation_err_pct"].get<double>(), m["points"][1]["representation_err_pct"].get<double>());
   EXPECT_EQ(m1["reconstruction_err_pct"].get<double>(), m["points"][1]["reconstruction_err_pct"].get<double>());
 
-  auto rr = test::run_pirl({"features", path, "--out", (dir / "sweep").string(), "-q", "--resume"});
-  EXPECT_EQ(rr.exit_code, 2);
-  EXPECT_NE(rr.err.find("--resume continues one run"), std::string::npos) << rr.err;
+  // The points one at a time (as parallel processes would), then gathered.
+  const std::string par = (dir / "par").string();
+  for (const char* k : {"2", "1"}) {
+    auto rp = test::run_pirl({"features", path, "--out", par, "-q", "--points", k});
+    ASSERT_EQ(rp.exit_code, 0) << rp.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "par" / "metrics.json"));
+  }
+  auto rg = test::run_pirl({"features", path, "--out", par, "--resume"});
+  ASSERT_EQ(rg.exit_code, 0) << rg.err;
+  EXPECT_NE(rg.err.find("point 1/2: autoencoder.encoder=[8]: finished earlier, kept"), std::string::npos) << rg.err;
+  EXPECT_NE(rg.err.find("point 2/2: autoencoder.encoder=[8,8]: finished earlier, kept"), std::string::npos) << rg.err;
+  auto mg = test::read_json(dir / "par" / "metrics.json");
+  EXPECT_EQ(mg["kept_points"], 2);
+  for (size_t i = 0; i < 2; ++i)
+    for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread"})
+      EXPECT_EQ(mg["points"][i][key].get<double>(), m["points"][i][key].get<double>()) << key;
+
+  // A finished point of another config is refused, not kept nor overwritten.
+  auto rc = test::run_pirl({"features", path, "--out", par, "-q", "--resume", "--set", "autoencoder.refit_steps=21"});
+  EXPECT_EQ(rc.exit_code, 2);
+  EXPECT_NE(rc.err.find("holds a finished run that is not sweep point autoencoder.encoder=[8] (it differs in its "
+                        "autoencoder section)"),
+            std::string::npos)
+      << rc.err;
+  auto rn = test::run_pirl({"features", path, "--out", par, "-q", "--points", "3"});
+  EXPECT_EQ(rn.exit_code, 2);
+  EXPECT_NE(rn.err.find("--points: no point 3 (the sweep has points 1 to 2)"), std::string::npos) << rn.err;
+  auto rs = test::run_pirl({"features", op, "--out", (dir / "one").string(), "-q", "--points", "1"});
+  EXPECT_EQ(rs.exit_code, 2);
+  EXPECT_NE(rs.err.find("--points: selects points of a sweep"), std::string::npos) << rs.err;
 }
 
 // Restarts: restart i trains with seed + i - 1 (restart 1 is the single run),

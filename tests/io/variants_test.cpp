@@ -81,6 +81,63 @@ TEST(Variants, SweepPointsCarryTheirValues) {
   EXPECT_EQ(msg.rfind("sweep.train.adam_steps: expected a non-empty array", 0), 0u) << msg;
 }
 
+// A swept value may carry settings of its own ({"value": v, "with": {...}}):
+// they apply to its points only, the label names the value alone, --set and
+// the scale win over them, and bad or conflicting settings are located
+// input errors.
+TEST(Variants, SweptValuesCarryTheirOwnSettings) {
+  auto dir = test::fresh_dir("variants_with");
+  json j = test::read_json(test::source_path("experiments/value_3d_code.json"));
+  j["sweep"] = {{"train.lr", {1e-3, {{"value", 3e-3}, {"with", {{"train.adam_steps", 100}, {"train.collocation", 70}}}}}},
+                {"train.w_pde", {5, 6}}};
+  auto path = test::write_config(dir, "w.json", j);
+  io::Experiment ex = io::load_experiment(path);
+  ASSERT_EQ(ex.points.size(), 4u);
+  EXPECT_EQ(ex.points[0].label, "train.lr=0.001,train.w_pde=5");
+  EXPECT_EQ(ex.points[3].label, "train.lr=0.003,train.w_pde=6");
+  EXPECT_TRUE(ex.points[1].with.empty());
+  EXPECT_EQ(ex.points[1].config.train.adam_steps, 6000);  // the file's value
+  for (size_t i : {2u, 3u}) {
+    const auto& p = ex.points[i];
+    EXPECT_DOUBLE_EQ(p.config.train.lr, 3e-3);
+    EXPECT_EQ(p.config.train.adam_steps, 100);
+    EXPECT_EQ(p.config.train.collocation, 70);
+    ASSERT_EQ(p.with.size(), 2u);
+    EXPECT_EQ(p.with[0].first, "train.adam_steps");
+    EXPECT_EQ(p.config.resolved["train"]["adam_steps"], 100);
+  }
+  EXPECT_DOUBLE_EQ(ex.points[3].config.train.w_pde, 6);
+  EXPECT_EQ(ex.base.resolved["sweep"], j["sweep"]);  // the sweep as written
+  // --set wins over a value's setting; the scale does too.
+  io::Experiment set = io::load_experiment(path, {"train.adam_steps=7"});
+  EXPECT_EQ(set.points[2].config.train.adam_steps, 7);
+  EXPECT_EQ(set.points[2].config.train.collocation, 70);
+  io::Experiment smoke = io::load_experiment(path, {"scale=smoke"});
+  EXPECT_EQ(smoke.points[2].config.train.adam_steps, 30);
+  EXPECT_EQ(smoke.points[2].config.train.collocation, 70);
+  // Pinning the swept key drops the axis and its values' settings.
+  io::Experiment pinned = io::load_experiment(path, {"train.lr=0.003"});
+  ASSERT_EQ(pinned.points.size(), 2u);
+  EXPECT_EQ(pinned.points[0].config.train.adam_steps, 6000);
+
+  auto fails = [&](const json& sweep) {
+    j["sweep"] = sweep;
+    auto bad = test::write_config(dir, "bad.json", j);
+    return message_of([&] { io::load_experiment(bad); });
+  };
+  std::string msg = fails({{"train.lr", {1e-3, {{"value", 3e-3}, {"with", json::array()}}}}});
+  EXPECT_EQ(msg.rfind("sweep.train.lr[1].with: expected a non-empty object", 0), 0u) << msg;
+  msg = fails({{"train.lr", {{{"value", 3e-3}, {"with", {{"train.w_pde", 9}}}}}}, {"train.w_pde", {5}}});
+  EXPECT_EQ(msg.rfind("sweep.train.lr[0].with.train.w_pde: sets the swept key train.w_pde", 0), 0u) << msg;
+  msg = fails({{"train.lr", {{{"value", 3e-3}, {"with", {{"train.adam_steps", 9}}}}}},
+               {"train.w_pde", {{{"value", 5}, {"with", {{"train.adam_steps", 8}}}}}}});
+  EXPECT_EQ(msg.rfind("sweep.train.w_pde: the settings of two swept values conflict: train.adam_steps and "
+                      "train.adam_steps (point train.lr=0.003,train.w_pde=5)", 0), 0u) << msg;
+  msg = fails({{"train.lr", {{{"value", 3e-3}, {"with", {{"train.adam_steps", -4}}}}}}});
+  EXPECT_EQ(msg.rfind("sweep point train.lr=0.003: ", 0), 0u) << msg;
+  EXPECT_NE(msg.find("train.adam_steps"), std::string::npos) << msg;
+}
+
 TEST(Variants, ScalesApplyUnderExplicitSets) {
   auto dir = test::fresh_dir("variants_scale");
   json j = test::read_json(test::source_path("experiments/value_3d_code.json"));

@@ -389,3 +389,47 @@ TEST(JetFlops, CountsTheStreamGemms) {
 
 }  // namespace
 }  // namespace pirl::models
+
+namespace pirl::models {
+namespace {
+
+// PIRL_JET_ISA pins the kernel variant that `automatic` resolves to (so a
+// run made on an AVX2 CPU is reproducible on an AVX-512 one); an unknown
+// name, or one this CPU lacks, is an input error naming the variable.
+TEST(JetIsaEnvironment, PinsTheVariantAutomaticResolvesTo) {
+  struct Restore {
+    ~Restore() { unsetenv("PIRL_JET_ISA"); }
+  } restore;
+  unsetenv("PIRL_JET_ISA");
+  const JetIsa widest = jet_isa_selected();
+  for (JetIsa isa : isas()) EXPECT_LE(int(isa), int(widest));
+  const NetCase c{{16, 9}, "tanh", 2};
+  PinnMlp net = make_net(c, torch::kFloat64, 11);
+  torch::manual_seed(12);
+  const torch::Tensor z = torch::rand({37, c.k + 1}, torch::kFloat64);
+  for (JetIsa isa : isas()) {
+    SCOPED_TRACE(to_string(isa));
+    setenv("PIRL_JET_ISA", to_string(isa).c_str(), 1);
+    EXPECT_EQ(jet_isa_selected(), isa);
+    const MlpJet pinned = mlp_jet_fused(net, z, c.k);  // automatic
+    const MlpJet explicit_isa = mlp_jet_fused(net, z, c.k, isa);
+    EXPECT_TRUE(torch::equal(pinned.grad, explicit_isa.grad));
+    EXPECT_TRUE(torch::equal(pinned.hess_diag, explicit_isa.hess_diag));
+  }
+  setenv("PIRL_JET_ISA", "sse9", 1);
+  try {
+    jet_isa_selected();
+    ADD_FAILURE() << "no error for PIRL_JET_ISA=sse9";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("PIRL_JET_ISA=sse9: expected one of generic, avx2, avx512"),
+              std::string::npos)
+        << e.what();
+  }
+  if (!jet_isa_available(JetIsa::avx512)) {
+    setenv("PIRL_JET_ISA", "avx512", 1);
+    EXPECT_THROW(jet_isa_selected(), InputError);
+  }
+}
+
+}  // namespace
+}  // namespace pirl::models
