@@ -489,6 +489,16 @@ bool jet_isa_available(JetIsa isa) {
   return false;
 }
 
+namespace {
+
+JetIsa widest_available() {
+  if (jet_isa_available(JetIsa::avx512)) return JetIsa::avx512;
+  if (jet_isa_available(JetIsa::avx2)) return JetIsa::avx2;
+  return JetIsa::generic;
+}
+
+}  // namespace
+
 JetIsa jet_isa_selected() {
   // PIRL_JET_ISA pins the variant: the kernels round differently, so a run
   // made on an AVX2 CPU is reproduced bit for bit on an AVX-512 one only with
@@ -499,15 +509,12 @@ JetIsa jet_isa_selected() {
       if (want == to_string(isa)) {
         if (!jet_isa_available(isa))
           throw InputError("PIRL_JET_ISA=" + want + ": this CPU does not have " + want + " (it has up to " +
-                           to_string(jet_isa_available(JetIsa::avx512) ? JetIsa::avx512
-                                     : jet_isa_available(JetIsa::avx2) ? JetIsa::avx2 : JetIsa::generic) + ")");
+                           to_string(widest_available()) + ")");
         return isa;
       }
     throw InputError("PIRL_JET_ISA=" + want + ": expected one of generic, avx2, avx512 (or unset: the widest the CPU has)");
   }
-  if (jet_isa_available(JetIsa::avx512)) return JetIsa::avx512;
-  if (jet_isa_available(JetIsa::avx2)) return JetIsa::avx2;
-  return JetIsa::generic;
+  return widest_available();
 }
 
 std::string to_string(JetIsa isa) {

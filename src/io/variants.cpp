@@ -1,5 +1,6 @@
 #include "io/variants.hpp"
 
+#include <algorithm>
 #include <cstdlib>
 #include <filesystem>
 #include <sstream>
@@ -221,11 +222,11 @@ Experiment load_experiment(const std::string& path, const std::vector<std::strin
     apply_override(root, o);
     explicit_keys.push_back(o.substr(0, o.find('=')));
   }
-  auto pinned = [&](const std::string& key) {
-    for (const auto& e : explicit_keys)
-      if (overlaps(e, key)) return true;
-    return false;
+  // Whether `key` is, lies inside or contains one of `keys`.
+  auto covered = [](const std::vector<std::string>& keys, const std::string& key) {
+    return std::any_of(keys.begin(), keys.end(), [&](const std::string& e) { return overlaps(e, key); });
   };
+  auto pinned = [&](const std::string& key) { return covered(explicit_keys, key); };
 
   Experiment ex;
   if (root.contains("scale")) {
@@ -239,11 +240,7 @@ Experiment load_experiment(const std::string& path, const std::vector<std::strin
     scale_keys.push_back(key);
     if (!pinned(key)) set_path(root, key, value, "scales." + ex.scale + "." + key);
   }
-  auto scaled = [&](const std::string& key) {
-    for (const auto& e : scale_keys)
-      if (overlaps(e, key)) return true;
-    return false;
-  };
+  auto scaled = [&](const std::string& key) { return covered(scale_keys, key); };
   root.erase("scale");
   root.erase("scales");
 
