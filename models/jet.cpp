@@ -232,6 +232,37 @@ std::vector<JetLayer<T>> layer_views(const std::vector<torch::Tensor>& params) {
   return layers;
 }
 
+// The jets' workspace: every layer's streams at every point, which the
+// forward pass writes and the backward reads back. For a feature polish's
+// 5,000 states it is 330 MB ([16, 64, 128, 64, 16]) to 580 MB ([64, 128,
+// 128, 128, 64]) in float64, above the 256 MiB up to which glibc serves
+// allocations from the heap (tune_heap_for_tensors, core/machine.hpp), so a
+// fresh buffer per evaluation is mapped and unmapped each time, and the
+// kernels then page-fault all of it in: on the 2-core VM of 2026-12-20 that
+// made the polish 4.6-5.5x slower (experiments/benchmarks/polish_ab.sh;
+// perf: exc_page_fault under gemm_nn_rows and expand_jet3). Each
+// thread keeps the last few workspaces it handed out and hands one out again
+// once nothing else holds its storage (the graph that saved it is gone).
+// The kernels write every element before they read it, so a reused buffer
+// gives the same bits as a fresh one.
+torch::Tensor workspace(int64_t numel, const torch::TensorOptions& opt) {
+  constexpr size_t kSlots = 4;
+  thread_local std::vector<torch::Tensor> slots;
+  auto idle = [](const torch::Tensor& t) { return t.use_count() == 1 && t.storage().use_count() == 1; };
+  torch::Tensor* spare = nullptr;
+  for (auto& t : slots) {
+    if (!idle(t)) continue;
+    if (t.numel() == numel && t.dtype() == opt.dtype() && t.device() == opt.device()) return t;
+    if (!spare) spare = &t;
+  }
+  torch::Tensor fresh = torch::empty({numel}, opt);
+  if (spare)
+    *spare = fresh;
+  else if (slots.size() < kSlots)
+    slots.push_back(fresh);
+  return fresh;
+}
+
 std::vector<int64_t> widths_of(const std::vector<torch::Tensor>& params) {
   std::vector<int64_t> w;
   for (size_t i = 0; i < params.size(); i += 2) w.push_back(params[i].size(0));
@@ -254,7 +285,7 @@ class FusedJetFunction : public torch::autograd::Function<FusedJetFunction> {
     std::vector<torch::Tensor> ps(params.begin(), params.end());
     JetShape sh = make_shape(n, d, q, w.dim() == 2, b.dim() == 2, widths_of(ps));
     auto opt = z.options();
-    torch::Tensor ws = torch::empty({std::max<int64_t>(1, sh.blocks * sh.block_stride)}, opt);
+    torch::Tensor ws = workspace(std::max<int64_t>(1, sh.blocks * sh.block_stride), opt);
     torch::Tensor value = torch::empty({n, 1}, opt), grad = torch::empty({n, sh.df}, opt),
                   hess = torch::empty({n, sh.second_streams()}, opt);
     AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet_fused", [&] {
@@ -323,7 +354,7 @@ class FusedJet3Function : public torch::autograd::Function<FusedJet3Function> {
     const Jet3Shape sh = make_shape3(n, d, widths_of(ps));
     const int64_t K = sh.widths.back();
     auto opt = z.options();
-    torch::Tensor ws = torch::empty({std::max<int64_t>(1, sh.blocks * sh.block_stride)}, opt);
+    torch::Tensor ws = workspace(std::max<int64_t>(1, sh.blocks * sh.block_stride), opt);
     torch::Tensor value = torch::empty({n, K}, opt), grad = torch::empty({n, K, d}, opt),
                   hess = torch::empty({n, K, sh.pairs}, opt), op = torch::empty({n, K, d}, opt);
     AT_DISPATCH_FLOATING_TYPES(z.scalar_type(), "mlp_jet3_fused", [&] {

@@ -144,6 +144,42 @@ TEST(FeatureLosses, ZeroForTrueFeaturesPositiveForViolations) {
   EXPECT_TRUE(std::isfinite(g[1].item<double>()));
 }
 
+// Why the five-layer rows of the 3-d study carry an x1 − x2 leak in their
+// x3-like feature, and not in the other one (README, Feature learning). A =
+// I + N with N's only nonzero row the third (Nᵀw = (w1 − w2)e3), so tilting
+// a true feature by ε is seen by L_CT (w_cross, w_unit, w_split all 1, as
+// features_3d) in three ways, with these closed forms (ℓ = 0.5):
+//  - x1 + x2 tilted toward x1 − x2: its drift gains 2εx3, orthogonal to its
+//    gradient: L_CT = ε²/mean(d1²), quadratic;
+//  - x3 tilted toward x1 + x2: Aᵀw = w, but the two features now share
+//    noise: the cross-diffusion term is 2ε²/(1 + 2ε²), quadratic;
+//  - x3 tilted toward x1 − x2: Aᵀw = w + 2εe3, whose part orthogonal to w is
+//    only (−2ε², 2ε², 4ε³)/(1 + 2ε²), and the gradients stay orthogonal:
+//    L_CT = 2ε⁴/((1 + 2ε²) mean(d2²)), quartic.
+// So at the leak the runs show (ε ≈ 1e-4), L_CT is ~1e-16, far below any
+// polish's loss: only L_RC, quadratic in ε, pins that direction.
+TEST(FeatureLosses, OnlyTheReconstructionPinsTheX3FeaturesTiltTowardX1MinusX2) {
+  const auto sde = sde_3d();
+  const at::Tensor sigma = sigma_of(sde);
+  at::Tensor X = box(2000, 3, 5).requires_grad_(true);
+  auto x = [&](int j) { return X.select(1, j); };
+  const at::Tensor xd = X.detach();
+  const features::CtTerms terms{1.0, 1.0, 1.0};
+  auto loss = [&](const at::Tensor& P) { return features::ct_loss_tangential(sde, sigma, X, P, 0.5, terms).item<double>(); };
+  auto mean_sq = [&](double w1, double w2, double w3) {
+    return (w1 * xd.select(1, 0) + w2 * xd.select(1, 1) + w3 * xd.select(1, 2)).pow(2).mean().item<double>() + 1e-12;
+  };
+  for (const double e : {1e-1, 1e-2, 1e-3}) {
+    const double first = loss(torch::stack({x(0) + x(1) + e * (x(0) - x(1)), x(2)}, 1));
+    EXPECT_NEAR(first, e * e / mean_sq(1 + e, 1 - e, 2 * e), 1e-9 * first) << "ε = " << e;
+    const double cross = loss(torch::stack({x(0) + x(1), x(2) + e * (x(0) + x(1))}, 1));
+    EXPECT_NEAR(cross, 2 * e * e / (1 + 2 * e * e), 1e-9 * cross) << "ε = " << e;
+    const double leak = loss(torch::stack({x(0) + x(1), x(2) + e * (x(0) - x(1))}, 1));
+    EXPECT_NEAR(leak, 2 * std::pow(e, 4) / ((1 + 2 * e * e) * mean_sq(e, -e, 1 + 2 * e)), 1e-6 * leak) << "ε = " << e;
+    EXPECT_LT(leak, 10 * e * e * first) << "ε = " << e;
+  }
+}
+
 // Why a symmetric box cannot identify the features of features_20d's system
 // (which therefore samples [0, 1]^20): on [-1, 1]^20 the squares of the true features (block sums ξ_i) satisfy
 // Assumption 1 exactly (a = 40 ξ² and a b = 2λξ² + 10, λ the block's eigenvalue, are functions of ξ²,

@@ -150,6 +150,52 @@ TEST(EncoderJet, SupportNamesWhatIsMissing) {
   EXPECT_NE(why.find("gelu"), std::string::npos) << why;
 }
 
+// The jets reuse a thread's idle workspaces (jet.cpp, workspace()): the
+// results must be the bits of a first, freshly allocated evaluation, and a
+// workspace that a live graph still holds must not be handed out again (A's
+// backward below reads A's streams, not those of B, evaluated at other
+// points in between).
+TEST(EncoderJet, ReusedWorkspacesGiveTheBitsOfFreshOnesAndSpareLiveGraphs) {
+  const Case c{{16, 64, 128, 64, 16}, "tanh", 3, 2};
+  PinnMlp net = make_net(c, torch::kDouble, 3);
+  auto gen = at::make_generator<at::CPUGeneratorImpl>(4);
+  const auto opt = torch::TensorOptions().dtype(torch::kDouble);
+  const auto za = torch::rand({300, 3}, gen, opt), zb = torch::rand({300, 3}, gen, opt),
+             zsmall = torch::rand({70, 3}, gen, opt);
+  const auto M = torch::eye(3, opt) * 0.5;
+  const auto params = net->parameters();
+  // The outputs, detached so that the evaluation's graph (and with it the
+  // workspace) is released on return, and the parameter gradients.
+  auto run = [&](const torch::Tensor& z) {
+    const EncoderJet j = mlp_jet3_fused(net, z, M);
+    auto g = torch::autograd::grad({functional(j, 9)}, params);
+    return std::make_pair(std::vector<torch::Tensor>{j.value.detach(), j.grad.detach(), j.hess.detach(),
+                                                     j.op_grad.detach()},
+                          g);
+  };
+  auto same = [](const std::vector<torch::Tensor>& a, const std::vector<torch::Tensor>& b) {
+    bool eq = a.size() == b.size();
+    for (size_t i = 0; eq && i < a.size(); ++i) eq = torch::equal(a[i], b[i]);
+    return eq;
+  };
+  const auto [ja0, ga0] = run(za);
+  const auto [jb0, gb0] = run(zb);
+  ASSERT_FALSE(same(ga0, gb0));
+  for (int rep = 0; rep < 3; ++rep) {
+    const auto [ja, ga] = run(za);
+    EXPECT_TRUE(same(ja, ja0)) << rep;
+    EXPECT_TRUE(same(ga, ga0)) << rep;
+    run(zsmall);  // another size in between
+  }
+  // Two graphs alive at once: A's, then B's evaluated before A's backward.
+  const EncoderJet live_a = mlp_jet3_fused(net, za, M);
+  const EncoderJet live_b = mlp_jet3_fused(net, zb, M);
+  const auto gb = torch::autograd::grad({functional(live_b, 9)}, params);
+  const auto ga = torch::autograd::grad({functional(live_a, 9)}, params);
+  EXPECT_TRUE(same(ga, ga0));
+  EXPECT_TRUE(same(gb, gb0));
+}
+
 TEST(EncoderJet, RejectsPointsThatRequireGrad) {
   PinnMlp net = make_net({{8}, "tanh", 3, 2}, torch::kDouble, 1);
   auto z = torch::rand({10, 3}, torch::kDouble).requires_grad_(true);
