@@ -278,16 +278,21 @@ constexpr double kFeatPreimageMacS = 1.4e-10;  // ... per multiply-add
 constexpr double kFeatTangentUnitS = 2.2e-8;
 constexpr double kFeatTangentMacS = 4.2e-10;
 // The tangential L_CT by the encoder's fused third-order jet (the default
-// where it applies, features/learn.cpp): per state and evaluation a fixed
-// a · k n² (the loss's tensor ops on the k n×n Hessians) plus b per
-// multiply-add and stream (S = 1 + 2n + n(n+1)/2 streams). Fitted to the
-// polish of [16], [16, 64, 128, 64, 16] and [64, 128, 128, 128, 64] on 5,000
-// states of features_3d (2026-12-17, one thread of a 2-core AMD EPYC VM that
-// ran ~2x slower than on 2026-12-15: 0.033, 0.227 and 0.918 s per
-// iteration; the estimate is within 1.3x of each). Wide layers cost more per
-// multiply-add: a block's jets outgrow the cache.
-constexpr double kFeatJet3FixedS = 3.6e-7;
-constexpr double kFeatJet3MacS = 2.1e-10;
+// where it applies, features/learn.cpp): per state and L-BFGS iteration (or
+// Adam step) in float32, a fixed a · k n² (the loss's tensor ops on the k
+// n×n Hessians), plus b per unit and stream (the activation's elementwise
+// jet), plus c per multiply-add and stream (S = 1 + 2n + n(n+1)/2 streams).
+// Fitted to the polish on 5,000 states of features_3d of the 3-d study's
+// seven float32-timed encoders (2026-12-20, one thread of a 2-core AMD EPYC
+// VM with AVX-512, after the jets began to reuse their workspace: [16] 0.011
+// s per iteration, [64] 0.019, [128] 0.034, [16, 64, 16] 0.034, [64, 64, 64]
+// 0.052, [64, 128, 128, 128, 64] 0.18, and [16, 64, 128, 64, 16] 0.19 in
+// float64, counted as half that); the estimate is within 0.86-1.10x of each.
+// The earlier two-term fit (2026-12-17) overstated them 1.2-3.9x: its
+// timings included the page faults of a fresh workspace per evaluation.
+constexpr double kFeatJet3FixedS = 8.2e-8;
+constexpr double kFeatJet3UnitS = 2.9e-9;
+constexpr double kFeatJet3MacS = 2.4e-11;
 // Decoder refit: encoding every training state (in chunks: ~1 s for the 3-d
 // study's 824,241 states), then per iteration and refit state a · units +
 // b · MACs of the decoder, in float64 (features/learn.cpp). Fitted to
@@ -336,7 +341,8 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   // the activation's values, kept for the backward, and the outputs).
   const bool jet3 = o.derivatives != "autograd" && models::jet3_supports(o.activation, int64_t(n));
   const double S3 = 1.0 + 2.0 * n + n * (n + 1.0) / 2.0;
-  const double jet3_state_s = kFeatJet3FixedS * double(o.k) * n * n + kFeatJet3MacS * S3 * macs;
+  const double jet3_state_s =
+      kFeatJet3FixedS * double(o.k) * n * n + kFeatJet3UnitS * S3 * units + kFeatJet3MacS * S3 * macs;
   const double jet3_state_bytes = ((units - double(o.k)) * (2.0 * S3 + 2.0) + 2.0 * double(o.k) * S3) * per_unit / 16.0;
   auto state_pass_s = [&](const std::string& loss) {
     return loss == "tangential" ? kFeatTangentUnitS * units + kFeatTangentMacS * macs

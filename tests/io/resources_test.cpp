@@ -2,6 +2,7 @@
 // cannot fit (or would take months) is refused before it starts, with exit 2
 // and the keys to change, unless --force.
 #include <cstdlib>
+#include <tuple>
 
 #include <gtest/gtest.h>
 
@@ -142,15 +143,22 @@ void estimates_follow_the_config() {
                                           {"features", 1});
   EXPECT_NEAR(item(deep_wide, "autoencoder polish")->bytes, 2 * item(deep_jet, "autoencoder polish")->bytes,
               1e-9 * item(deep_jet, "autoencoder polish")->bytes);
-  // The jet polish's time against measurements (2026-12-17, one thread of a
-  // 2-core AMD EPYC VM, ~2x slower that day than on 2026-12-15; metrics.json
-  // → polish.train_s over its iterations on 5,000 states).
-  const std::vector<std::pair<std::string, double>> jet_polish = {
-      {"[16]", 6.67 / 200}, {"[16,64,128,64,16]", 454.2 / 2000}, {"[64,128,128,128,64]", 36.7 / 40}};
-  for (const auto& [enc, per_iteration] : jet_polish) {
-    auto e = io::estimate_resources(io::load_config(test::source_path("experiments/features_3d.json"),
-                                                    {"autoencoder.restarts=1", "autoencoder.encoder=" + enc}),
-                                    {"features", 1});
+  // The jet polish's time against measurements (2026-12-20, one thread of a
+  // 2-core AMD EPYC VM with AVX-512, the jets reusing their workspace;
+  // metrics.json → polish.train_s over its iterations on 5,000 states): the
+  // architecture study's [16] and [64, 64, 64] (float32), and the two
+  // five-layer encoders in float64 (experiments/benchmarks/polish_ab.sh).
+  const std::vector<std::tuple<std::string, std::string, double>> jet_polish = {
+      {"[16]", "float32", 2.216 / 200},
+      {"[64,64,64]", "float32", 10.36 / 200},
+      {"[16,64,128,64,16]", "float64", 1 / 5.27},
+      {"[64,128,128,128,64]", "float64", 1 / 2.26}};
+  for (const auto& [enc, dtype, per_iteration] : jet_polish) {
+    auto e = io::estimate_resources(
+        io::load_config(test::source_path("experiments/features_3d.json"),
+                        {"autoencoder.restarts=1", "autoencoder.encoder=" + enc,
+                         "autoencoder.polish_dtype=\"" + dtype + "\""}),
+        {"features", 1});
     const double est = item(e, "autoencoder polish")->seconds / 200.0;  // features_3d polishes 200 iterations
     SCOPED_TRACE(enc);
     EXPECT_GT(est, per_iteration / 1.5);
