@@ -222,12 +222,18 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     models::export_encoder_torchscript(c.res.model, enc_path.string(), {lo.data(), lo.data() + lo.size()},
                                        {hi.data(), hi.data() + hi.size()});  // written under a temporary name and renamed
   };
+  // The decoder refit (autoencoder.refit_steps), of the kept restart only:
+  // it fits the decoder alone, so it changes neither the features nor their
+  // Assumption-1 spread, by which the restarts are ranked.
+  auto refit = [&](Candidate& c) {
+    c.refit = features::refit_decoder(c.res.model, o, data, ctx);
+    log << "features: decoder refit, " << c.refit.steps << " steps: L_RC " << fmt(c.refit.rc_before, 3) << " -> "
+        << fmt(c.refit.rc_after, 3) << " (" << fmt(c.refit.train_s, 3) << " s)\n";
+    c.rhat = features::decode(c.res.model, c.L);
+    c.rec = features::reconstruction_error_pct(c.rhat, data.c_test);
+    export_encoder(c);
+  };
   auto evaluate = [&](Candidate& c) {
-    if (o.refit_steps > 0) {
-      c.refit = features::refit_decoder(c.res.model, o, data, ctx);
-      log << "features: decoder refit, " << c.refit.steps << " steps: L_RC " << fmt(c.refit.rc_before, 3) << " -> "
-          << fmt(c.refit.rc_after, 3) << " (" << fmt(c.refit.train_s, 3) << " s)\n";
-    }
     c.L = features::encode(c.res.model, data.test);
     export_encoder(c);
     c.rhat = features::decode(c.res.model, c.L);
@@ -262,6 +268,16 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   json restarts = json::array();
   double train_total = 0.0, eval_total = 0.0;
   int64_t kept = -1;
+  // Interrupted in the training or after it (the evaluation, the refit):
+  // the checkpoint written at the training's end serves the resume.
+  auto resumable = [&](const char* note, const auto& step) {
+    try {
+      step();
+    } catch (const Interrupted& e) {
+      throw Interrupted(e.signal(), std::string(e.what()) + note + "\nresume with: " + a.command_line({"--resume"}));
+    }
+  };
+  const char* after_training = "; the checkpoint holds the trained encoder, so --resume redoes only the refit and the evaluation";
   for (int64_t r = 0; r < o.restarts; ++r) {
     Candidate c;
     c.seed = a.seed + uint64_t(r);  // restart i (1-based) trains with seed + i - 1
@@ -272,19 +288,9 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       std::filesystem::create_directories(rdir);
       log << "features: restart " << r + 1 << "/" << o.restarts << " (seed " << c.seed << ")\n";
     }
-    // Interrupted in the training or after it (the refit, the evaluation):
-    // the checkpoint written at the training's end serves the resume.
-    auto resumable = [&](const char* note, const auto& step) {
-      try {
-        step();
-      } catch (const Interrupted& e) {
-        throw Interrupted(e.signal(), std::string(e.what()) + note + "\nresume with: " + a.command_line({"--resume"}));
-      }
-    };
     resumable("", [&] { c.res = features::train_features(sde, o, data, rctx, {rdir, resume && has_checkpoint(rdir), 100}); });
     Stopwatch eval_clock;
-    resumable("; the checkpoint holds the trained encoder, so --resume redoes only the refit and the evaluation",
-              [&] { evaluate(c); });
+    resumable(after_training, [&] { evaluate(c); });
     eval_total += eval_clock.seconds();
     train_total += c.res.train_s;
     restarts.push_back({{"seed", c.seed}, {"assumption1_spread", std::isfinite(c.spread) ? json(c.spread) : json()},
@@ -293,7 +299,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     if (!c.reduce_error.empty()) restarts.back()["reduce_error"] = c.reduce_error;
     if (o.restarts > 1)
       log << "features: restart " << r + 1 << ": Assumption-1 spread " << fmt(c.spread, 3) << ", reconstruction "
-          << fmt(c.rec, 3) << "%\n";
+          << fmt(c.rec, 3) << "%" << (o.refit_steps > 0 ? " (before the refit)" : "") << "\n";
     if (kept < 0 || c.spread < best.spread) {
       best = std::move(c);
       kept = r;
@@ -305,8 +311,16 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
                          best.reduce_error + "); the first restart's losses are in " +
                          dir.file("loss_history.csv").string());
   }
-  // encoder.pt holds the last evaluated restart's network; the kept one's, if another.
-  if (kept != o.restarts - 1) export_encoder(best);
+  // encoder.pt holds the last evaluated restart's network; the kept one's,
+  // refitted (which exports it again), or as it is if it was another.
+  if (o.refit_steps > 0) {
+    Stopwatch refit_clock;
+    resumable(after_training, [&] { refit(best); });
+    eval_total += refit_clock.seconds();
+    restarts[size_t(kept)]["reconstruction_after_refit_pct"] = best.rec;
+  } else if (kept != o.restarts - 1) {
+    export_encoder(best);
+  }
   const auto& res = best.res;
   const Eigen::MatrixXd& L = best.L;
   const Eigen::VectorXd& rhat = best.rhat;
@@ -502,7 +516,11 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     std::ostringstream restart_table;
     if (o.restarts > 1) {
       restart_table << "Restarts (kept: the smallest Assumption-1 spread; the representation error needs the analytic "
-                       "features and is not used to choose):\n\n"
+                       "features and is not used to choose"
+                    << (o.refit_steps > 0 ? "; the decoder refit is the kept restart's only, and the reconstruction "
+                                            "errors here are from before it"
+                                          : "")
+                    << "):\n\n"
                     << "| restart | seed | Assumption-1 spread | reconstruction error % | representation error % | "
                        "train s |\n|---|---|---|---|---|---|\n";
       for (size_t i = 0; i < restarts.size(); ++i) {

@@ -607,6 +607,21 @@ TEST(FeaturesCli, RestartsKeepTheSmallestAssumptionOneSpread) {
     EXPECT_LE(m3["restarts"][kept - 1]["assumption1_spread"].get<double>(), x["assumption1_spread"].get<double>());
   EXPECT_EQ(m3["assumption1_spread"].get<double>(), m3["restarts"][kept - 1]["assumption1_spread"].get<double>());
   EXPECT_EQ(m3["representation_err_pct"].get<double>(), m3["restarts"][kept - 1]["representation_err_pct"].get<double>());
+  // The decoder refit is the kept restart's alone (it leaves the features
+  // and so the ranking as they are): only that entry has a reconstruction
+  // error after it, and it is the run's. Restart 1 is the single run.
+  for (int i = 0; i < 3; ++i)
+    EXPECT_EQ(m3["restarts"][i].contains("reconstruction_after_refit_pct"), i + 1 == kept) << i;
+  EXPECT_EQ(m3["reconstruction_err_pct"].get<double>(),
+            m3["restarts"][kept - 1]["reconstruction_after_refit_pct"].get<double>());
+  EXPECT_EQ(m1["reconstruction_err_pct"].get<double>(), m1["restarts"][0]["reconstruction_after_refit_pct"].get<double>());
+  EXPECT_EQ(m3["restarts"][0]["reconstruction_err_pct"].get<double>(),
+            m1["restarts"][0]["reconstruction_err_pct"].get<double>());
+  EXPECT_NE(m1["restarts"][0]["reconstruction_err_pct"].get<double>(), m1["reconstruction_err_pct"].get<double>());
+  if (kept == 1) {
+    EXPECT_EQ(m3["reconstruction_err_pct"].get<double>(), m1["reconstruction_err_pct"].get<double>());
+  }
+  EXPECT_EQ(m3["refit"]["steps"].get<int64_t>(), m1["refit"]["steps"].get<int64_t>());
   double train = 0;
   for (const auto& x : m3["restarts"]) train += x["train_s"].get<double>();
   EXPECT_NEAR(m3["train_s"].get<double>(), train, 1e-9);
