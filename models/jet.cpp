@@ -239,7 +239,7 @@ std::vector<JetLayer<T>> layer_views(const std::vector<torch::Tensor>& params) {
 // allocations from the heap (tune_heap_for_tensors, core/machine.hpp), so a
 // fresh buffer per evaluation is mapped and unmapped each time, and the
 // kernels then page-fault all of it in: on the 2-core VM of 2026-12-20 that
-// made the polish 4.6-5.5x slower (experiments/benchmarks/polish_ab.sh;
+// made the polish 4.9-5.9x slower (experiments/benchmarks/polish_ab.sh;
 // perf: exc_page_fault under gemm_nn_rows and expand_jet3). Each
 // thread keeps the last few workspaces it handed out and hands one out again
 // once nothing else holds its storage (the graph that saved it is gone).

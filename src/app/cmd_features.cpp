@@ -225,20 +225,23 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   // The decoder refit (autoencoder.refit_steps), of the kept restart only:
   // it fits the decoder alone, so it changes neither the features nor their
   // Assumption-1 spread, by which the restarts are ranked.
+  // The decoder's reconstruction of the held-out costs from their features c.L.
+  auto reconstruct = [&](Candidate& c) {
+    c.rhat = features::decode(c.res.model, c.L);
+    c.rec = features::reconstruction_error_pct(c.rhat, data.c_test);
+  };
   auto refit = [&](Candidate& c) {
     c.refit = features::refit_decoder(c.res.model, o, data, ctx);
     log << "features: decoder refit, " << c.refit.steps << " steps: L_RC " << fmt(c.refit.rc_before, 3) << " -> "
         << fmt(c.refit.rc_after, 3) << " (" << fmt(c.refit.train_s, 3) << " s)\n";
-    c.rhat = features::decode(c.res.model, c.L);
-    c.rec = features::reconstruction_error_pct(c.rhat, data.c_test);
+    reconstruct(c);
     export_encoder(c);
   };
   auto evaluate = [&](Candidate& c) {
     c.L = features::encode(c.res.model, data.test);
     export_encoder(c);
-    c.rhat = features::decode(c.res.model, c.L);
+    reconstruct(c);
     c.rep = features::representation_error(c.L, data.xi_test);
-    c.rec = features::reconstruction_error_pct(c.rhat, data.c_test);
     systems::TorchScriptFeatures learned(enc_path.string(), n, int(o.k), "encoder.pt", run_device(ctx));
     std::vector<std::vector<double>> levels(size_t(o.k));
     for (int i = 0; i < o.k; ++i) {
