@@ -435,7 +435,63 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
 // parameter tensor jittered by `jitter` times its RMS (Gaussian, from
 // RandomStream(seed, stream + s, tensor index)), and the decoder ends as the
 // start with the lowest L_RC on P. `after(start, step, rc)` runs after every
-// chunk (progress, interrupt checks).
+// chunk (progress, interrupt checks). With `project` (refit_optimizer
+// "varpro"), L-BFGS moves the hidden layers and OutputProjection solves the
+// output layer.
+//
+// Variable projection (Golub & Pereyra) of a decoder's output layer, which
+// the decoder's output is linear in: solve() sets it to the ridge
+// least-squares solution on hidden activations H (normal equations with a
+// ridge of kProjectRidge times their mean diagonal), and rc() is L_RC +
+// ridge·|w|^2 at that solution, a function of the rest of the network
+// alone. By the envelope theorem its gradient is the gradient at the solved
+// output layer held fixed, so rc() computes the output with that layer
+// detached (no gradient accumulates on it). L-BFGS then moves the other
+// parameters only: the joint fit's minima include every (hidden, output)
+// pair, the projected one only the hidden layers' minima, each at its best
+// output layer. The normal equations square the conditioning: for float64.
+constexpr double kProjectRidge = 1e-12;
+
+struct OutputProjection {
+  std::vector<torch::nn::Linear> layers;  // holders: the decoder's own modules
+  models::PinnMlp dec;
+
+  explicit OutputProjection(models::PinnMlp& d) : layers(d->layers()), dec(d) {}
+
+  torch::nn::Linear& out() { return layers.back(); }
+  std::vector<at::Tensor> hidden_parameters() const {
+    std::vector<at::Tensor> ps;
+    for (size_t l = 0; l + 1 < layers.size(); ++l)
+      for (const auto& p : layers[l]->parameters()) ps.push_back(p);
+    return ps;
+  }
+  at::Tensor hidden(const at::Tensor& z) {
+    at::Tensor h = z;
+    for (size_t l = 0; l + 1 < layers.size(); ++l) h = dec->activate(layers[l]->forward(h));
+    return h;
+  }
+  // Sets the output layer to the solution at H; returns ridge·|w|^2.
+  double solve(const at::Tensor& H, const at::Tensor& C) {
+    torch::NoGradGuard ng;
+    const int64_t n = H.size(0), m = H.size(1);
+    const at::Tensor A = torch::cat({H.detach(), torch::ones({n, 1}, H.options())}, 1);
+    at::Tensor G = A.t().mm(A) / double(n);
+    const double ridge = kProjectRidge * G.diagonal().mean().item<double>();
+    G.diagonal().add_(ridge);
+    const at::Tensor w = at::linalg_solve(G, A.t().mm(C) / double(n));  // (m+1) x q
+    out()->weight.copy_(w.narrow(0, 0, m).t());
+    out()->bias.copy_(w.select(0, m));
+    return ridge * w.pow(2).sum().item<double>();
+  }
+  // The projected L_RC of features P against costs C (solves first).
+  at::Tensor rc(const at::Tensor& P, const at::Tensor& C) {
+    const at::Tensor H = hidden(P);
+    const double penalty = solve(H, C);
+    const at::Tensor y = torch::nn::functional::linear(H, out()->weight.detach(), out()->bias.detach());
+    return (y - C).pow(2).mean() + penalty;
+  }
+};
+
 struct DecoderFit {
   std::vector<double> start_rc;  // L_RC at the end of each start
   int64_t kept = 1;              // 1-based
@@ -444,10 +500,12 @@ struct DecoderFit {
 
 DecoderFit fit_decoder_starts(models::PinnMlp& dec, const at::Tensor& P, const at::Tensor& C, int64_t steps,
                               int64_t starts, double jitter, uint64_t seed, uint64_t stream,
-                              const std::function<void(int64_t, int64_t, double)>& after) {
+                              const std::function<void(int64_t, int64_t, double)>& after, bool project = false) {
   DecoderFit fit;
   auto params = dec->parameters();
-  auto rc_of = [&] { return (dec->forward(P) - C).pow(2).mean(); };
+  OutputProjection proj(dec);
+  const std::vector<at::Tensor> moved = project ? proj.hidden_parameters() : params;  // what L-BFGS moves
+  auto rc_of = [&] { return project ? proj.rc(P, C) : (dec->forward(P) - C).pow(2).mean(); };
   auto snapshot = [&] {
     torch::NoGradGuard ng;
     std::vector<at::Tensor> copy;
@@ -469,7 +527,7 @@ DecoderFit fit_decoder_starts(models::PinnMlp& dec, const at::Tensor& P, const a
       }
     }
     const LbfgsRun run = run_lbfgs(
-        params, steps, 20,
+        moved, steps, 20,
         [&]() -> torch::Tensor {
           at::Tensor l = rc_of();
           l.backward();
@@ -482,7 +540,8 @@ DecoderFit fit_decoder_starts(models::PinnMlp& dec, const at::Tensor& P, const a
     double rc = 0.0;
     {
       torch::NoGradGuard ng;
-      rc = rc_of().item<double>();
+      if (project) proj.solve(proj.hidden(P), C);  // the output layer of the final hidden layers
+      rc = (dec->forward(P) - C).pow(2).mean().item<double>();
     }
     fit.start_rc.push_back(rc);
     if (best.empty() || rc < fit.start_rc[size_t(fit.kept - 1)]) {
@@ -810,7 +869,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
                                  std::to_string(step));
   };
   const int64_t N = Pall.size(0);
-  const bool lbfgs = o.refit_optimizer == "lbfgs";
+  const bool lbfgs = o.refit_optimizer == "lbfgs" || o.refit_optimizer == "varpro";
   Progress progress("refit", o.refit_steps * (lbfgs ? o.refit_starts : 1), "steps", *ctx.log, 1.0, ctx.progress);
   if (lbfgs) {
     // One seeded subset, full batch: the k-dimensional fit is cheap, and
@@ -834,7 +893,8 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
           extra << "L_RC " << rc;
           if (o.refit_starts > 1) extra << "  start " << st + 1 << "/" << o.refit_starts;
           progress.update(st * o.refit_steps + step, extra.str());
-        });
+        },
+        o.refit_optimizer == "varpro");
     s.lbfgs_restarts = fit.lbfgs_restarts;
     s.steps = fit.steps;
     s.start_rc = fit.start_rc;

@@ -102,12 +102,13 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.polish_decoder_starts = r.integer_in("polish_decoder_starts", o.polish_decoder_starts, 1, 1000);
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);
   o.refit_lr = r.positive("refit_lr", o.refit_lr);
-  o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs"});
+  o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs", "varpro"});
   o.refit_states = r.integer_in("refit_states", o.refit_states, 16, 1LL << 26);
   o.refit_starts = r.integer_in("refit_starts", o.refit_starts, 1, 1000);
   o.refit_jitter = r.nonnegative("refit_jitter", o.refit_jitter);
-  if (o.refit_starts > 1 && o.refit_optimizer != "lbfgs")
-    throw_input(r.path_of("refit_starts"), "several starts are for the L-BFGS refit (refit_optimizer \"lbfgs\")");
+  if (o.refit_starts > 1 && o.refit_optimizer == "adam")
+    throw_input(r.path_of("refit_starts"),
+                "several starts are for the L-BFGS refit (refit_optimizer \"lbfgs\" or \"varpro\")");
   o.pipeline = r.boolean("pipeline", o.pipeline);
   if (o.pipeline && cfg.problem.kind != reduction::ProblemKind::value)
     throw_input(r.path_of("pipeline"), "the learned cost (the decoder) serves value problems; a safety problem's "

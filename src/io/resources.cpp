@@ -301,6 +301,14 @@ constexpr double kFeatJet3MacS = 2.4e-11;
 constexpr double kFeatEncodeStateS = 1.2e-6;
 constexpr double kFeatRefitUnitS = 1.34e-8;
 constexpr double kFeatRefitMacS = 1.5e-10;
+// The varpro refit also forms its output layer's normal equations, (m + 1)^2
+// MACs per state and evaluation (one gemm, m the last hidden width): the
+// study's [16, 64, 128, 64, 16] refit (2,440 iterations of 3 starts on
+// 20,000 states, 108 s, 2026-12-20, beside a build) gives 5.4e-11 s per MAC
+// beyond the L-BFGS refit's cost. The estimate counts every iteration asked;
+// projected fits usually converge far earlier (60-260 iterations for the
+// study's other rows).
+constexpr double kFeatProjectMacS = 5.4e-11;
 
 void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items) {
   const auto& o = cfg.autoencoder;
@@ -425,21 +433,25 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     }
   }
   if (o.refit_steps > 0) {
-    const bool lbfgs = o.refit_optimizer == "lbfgs";
+    // Once, for the kept restart (features/learn.cpp refits after the ranking).
+    const bool lbfgs = o.refit_optimizer != "adam";
     const double R = lbfgs ? std::min(train_states, double(o.refit_states)) : B;
     const double starts = lbfgs ? double(o.refit_starts) : 1.0;  // every start runs up to refit_steps
+    // varpro also forms the output layer's normal equations per evaluation:
+    // (m + 1)^2 MACs per state, m the last hidden width.
+    const double m = o.decoder.empty() ? double(o.k) : double(o.decoder.back());
+    const double project_macs = o.refit_optimizer == "varpro" ? (m + 1.0) * (m + 1.0) : 0.0;
     ResourceItem ref;
     ref.what = "decoder refit";
-    ref.detail = num(double(o.restarts)) + " x " + (starts > 1 ? num(starts) + " starts x " : std::string()) +
-                 num(double(o.refit_steps)) + " " + o.refit_optimizer + " steps x " + num(R) + " states";
+    ref.detail = (starts > 1 ? num(starts) + " starts x " : std::string()) + num(double(o.refit_steps)) + " " +
+                 o.refit_optimizer + " steps x " + num(R) + " states";
     // The encoded training states and their costs, and the decoder's graph on R states.
     ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dec.units * per_unit;
-    ref.seconds =
-        double(o.restarts) * (train_states * kFeatEncodeStateS +
-                              starts * double(o.refit_steps) * R *
-                                  (kFeatRefitUnitS * dec.units + kFeatRefitMacS * dec.macs));
-    ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder", "autoencoder.restarts",
-                "autoencoder.refit_starts"};
+    ref.seconds = train_states * kFeatEncodeStateS +
+                  starts * double(o.refit_steps) * R *
+                      (kFeatRefitUnitS * dec.units + kFeatRefitMacS * dec.macs + kFeatProjectMacS * project_macs);
+    ref.keys = {"autoencoder.refit_steps", "autoencoder.refit_states", "autoencoder.decoder",
+                "autoencoder.refit_starts", "autoencoder.refit_optimizer"};
     items.push_back(ref);
   }
 }

@@ -220,6 +220,56 @@ TEST(DecoderRefit, LbfgsFitsAFloat32ModelAsWellAsItsFloat64Copy) {
   EXPECT_LT(s32.rc_after, 1.01 * s64.rc_after) << "float32 " << s32.rc_after << ", float64 " << s64.rc_after;
 }
 
+// |G w - b| / (|G| |w|) of the ridge normal equations G w = b of the
+// decoder's output layer w on states X with costs c (OutputProjection's:
+// A = [H, 1], H the hidden activations, G = A'A/N + ridge I with ridge =
+// 1e-12 times the mean diagonal of A'A/N, b = A'c/N). Float64 models.
+double normal_residual(models::FeatureAutoencoder& ae, const Eigen::MatrixXd& states, const Eigen::VectorXd& costs) {
+  torch::NoGradGuard ng;
+  const at::Tensor X =
+      torch::from_blob(const_cast<double*>(states.data()), {states.cols(), states.rows()}, torch::kDouble)
+          .t()
+          .contiguous();
+  const at::Tensor C = torch::from_blob(const_cast<double*>(costs.data()), {costs.size(), 1}, torch::kDouble).clone();
+  auto layers = ae->decoder()->layers();
+  at::Tensor h = ae->encode(X);
+  for (size_t l = 0; l + 1 < layers.size(); ++l) h = ae->decoder()->activate(layers[l]->forward(h));
+  const double n = double(h.size(0));
+  const at::Tensor A = torch::cat({h, torch::ones({h.size(0), 1}, h.options())}, 1);
+  at::Tensor G = A.t().mm(A) / n;
+  G.diagonal().add_(1e-12 * G.diagonal().mean().item<double>());
+  const at::Tensor w = torch::cat({layers.back()->weight.t(), layers.back()->bias.reshape({1, 1})}, 0);
+  return ((G.mm(w) - A.t().mm(C) / n).norm() / (G.norm() * w.norm())).item<double>();
+}
+
+// The varpro refit (variable projection): L-BFGS moves the decoder's hidden
+// layers, and every evaluation first solves the output layer by ridge least
+// squares on the hidden activations: (A'A/N + ridge I) w = A'C/N, with
+// A = [H, 1] and ridge = 1e-12 times the mean diagonal of A'A/N. So it ends
+// at that solution for its final hidden layers: the normal equations hold
+// to a backward-stable solve's residual, c·eps·|G||w| (eps = 2.2e-16,
+// c ~ the 17 unknowns), and 1e-12 allows for summing A'A in another order.
+// The joint L-BFGS fit, from the same start and in as many iterations, ends
+// elsewhere and fits worse. Neither the encoder nor the decoder's dtype moves.
+TEST(DecoderRefit, VarproEndsAtTheLeastSquaresOutputLayerAndFitsBelowTheJointFit) {
+  const auto data = box_data_3d(2000, 2);
+  features::FeaturesOptions o = lbfgs_refit(200, 2000);  // every training state: the projection's states
+  models::FeatureAutoencoder joint = seeded_autoencoder(2), vp = seeded_autoencoder(2);
+  joint->to(torch::kDouble);
+  vp->to(torch::kDouble);
+  const auto before = encoder_copy(vp);
+  const auto sj = features::refit_decoder(joint, o, data, quiet(1));
+  o.refit_optimizer = "varpro";
+  const auto sv = features::refit_decoder(vp, o, data, quiet(1));
+  expect_encoder_unchanged(vp, before);
+  for (const auto& p : vp->decoder()->parameters()) EXPECT_EQ(p.scalar_type(), torch::kDouble);
+  EXPECT_DOUBLE_EQ(sv.rc_before, sj.rc_before);
+  const double rv = normal_residual(vp, data.train, data.c_train), rj = normal_residual(joint, data.train, data.c_train);
+  EXPECT_LT(rv, 1e-12) << "varpro " << rv << ", joint " << rj;
+  EXPECT_GT(rj, 1e3 * rv) << "varpro " << rv << ", joint " << rj;
+  EXPECT_LT(sv.rc_after, sj.rc_after) << "varpro " << sv.rc_after << ", joint " << sj.rc_after;
+}
+
 // Gradients left on the decoder by the training (float32 here) change
 // nothing: the refit's float64 copy starts without them. (LibTorch's
 // Module::to converts no gradient and zero_grad zeroes one in place, so a

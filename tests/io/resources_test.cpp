@@ -172,6 +172,7 @@ void estimates_follow_the_config() {
   auto fits_of = [&](std::vector<std::string> set) {
     set.push_back("autoencoder.polish_dtype=\"float64\"");
     set.push_back("autoencoder.restarts=1");
+    set.push_back("autoencoder.refit_optimizer=\"lbfgs\"");  // the same fit as the polish's
     return io::estimate_resources(io::load_config(test::source_path("experiments/features_3d.json"), set),
                                   {"features", 1});
   };
@@ -214,7 +215,7 @@ void estimates_follow_the_config() {
       {"features_3d.json", {"autoencoder.encoder=[64,64,64]"}, 180.7, -1},
       {"features_3d.json", {"autoencoder.encoder=[16,64,128,64,16]"}, 371.6, -1},
       {"features_3d.json", {"autoencoder.encoder=[64,128,128,128,64]"}, 835.8, -1},
-      {"features_3d.json", {}, 93.4, 33.9},    // the refit in float64
+      {"features_3d.json", {"autoencoder.refit_optimizer=\"lbfgs\""}, 93.4, 33.9},  // the joint refit in float64
       {"features_20d.json", {}, 272.1, 23.6},
   };
   for (const auto& m : measured) {
