@@ -363,8 +363,11 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
   metrics["restart_kept"] = kept + 1;  // 1-based, as in restart_<i>/
   metrics["steps"] = res.steps;
   metrics["jet_isa"] = models::to_string(models::jet_isa_selected());  // the kernels' rounding (PIRL_JET_ISA)
-  const double adam_s = res.train_s - res.polish_s;
-  metrics["steps_per_s"] = adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / adam_s : 0.0;
+  // This invocation's rate: its own Adam steps and seconds.
+  metrics["steps_per_s"] =
+      res.adam_s > 0 ? double(res.steps - std::max<int64_t>(0, res.resumed_from)) / res.adam_s : 0.0;
+  // A checkpoint written before the Adam seconds were recorded: train_s lacks the earlier invocations'.
+  if (res.adam_s_before < 0) metrics["train_s_lacks_earlier_adam"] = true;
   if (res.polish_steps > 0) {
     metrics["polish"] = {{"iterations", res.polish_steps},
                          {"lbfgs_restarts", res.polish_restarts},
@@ -395,6 +398,34 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
     Stopwatch loop_clock;
     const Eigen::VectorXd lo = L.colwise().minCoeff(), hi = L.colwise().maxCoeff();
     json cmp = json::object();
+    // The learned pipeline evaluates the decoder as its cost over the whole
+    // box [lo, hi] of the learned features, and the features' image of the
+    // state box fills only part of it: off that support a decoder can
+    // extrapolate far out of the cost's range (a negative cost makes
+    // exp(-V) overflow). Its range at uniform points of the box, against the
+    // training costs', is recorded, and a warning is given when it leaves
+    // that range by more than the range's width.
+    {
+      Eigen::MatrixXd B(20000, o.k);
+      RandomStream rs(a.seed, 0xB0C5u, 0);
+      for (int64_t r = 0; r < B.rows(); ++r)
+        for (int i = 0; i < o.k; ++i) B(r, i) = lo[i] + (hi[i] - lo[i]) * rs.uniform();
+      const Eigen::VectorXd g = features::decode(best.res.model, B);
+      const double cmin = data.c_train.minCoeff(), cmax = data.c_train.maxCoeff(), width = cmax - cmin;
+      const double gmin = g.minCoeff(), gmax = g.maxCoeff();
+      const bool wild = gmin < cmin - width || gmax > cmax + width;
+      cmp["decoder_on_grid_box"] = {{"min", gmin}, {"max", gmax}, {"train_cost_min", cmin}, {"train_cost_max", cmax},
+                                    {"leaves_cost_range", wild}};
+      if (wild) {
+        std::ostringstream w;
+        w << "features: warning: the decoder, the learned pipeline's cost, ranges over [" << fmt(gmin, 3) << ", "
+          << fmt(gmax, 3) << "] on the box of the learned features, against [" << fmt(cmin, 3) << ", " << fmt(cmax, 3)
+          << "] for the training costs: off the features' support it extrapolates, and the learned pipeline may "
+             "fail there (metrics.json: pipeline.decoder_on_grid_box)\n";
+        log << w.str();
+        loop_report << "**Warning:** " << w.str().substr(std::string("features: warning: ").size()) << "\n";
+      }
+    }
     loop_report << "## The pipeline on learned features\n\n"
                 << "`pirl run` on the learned features (encoder.pt, with its decoder as the cost) and on the analytic "
                    "ones, both evaluated at the same states of the box against the analytic reduction's exact "

@@ -358,8 +358,11 @@ struct PolishRecord {
 // PolishRecord::sampling of autoencoder.polish_sampling.
 int64_t sampling_code(const FeaturesOptions& o) { return o.polish_sampling == "sobol" ? 1 : 0; }
 
+// adam_seconds: the Adam phase's seconds up to the checkpoint, over every
+// invocation (a resumed run's train_s adds them).
 std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& opt, int64_t step,
-                       const std::vector<std::array<double, 4>>& history, const PolishRecord* polish = nullptr) {
+                       const std::vector<std::array<double, 4>>& history, double adam_seconds,
+                       const PolishRecord* polish = nullptr) {
   torch::serialize::OutputArchive ar;
   model->save(ar);
   torch::serialize::OutputArchive oa;
@@ -369,6 +372,7 @@ std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& op
   std::vector<double> flat;
   for (const auto& h : history) flat.insert(flat.end(), h.begin(), h.end());
   ar.write("history", torch::tensor(flat, torch::kFloat64));
+  ar.write("adam_seconds", torch::tensor(adam_seconds, torch::kFloat64));
   if (polish) {
     ar.write("polish", torch::tensor(std::vector<double>{double(polish->requested), double(polish->iterations),
                                                          double(polish->restarts), double(polish->states),
@@ -386,6 +390,7 @@ std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& op
 
 struct LoadedState {
   int64_t step = 0;
+  double adam_seconds = -1.0;  // -1: a checkpoint from before they were recorded
   std::optional<PolishRecord> polish;  // set when the checkpoint was written after the polish
 };
 
@@ -408,6 +413,8 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
                        hc[i + 3].item<double>()});
   LoadedState st;
   st.step = step.item<int64_t>();
+  at::Tensor adam_seconds;
+  if (ar.try_read("adam_seconds", adam_seconds)) st.adam_seconds = adam_seconds.item<double>();
   if (ar.try_read("polish", pr)) {
     const auto v = pr.contiguous();
     PolishRecord rec;
@@ -633,9 +640,18 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
                   "\"" + o.polish_sampling + "\"", "polish_sampling");
     }
     res.resumed_from = start;
+    res.adam_s_before = st.adam_seconds;
   }
+  Stopwatch clock;  // this invocation's training
+  // The Adam seconds so far: earlier invocations' and this one's (until
+  // adam_end is set at the Adam phase's end).
+  double adam_end = -1.0;
+  auto adam_seconds = [&] {
+    return std::max(0.0, res.adam_s_before) + (adam_end >= 0 ? adam_end : clock.seconds());
+  };
   auto checkpoint = [&](int64_t step, const PolishRecord* polish = nullptr) {
-    if (!ckpt.empty()) write_checked_file(ckpt, save_state(res.model, opt, step, res.history, polish), prev);
+    if (!ckpt.empty())
+      write_checked_file(ckpt, save_state(res.model, opt, step, res.history, adam_seconds(), polish), prev);
   };
 
   // The loss of states X (which require grad) with costs c; the preimage
@@ -691,7 +707,6 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   };
 
   Progress progress("features", total, "steps", *ctx.log, 1.0, ctx.progress, start);
-  Stopwatch clock;
   std::vector<int64_t> perm;
   int64_t perm_epoch = -1;
   for (int64_t step = start; step < total; ++step) {
@@ -737,6 +752,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // steps' checkpoint redoes the polish (interrupt_now); one resumed from
   // the polish's own checkpoint skips it.
   const double adam_s = clock.seconds();
+  adam_end = adam_s;
+  res.adam_s = adam_s;
   if (polished) {  // the checkpoint's model is the polished one
     res.polish_steps = polished->iterations;
     res.polish_restarts = polished->restarts;
@@ -744,7 +761,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     res.polish_before = polished->before;
     res.polish_s = polished->seconds;
     res.polish_decoder_rc = polished->decoder_rc;
-    res.train_s = adam_s + polished->seconds;
+    res.train_s = adam_seconds() + polished->seconds;
     *ctx.log << "features: the checkpoint holds the finished polish (" << polished->iterations
              << " L-BFGS iterations); resuming after it\n";
     return res;
@@ -838,8 +855,8 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       sigma = sigma.to(dtype);
     }
   }
-  res.train_s = clock.seconds();
-  res.polish_s = res.train_s - adam_s;
+  res.polish_s = clock.seconds() - adam_s;
+  res.train_s = adam_seconds() + res.polish_s;
   if (o.polish_steps > 0) {
     const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
                            res.polish_states,  res.polish_before, res.polish_s,

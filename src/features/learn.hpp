@@ -132,8 +132,10 @@ Eigen::MatrixXd sobol_box_states(const FeaturesOptions& o, int n, int64_t count,
 struct FeaturesTrainResult {
   models::FeatureAutoencoder model{nullptr};
   std::vector<std::array<double, 4>> history;  // step, loss, L_RC, L_CT
-  double train_s = 0.0;      // Adam and polish
+  double train_s = 0.0;      // Adam and polish, over every invocation of a resumed run
   double polish_s = 0.0;
+  double adam_s = 0.0;         // this invocation's Adam seconds (its steps' rate)
+  double adam_s_before = 0.0;  // earlier invocations' (the checkpoint's); -1: unknown, an older checkpoint
   double polish_before = 0.0;  // the loss over the polish states before the polish
   int64_t steps = 0;         // Adam steps
   int64_t polish_steps = 0;  // L-BFGS iterations after them (rows of history beyond `steps`)

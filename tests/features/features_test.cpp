@@ -3,9 +3,12 @@
 // 1, the representation metric's affine invariance, the TorchScript round
 // trip of the encoder (C++, the feature-map adapter, Python), and the CLI.
 #include <algorithm>
+#include <chrono>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
+
+#include <chrono>
 
 #include <gtest/gtest.h>
 #include <torch/script.h>
@@ -628,12 +631,23 @@ TEST(FeaturesCli, RestartsKeepTheSmallestAssumptionOneSpread) {
   // Each restart kept its checkpoints in a folder of its own.
   for (int i = 1; i <= 3; ++i) EXPECT_TRUE(std::filesystem::exists(dir / "three" / ("restart_" + std::to_string(i)) / "checkpoint.pt"));
   EXPECT_NE(test::read_text(dir / "three" / "report.md").find("(kept)"), std::string::npos);
-  // A resumed run retrains nothing and keeps the same restart.
+  // A resumed run retrains nothing and keeps the same restart. Each
+  // restart's train_s is still its training's: the checkpoint records the
+  // Adam and polish seconds, and the resumed invocation adds only its own
+  // (loading, before the skipped phases), which is less than its wall time.
+  const auto before_resume = std::chrono::steady_clock::now();
   auto rr = test::run_pirl({"features", multi, "--out", (dir / "three").string(), "-q", "--resume"});
+  const double resume_wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - before_resume).count();
   ASSERT_EQ(rr.exit_code, 0) << rr.err;
   auto mr = test::read_json(dir / "three" / "metrics.json");
   EXPECT_EQ(mr["restart_kept"].get<int>(), kept);
   EXPECT_EQ(mr["representation_err_pct"].get<double>(), m3["representation_err_pct"].get<double>());
+  EXPECT_FALSE(mr.contains("train_s_lacks_earlier_adam"));
+  for (int i = 0; i < 3; ++i) {
+    const double fresh = m3["restarts"][i]["train_s"].get<double>(), resumed = mr["restarts"][i]["train_s"].get<double>();
+    EXPECT_GE(resumed, fresh) << "restart " << i + 1;
+    EXPECT_LT(resumed - fresh, resume_wall) << "restart " << i + 1;
+  }
 }
 
 }  // namespace

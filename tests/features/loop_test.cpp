@@ -724,6 +724,18 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   }
   EXPECT_EQ(m["pipeline"]["analytic"]["exact"], true);
   EXPECT_EQ(m["pipeline"]["analytic"]["state_eval"]["outside_field_box"].get<int64_t>(), 0);
+  // The decoder's range on the learned features' box, against the training
+  // costs' (c >= 0: the Fig. 6 quadratic of the features); the warning is
+  // given exactly when it leaves that range by more than its width.
+  const auto& box = m["pipeline"]["decoder_on_grid_box"];
+  const double gmin = box["min"].get<double>(), gmax = box["max"].get<double>();
+  const double cmin = box["train_cost_min"].get<double>(), cmax = box["train_cost_max"].get<double>();
+  EXPECT_LE(gmin, gmax);
+  EXPECT_GE(cmin, 0.0);
+  EXPECT_LT(cmin, cmax);
+  const bool wild = gmin < cmin - (cmax - cmin) || gmax > cmax + (cmax - cmin);
+  EXPECT_EQ(box["leaves_cost_range"].get<bool>(), wild);
+  EXPECT_EQ(test::read_text(out / "report.md").find("**Warning:** the decoder") != std::string::npos, wild);
   auto lc = test::read_json(out / "pipeline_learned.json");
   EXPECT_EQ(lc["features"]["type"], "torchscript");
   EXPECT_EQ(lc["features"]["path"], "encoder.pt");
