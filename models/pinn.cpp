@@ -45,11 +45,13 @@ std::string activation_torchscript(const std::string& a) {
   throw std::invalid_argument("export: unknown activation " + a);
 }
 
-torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) {
+torch::Tensor PinnMlpImpl::hidden(const torch::Tensor& z) {
   torch::Tensor h = z;
   for (size_t l = 0; l + 1 < layers_.size(); ++l) h = activate(layers_[l]->forward(h));
-  return layers_.back()->forward(h);
+  return h;
 }
+
+torch::Tensor PinnMlpImpl::forward(const torch::Tensor& z) { return layers_.back()->forward(hidden(z)); }
 
 void check_jet_generator(const torch::Tensor& weights, const torch::Tensor& first_order, int64_t n, int64_t d,
                          int64_t q, const char* who) {

@@ -25,6 +25,9 @@ class PinnMlpImpl : public torch::nn::Module {
 
   // z: (N×d) -> (N×1).
   torch::Tensor forward(const torch::Tensor& z);
+  // The last hidden layer's activations (N×width), which the output layer
+  // maps linearly: forward(z) = layers().back()(hidden(z)).
+  torch::Tensor hidden(const torch::Tensor& z);
   torch::Tensor activate(const torch::Tensor& x) const;
 
   const PinnOptions& options() const { return options_; }

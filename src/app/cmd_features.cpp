@@ -417,13 +417,13 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       cmp["decoder_on_grid_box"] = {{"min", gmin}, {"max", gmax}, {"train_cost_min", cmin}, {"train_cost_max", cmax},
                                     {"leaves_cost_range", wild}};
       if (wild) {
-        std::ostringstream w;
-        w << "features: warning: the decoder, the learned pipeline's cost, ranges over [" << fmt(gmin, 3) << ", "
-          << fmt(gmax, 3) << "] on the box of the learned features, against [" << fmt(cmin, 3) << ", " << fmt(cmax, 3)
-          << "] for the training costs: off the features' support it extrapolates, and the learned pipeline may "
-             "fail there (metrics.json: pipeline.decoder_on_grid_box)\n";
-        log << w.str();
-        loop_report << "**Warning:** " << w.str().substr(std::string("features: warning: ").size()) << "\n";
+        const std::string w = "the decoder, the learned pipeline's cost, ranges over [" + fmt(gmin, 3) + ", " +
+                              fmt(gmax, 3) + "] on the box of the learned features, against [" + fmt(cmin, 3) +
+                              ", " + fmt(cmax, 3) +
+                              "] for the training costs: off the features' support it extrapolates, and the "
+                              "learned pipeline may fail there (metrics.json: pipeline.decoder_on_grid_box)\n";
+        log << "features: warning: " << w;
+        loop_report << "**Warning:** " << w << "\n";
       }
     }
     loop_report << "## The pipeline on learned features\n\n"

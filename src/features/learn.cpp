@@ -460,22 +460,17 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
 constexpr double kProjectRidge = 1e-12;
 
 struct OutputProjection {
-  std::vector<torch::nn::Linear> layers;  // holders: the decoder's own modules
   models::PinnMlp dec;
+  torch::nn::Linear out;  // the decoder's own output layer (a holder)
 
-  explicit OutputProjection(models::PinnMlp& d) : layers(d->layers()), dec(d) {}
+  explicit OutputProjection(models::PinnMlp& d) : dec(d), out(d->layers().back()) {}
 
-  torch::nn::Linear& out() { return layers.back(); }
   std::vector<at::Tensor> hidden_parameters() const {
     std::vector<at::Tensor> ps;
+    const auto& layers = dec->layers();
     for (size_t l = 0; l + 1 < layers.size(); ++l)
       for (const auto& p : layers[l]->parameters()) ps.push_back(p);
     return ps;
-  }
-  at::Tensor hidden(const at::Tensor& z) {
-    at::Tensor h = z;
-    for (size_t l = 0; l + 1 < layers.size(); ++l) h = dec->activate(layers[l]->forward(h));
-    return h;
   }
   // Sets the output layer to the solution at H; returns ridge·|w|^2.
   double solve(const at::Tensor& H, const at::Tensor& C) {
@@ -486,15 +481,15 @@ struct OutputProjection {
     const double ridge = kProjectRidge * G.diagonal().mean().item<double>();
     G.diagonal().add_(ridge);
     const at::Tensor w = at::linalg_solve(G, A.t().mm(C) / double(n));  // (m+1) x q
-    out()->weight.copy_(w.narrow(0, 0, m).t());
-    out()->bias.copy_(w.select(0, m));
+    out->weight.copy_(w.narrow(0, 0, m).t());
+    out->bias.copy_(w.select(0, m));
     return ridge * w.pow(2).sum().item<double>();
   }
   // The projected L_RC of features P against costs C (solves first).
   at::Tensor rc(const at::Tensor& P, const at::Tensor& C) {
-    const at::Tensor H = hidden(P);
+    const at::Tensor H = dec->hidden(P);
     const double penalty = solve(H, C);
-    const at::Tensor y = torch::nn::functional::linear(H, out()->weight.detach(), out()->bias.detach());
+    const at::Tensor y = torch::nn::functional::linear(H, out->weight.detach(), out->bias.detach());
     return (y - C).pow(2).mean() + penalty;
   }
 };
@@ -547,7 +542,7 @@ DecoderFit fit_decoder_starts(models::PinnMlp& dec, const at::Tensor& P, const a
     double rc = 0.0;
     {
       torch::NoGradGuard ng;
-      if (project) proj.solve(proj.hidden(P), C);  // the output layer of the final hidden layers
+      if (project) proj.solve(dec->hidden(P), C);  // the output layer of the final hidden layers
       rc = (dec->forward(P) - C).pow(2).mean().item<double>();
     }
     fit.start_rc.push_back(rc);
@@ -886,7 +881,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
                                  std::to_string(step));
   };
   const int64_t N = Pall.size(0);
-  const bool lbfgs = o.refit_optimizer == "lbfgs" || o.refit_optimizer == "varpro";
+  const bool lbfgs = o.refit_by_lbfgs();
   Progress progress("refit", o.refit_steps * (lbfgs ? o.refit_starts : 1), "steps", *ctx.log, 1.0, ctx.progress);
   if (lbfgs) {
     // One seeded subset, full batch: the k-dimensional fit is cheap, and

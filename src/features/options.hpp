@@ -124,6 +124,7 @@ struct FeaturesOptions {
   // input is only k-dimensional, so the full-batch fit converges to the
   // features' information limit where Adam's noise floor stops short.
   std::string refit_optimizer = "adam";
+  bool refit_by_lbfgs() const { return refit_optimizer != "adam"; }  // "lbfgs" or "varpro"
   int64_t refit_states = 20000;
   // L-BFGS refit: starts of the fit, the first from the trained decoder, the
   // others from it with each parameter tensor jittered by refit_jitter times

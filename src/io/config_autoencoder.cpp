@@ -106,7 +106,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.refit_states = r.integer_in("refit_states", o.refit_states, 16, 1LL << 26);
   o.refit_starts = r.integer_in("refit_starts", o.refit_starts, 1, 1000);
   o.refit_jitter = r.nonnegative("refit_jitter", o.refit_jitter);
-  if (o.refit_starts > 1 && o.refit_optimizer == "adam")
+  if (o.refit_starts > 1 && !o.refit_by_lbfgs())
     throw_input(r.path_of("refit_starts"),
                 "several starts are for the L-BFGS refit (refit_optimizer \"lbfgs\" or \"varpro\")");
   o.pipeline = r.boolean("pipeline", o.pipeline);

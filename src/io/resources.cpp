@@ -434,11 +434,9 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   }
   if (o.refit_steps > 0) {
     // Once, for the kept restart (features/learn.cpp refits after the ranking).
-    const bool lbfgs = o.refit_optimizer != "adam";
+    const bool lbfgs = o.refit_by_lbfgs();
     const double R = lbfgs ? std::min(train_states, double(o.refit_states)) : B;
     const double starts = lbfgs ? double(o.refit_starts) : 1.0;  // every start runs up to refit_steps
-    // varpro also forms the output layer's normal equations per evaluation:
-    // (m + 1)^2 MACs per state, m the last hidden width.
     const double m = o.decoder.empty() ? double(o.k) : double(o.decoder.back());
     const double project_macs = o.refit_optimizer == "varpro" ? (m + 1.0) * (m + 1.0) : 0.0;
     ResourceItem ref;

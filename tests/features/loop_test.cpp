@@ -231,9 +231,8 @@ double normal_residual(models::FeatureAutoencoder& ae, const Eigen::MatrixXd& st
           .t()
           .contiguous();
   const at::Tensor C = torch::from_blob(const_cast<double*>(costs.data()), {costs.size(), 1}, torch::kDouble).clone();
-  auto layers = ae->decoder()->layers();
-  at::Tensor h = ae->encode(X);
-  for (size_t l = 0; l + 1 < layers.size(); ++l) h = ae->decoder()->activate(layers[l]->forward(h));
+  const auto& layers = ae->decoder()->layers();
+  const at::Tensor h = ae->decoder()->hidden(ae->encode(X));
   const double n = double(h.size(0));
   const at::Tensor A = torch::cat({h, torch::ones({h.size(0), 1}, h.options())}, 1);
   at::Tensor G = A.t().mm(A) / n;
