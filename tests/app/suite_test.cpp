@@ -2,7 +2,11 @@
 // experiments/suite.json runs, and the outputs are well-formed with finite
 // errors. (The accuracy targets live in the full-scale suite, not here.)
 // Also `pirl run` on a sweep config, and fast failure on a bad suite.
+#include <algorithm>
 #include <cmath>
+#include <sstream>
+#include <string>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -72,6 +76,44 @@ TEST(CliSuite, SweepRunWritesOneRunPerPointAndAComparison) {
   }
   std::string csv = test::read_text(dir / "sweep.csv");
   EXPECT_EQ(csv.rfind("point,train.collocation,test_pct_err", 0), 0u) << csv;
+  // Without evaluate.states the state columns are nan and the report has none.
+  EXPECT_NE(csv.find(",states_pct_err,states_abs_err,train_s,wall_s\n"), std::string::npos) << csv;
+  EXPECT_NE(csv.find(",nan,nan,"), std::string::npos) << csv;
+  EXPECT_TRUE(m["points"][0]["states"].is_null());
+  EXPECT_EQ(test::read_text(dir / "report.md").find("at states"), std::string::npos);
+}
+
+// With evaluate.states each point's end-to-end error at states of the full
+// system is the sweep's too: in sweep.csv, metrics.json and report.md, equal
+// to the point's own metrics.json (state_eval.all).
+TEST(CliSuite, SweepRunReportsEachPointsErrorAtStates) {
+  auto dir = test::fresh_dir("sweep_states");
+  auto r = test::run_pirl({"run", test::source_path("experiments/ablation_pde_points.json"), "--set", "scale=smoke",
+                           "--set", "evaluate.states={\"count\": 64, \"lower\": -0.5, \"upper\": 0.5}", "--out",
+                           dir.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(dir / "metrics.json");
+  ASSERT_EQ(m["points"].size(), 2u);
+  std::istringstream csv(test::read_text(dir / "sweep.csv"));
+  std::string header, line;
+  std::getline(csv, header);
+  std::vector<std::string> cols;
+  for (std::istringstream h(header); std::getline(h, line, ',');) cols.push_back(line);
+  const auto col = std::find(cols.begin(), cols.end(), "states_pct_err") - cols.begin();
+  ASSERT_LT(size_t(col), cols.size()) << header;
+  for (const auto& p : m["points"]) {
+    auto pm = test::read_json(dir / p["dir"].get<std::string>() / "metrics.json");
+    ASSERT_TRUE(pm.contains("state_eval"));
+    EXPECT_EQ(p["states"], pm["state_eval"]["all"]);
+    EXPECT_GT(p["states"]["points"].get<int64_t>(), 0);
+    std::getline(csv, line);
+    std::vector<std::string> cells;
+    for (std::istringstream c(line); std::getline(c, header, ',');) cells.push_back(header);
+    ASSERT_EQ(cells.size(), cols.size()) << line;
+    const double pct = pm["state_eval"]["all"]["pct_err"].get<double>();
+    EXPECT_NEAR(std::stod(cells[size_t(col)]), pct, 1e-7 * pct) << line;
+  }
+  EXPECT_NE(test::read_text(dir / "report.md").find("| % error at states |"), std::string::npos);
 }
 
 TEST(CliSuite, BadSuiteFailsBeforeRunningAnything) {
