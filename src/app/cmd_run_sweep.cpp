@@ -51,7 +51,7 @@ int run_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& 
   std::string csv = "point";
   for (const auto& ax : ex.axes) csv += "," + ax.key;
   // states_*: the end-to-end errors at states of the full system over all
-  // test times (metrics.json's state_eval.all; empty without evaluate.states).
+  // test times (metrics.json's state_eval.all; nan without evaluate.states).
   csv += ",test_pct_err,test_abs_err,test_v_abs_err,mc_test_pct_err,mc_test_abs_err,states_pct_err,states_abs_err,"
          "train_s,wall_s\n";
   bool any_states = false;
@@ -73,13 +73,14 @@ int run_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& 
     points.push_back(row);
     csv += p.slug;
     for (const auto& [k, v] : p.assignment) csv += "," + show_value(v);
-    const nlohmann::json& st = row["states"];
+    const nlohmann::json& st = points.back()["states"];
     any_states |= st.is_object();
+    auto state_err = [&](const char* key) { return st.is_object() ? st[key].get<double>() : NAN; };
     char buf[320];
     std::snprintf(buf, sizeof buf, ",%.8g,%.8g,%.8g,%.8g,%.8g,%.8g,%.8g,%.4g,%.4g\n", get(m, "test", "pct_err"),
                   get(m, "test", "abs_err"), get(m, "test", "v_abs_err"), get(m["mc"], "test", "pct_err"),
-                  get(m["mc"], "test", "abs_err"), get(m["state_eval"], "all", "pct_err"),
-                  get(m["state_eval"], "all", "abs_err"), m["train_s"].get<double>(), m["wall_s"].get<double>());
+                  get(m["mc"], "test", "abs_err"), state_err("pct_err"),
+                  state_err("abs_err"), m["train_s"].get<double>(), m["wall_s"].get<double>());
     csv += buf;
   }
   dir.write_text("sweep.csv", csv);
