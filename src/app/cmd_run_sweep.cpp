@@ -73,14 +73,12 @@ int run_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& 
     points.push_back(row);
     csv += p.slug;
     for (const auto& [k, v] : p.assignment) csv += "," + show_value(v);
-    const nlohmann::json& st = points.back()["states"];
-    any_states |= st.is_object();
-    auto state_err = [&](const char* key) { return st.is_object() ? st[key].get<double>() : NAN; };
+    any_states |= row["states"].is_object();
     char buf[320];
     std::snprintf(buf, sizeof buf, ",%.8g,%.8g,%.8g,%.8g,%.8g,%.8g,%.8g,%.4g,%.4g\n", get(m, "test", "pct_err"),
                   get(m, "test", "abs_err"), get(m, "test", "v_abs_err"), get(m["mc"], "test", "pct_err"),
-                  get(m["mc"], "test", "abs_err"), state_err("pct_err"),
-                  state_err("abs_err"), m["train_s"].get<double>(), m["wall_s"].get<double>());
+                  get(m["mc"], "test", "abs_err"), get(row, "states", "pct_err"),
+                  get(row, "states", "abs_err"), m["train_s"].get<double>(), m["wall_s"].get<double>());
     csv += buf;
   }
   dir.write_text("sweep.csv", csv);

@@ -94,21 +94,25 @@ TEST(CliSuite, SweepRunReportsEachPointsErrorAtStates) {
   ASSERT_EQ(r.exit_code, 0) << r.err;
   auto m = test::read_json(dir / "metrics.json");
   ASSERT_EQ(m["points"].size(), 2u);
+  auto cells_of = [](const std::string& line) {
+    std::vector<std::string> cells;
+    std::istringstream in(line);
+    for (std::string c; std::getline(in, c, ',');) cells.push_back(c);
+    return cells;
+  };
   std::istringstream csv(test::read_text(dir / "sweep.csv"));
-  std::string header, line;
-  std::getline(csv, header);
-  std::vector<std::string> cols;
-  for (std::istringstream h(header); std::getline(h, line, ',');) cols.push_back(line);
+  std::string line;
+  std::getline(csv, line);
+  const std::vector<std::string> cols = cells_of(line);
   const auto col = std::find(cols.begin(), cols.end(), "states_pct_err") - cols.begin();
-  ASSERT_LT(size_t(col), cols.size()) << header;
+  ASSERT_LT(size_t(col), cols.size()) << line;
   for (const auto& p : m["points"]) {
     auto pm = test::read_json(dir / p["dir"].get<std::string>() / "metrics.json");
     ASSERT_TRUE(pm.contains("state_eval"));
     EXPECT_EQ(p["states"], pm["state_eval"]["all"]);
     EXPECT_GT(p["states"]["points"].get<int64_t>(), 0);
     std::getline(csv, line);
-    std::vector<std::string> cells;
-    for (std::istringstream c(line); std::getline(c, header, ',');) cells.push_back(header);
+    const std::vector<std::string> cells = cells_of(line);
     ASSERT_EQ(cells.size(), cols.size()) << line;
     const double pct = pm["state_eval"]["all"]["pct_err"].get<double>();
     EXPECT_NEAR(std::stod(cells[size_t(col)]), pct, 1e-7 * pct) << line;
