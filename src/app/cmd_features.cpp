@@ -374,6 +374,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
                          {"states", res.polish_states},
                          {"sampling", o.polish_sampling},
                          {"w_rc", features::polish_w_rc(o)},
+                         {"project", o.polish_project},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
                          {"ct_after", res.history.back()[3]}, {"train_s", res.polish_s}};
     if (o.polish_decoder_every > 0) {
@@ -572,7 +573,7 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       polish_line << "- Polish: " << res.polish_steps << " L-BFGS iterations on "
                   << res.polish_states << (o.polish_sampling == "sobol" ? " scrambled Sobol" : "")
                   << " states (tangential L_CT, w_RC " << fmt(features::polish_w_rc(o), 3)
-                  << "): loss "
+                  << (o.polish_project ? ", the decoder's output layer projected" : "") << "): loss "
                   << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in " << fmt(res.polish_s, 3)
                   << " s\n";
     if (!res.polish_decoder_rc.empty())

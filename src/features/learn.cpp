@@ -352,6 +352,7 @@ struct PolishRecord {
   double before = 0.0, seconds = 0.0;
   int64_t decoder_every = 0;                        // polish_decoder_every asked (0 in older checkpoints)
   int64_t sampling = 0;                             // sampling_code: 0 "subset" (older checkpoints), 1 "sobol"
+  int64_t project = 0;                              // polish_project (0 in older checkpoints)
   std::vector<std::array<double, 3>> decoder_rc;  // FeaturesTrainResult::polish_decoder_rc
 };
 
@@ -377,7 +378,8 @@ std::string save_state(models::FeatureAutoencoder& model, torch::optim::Adam& op
     ar.write("polish", torch::tensor(std::vector<double>{double(polish->requested), double(polish->iterations),
                                                          double(polish->restarts), double(polish->states),
                                                          polish->before, polish->seconds,
-                                                         double(polish->decoder_every), double(polish->sampling)},
+                                                         double(polish->decoder_every), double(polish->sampling),
+                                                          double(polish->project)},
                                      torch::kFloat64));
     std::vector<double> fits;
     for (const auto& f : polish->decoder_rc) fits.insert(fits.end(), f.begin(), f.end());
@@ -426,6 +428,7 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
     rec.seconds = v[5].item<double>();
     if (v.numel() > 6) rec.decoder_every = int64_t(v[6].item<double>());
     if (v.numel() > 7) rec.sampling = int64_t(v[7].item<double>());
+    if (v.numel() > 8) rec.project = int64_t(v[8].item<double>());
     st.polish = rec;
     if (ar.try_read("polish_decoder", fits)) {
       const auto f = fits.contiguous();
@@ -457,13 +460,27 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
 // parameters only: the joint fit's minima include every (hidden, output)
 // pair, the projected one only the hidden layers' minima, each at its best
 // output layer. The normal equations square the conditioning: for float64.
+//
+// The hidden activations of a decoder of k inputs are nearly rank-deficient
+// (cond(A) ~ 1e17 for features_3d's decoder [10, 100] on its polish states),
+// so only the ridge bounds cond(G), at up to ~1e14, and the normal equations
+// give the output layer to ~1e-3 relative (2.3e-3 against a QR solve there:
+// experiments/analysis/projection_conditioning.py).
+// L_RC is flat along that error, but the envelope gradient is not: it is
+// off by as much. The refit tolerates it. The polish (polish_project)
+// line-searches a loss whose L_RC share is ~half, and there a gradient that
+// far off the function ended the L-BFGS runs as converged while L_CT still
+// fell (seed 1: at 940 of 4,000 iterations). With `qr` the same ridge
+// problem is solved by QR of [A/sqrt(N); sqrt(ridge) I] (cond up to ~1e7).
 constexpr double kProjectRidge = 1e-12;
 
 struct OutputProjection {
   models::PinnMlp dec;
   torch::nn::Linear out;  // the decoder's own output layer (a holder)
+  bool qr = false;        // solve by QR of the augmented system (else the normal equations)
 
-  explicit OutputProjection(models::PinnMlp& d) : dec(d), out(d->layers().back()) {}
+  explicit OutputProjection(models::PinnMlp& d, bool by_qr = false)
+      : dec(d), out(d->layers().back()), qr(by_qr) {}
 
   std::vector<at::Tensor> hidden_parameters() const {
     std::vector<at::Tensor> ps;
@@ -473,14 +490,27 @@ struct OutputProjection {
     return ps;
   }
   // Sets the output layer to the solution at H; returns ridge·|w|^2.
+  // In float64 whatever the model's dtype (a float32 polish's too).
   double solve(const at::Tensor& H, const at::Tensor& C) {
     torch::NoGradGuard ng;
     const int64_t n = H.size(0), m = H.size(1);
-    const at::Tensor A = torch::cat({H.detach(), torch::ones({n, 1}, H.options())}, 1);
-    at::Tensor G = A.t().mm(A) / double(n);
-    const double ridge = kProjectRidge * G.diagonal().mean().item<double>();
-    G.diagonal().add_(ridge);
-    const at::Tensor w = at::linalg_solve(G, A.t().mm(C) / double(n));  // (m+1) x q
+    const at::Tensor Hd = H.detach().to(torch::kDouble);
+    const at::Tensor A = torch::cat({Hd, torch::ones({n, 1}, Hd.options())}, 1);
+    const at::Tensor Cd = C.to(torch::kDouble);
+    at::Tensor w;  // (m+1) x q
+    double ridge = 0.0;
+    if (qr) {
+      ridge = kProjectRidge * A.pow(2).sum().item<double>() / double(n * (m + 1));  // the mean diagonal of A'A/N
+      const at::Tensor Aa = torch::cat({A / std::sqrt(double(n)), std::sqrt(ridge) * torch::eye(m + 1, A.options())}, 0);
+      const at::Tensor Ca = torch::cat({Cd / std::sqrt(double(n)), torch::zeros({m + 1, Cd.size(1)}, Cd.options())}, 0);
+      const auto [Q, R] = at::linalg_qr(Aa);
+      w = at::linalg_solve_triangular(R, Q.t().mm(Ca), /*upper=*/true);
+    } else {
+      at::Tensor G = A.t().mm(A) / double(n);
+      ridge = kProjectRidge * G.diagonal().mean().item<double>();
+      G.diagonal().add_(ridge);
+      w = at::linalg_solve(G, A.t().mm(Cd) / double(n));
+    }
     out->weight.copy_(w.narrow(0, 0, m).t());
     out->bias.copy_(w.select(0, m));
     return ridge * w.pow(2).sum().item<double>();
@@ -627,6 +657,9 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     if (polished) {
       same_polish(polished->requested == o.polish_steps, "of " + std::to_string(polished->requested) + " iterations",
                   std::to_string(o.polish_steps), "polish_steps");
+      same_polish(polished->project == int64_t(o.polish_project),
+                  polished->project ? "with the projected output layer" : "without the projection",
+                  o.polish_project ? "true" : "false", "polish_project");
       same_polish(polished->decoder_every == o.polish_decoder_every,
                   "with a decoder fit every " + std::to_string(polished->decoder_every) + " iterations",
                   std::to_string(o.polish_decoder_every), "polish_decoder_every; 0: none");
@@ -659,6 +692,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // The tangential loss by the encoder's fused third-order jet where it
   // applies (autoencoder.derivatives), else by nested autograd.
   const bool jet3 = tangential_by_jet(o, n, opts.device(), ctx.log);
+  OutputProjection* projection = nullptr;  // set during a projected polish (polish_project)
   auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
                      double w_rc) {
     at::Tensor P;
@@ -668,7 +702,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       tangential = tangential_terms_jet(sde, sigma, X, res.model, &P);
     else
       P = res.model->encode(X);
-    at::Tensor rc = (res.model->decode(P) - c).pow(2).mean();
+    at::Tensor rc = projection ? projection->rc(P, c) : (res.model->decode(P) - c).pow(2).mean();
     at::Tensor ct = torch::zeros({}, X.options());
     if (kind == "preimage") {
       if (refresh) bins = preimage_bins(P, o.eps_fraction);
@@ -807,8 +841,17 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       res.polish_decoder_rc.push_back({double(total + done), before, fit.start_rc[size_t(fit.kept - 1)]});
     };
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
+    std::optional<OutputProjection> proj;
+    std::vector<at::Tensor> moved = res.model->parameters();
+    if (o.polish_project) {
+      proj.emplace(res.model->decoder(), /*by_qr=*/true);
+      projection = &*proj;
+      moved.clear();
+      for (const auto& p : res.model->encoder()->parameters()) moved.push_back(p);
+      for (const auto& p : proj->hidden_parameters()) moved.push_back(p);
+    }
     const LbfgsRun run = run_lbfgs(
-        res.model->parameters(), o.polish_steps, 20,
+        moved, o.polish_steps, 20,
         [&]() -> torch::Tensor {
           const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
           lv = L.total.item<double>();
@@ -843,6 +886,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     // The last closure call may have been a line-search trial point: the
     // history's last row is the loss at the final parameters.
     const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
+    projection = nullptr;  // the output layer stays at the final evaluation's solution
     res.history.back() = {double(total + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
     res.polish_steps = done;
     if (widened) {
@@ -856,7 +900,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
                            res.polish_states,  res.polish_before, res.polish_s,
                            o.polish_decoder_every, sampling_code(o),
-                           res.polish_decoder_rc};
+                           int64_t(o.polish_project), res.polish_decoder_rc};
     checkpoint(total, &rec);
   }
   return res;

@@ -109,6 +109,11 @@ struct FeaturesOptions {
   // (refit_jitter), and keeps the best: the fit is non-convex, and from the
   // decoder as it is it may not move at all.
   int64_t polish_decoder_every = 0;
+  // Variable projection inside the polish: every loss evaluation solves the
+  // decoder's output layer by least squares (OutputProjection, as the
+  // "varpro" refit), and L-BFGS moves the encoder and the decoder's hidden
+  // layers only.
+  bool polish_project = false;
   int64_t polish_decoder_steps = 200;
   int64_t polish_decoder_starts = 1;
   // Decoder refit: after training, the encoder is frozen and the decoder alone

@@ -98,6 +98,11 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   }
   if (r.has("polish_dtype")) o.polish_dtype = r.choice("polish_dtype", o.dtype, {"float32", "float64"});
   o.polish_decoder_every = r.integer_in("polish_decoder_every", o.polish_decoder_every, 0, 1LL << 24);
+  o.polish_project = r.boolean("polish_project", o.polish_project);
+  if (o.polish_project && o.polish_decoder_every > 0)
+    throw_input(r.path_of("polish_project"),
+                "a projected polish solves the decoder's output layer at every evaluation and moves its hidden "
+                "layers with the encoder, so it takes no decoder fits: drop polish_decoder_every or the projection");
   o.polish_decoder_steps = r.integer_in("polish_decoder_steps", o.polish_decoder_steps, 1, 1LL << 24);
   o.polish_decoder_starts = r.integer_in("polish_decoder_starts", o.polish_decoder_starts, 1, 1000);
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);

@@ -179,6 +179,15 @@ TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
           "holds a polish with a decoder fit every 20 iterations, the config asks 0");
   refused("autoencoder.polish_sampling=sobol",
           "holds a polish on subset states, the config asks \"sobol\" (autoencoder.polish_sampling)");
+  {  // polish_project takes no decoder fits (a config error of its own), so both are set
+    auto run = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume", "--set",
+                                          "autoencoder.polish_decoder_every=0", "--set",
+                                          "autoencoder.polish_project=true"});
+    EXPECT_EQ(run.exit_code, 2) << run.err;
+    EXPECT_NE(run.err.find("holds a polish without the projection, the config asks true (autoencoder.polish_project)"),
+              std::string::npos)
+        << run.err;
+  }
 
   auto resumed = test::run_pirl_in_process({"features", cfg, "--out", out.string(), "-q", "--resume"});
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
@@ -186,6 +195,8 @@ TEST(Signals, SigintDuringFeatureRefitResumesAfterThePolish) {
       << resumed.err;
   sig::expect_same_model(dir / "full" / "encoder.pt", out / "encoder.pt");
   const auto mf = test::read_json(dir / "full" / "metrics.json"), mr = test::read_json(out / "metrics.json");
+  EXPECT_FALSE(mf["polish"]["project"].get<bool>());
+  EXPECT_FALSE(mr["polish"]["project"].get<bool>());
   EXPECT_EQ(mr["polish"]["iterations"].get<int64_t>(), mf["polish"]["iterations"].get<int64_t>());
   EXPECT_EQ(mr["polish"]["loss_before"].get<double>(), mf["polish"]["loss_before"].get<double>());
   EXPECT_EQ(mr["polish"]["loss_after"].get<double>(), mf["polish"]["loss_after"].get<double>());

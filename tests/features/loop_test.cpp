@@ -472,6 +472,48 @@ TEST(FeaturePolish, DecoderFitsLowerTheMisfitTheEncoderSees) {
   for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
 }
 
+// polish_project: every polish evaluation solves the decoder's output layer
+// by ridge least squares on the polish states' hidden activations (the
+// varpro refit's OutputProjection), and L-BFGS moves the encoder and the
+// decoder's hidden layers. So the polish ends on the normal equations of its
+// own states (to a solve's residual, as the refit's test), where the joint
+// polish from the same Adam phase is far off them; it starts below the joint
+// polish (the first evaluation already solves the output layer) and fits its
+// states' cost better at the end; it is reproducible; and the Adam phase is
+// the same.
+TEST(FeaturePolish, ProjectedPolishEndsOnTheLeastSquaresOutputLayer) {
+  const auto sde = polish_sde();
+  auto data = box_data_3d(1500, 4);
+  features::FeaturesOptions o = tiny_polish_options();
+  o.dtype = "float64";
+  o.polish_steps = 40;
+  o.polish_states = 512;
+  o.polish_sampling = "sobol";
+  data.polish = features::sobol_box_states(o, 3, 512, 3);
+  data.c_polish =
+      0.5 * (data.polish.col(0) + data.polish.col(1)).array().square() + 0.5 * data.polish.col(2).array().square();
+  const auto joint = features::train_features(sde, o, data, quiet(3, 1));
+  o.polish_project = true;
+  const auto a = features::train_features(sde, o, data, quiet(3, 1));
+  const auto b = features::train_features(sde, o, data, quiet(3, 1));
+  ASSERT_EQ(a.history.size(), 30u + 2u);
+  for (size_t i = 0; i < 30; ++i) EXPECT_EQ(a.history[i], joint.history[i]) << "Adam step " << i + 1;
+  EXPECT_LT(a.polish_before, joint.polish_before);
+  auto ae = a.model, je = joint.model;
+  for (const auto& p : ae->parameters()) EXPECT_EQ(p.scalar_type(), torch::kDouble);
+  const double ra = normal_residual(ae, data.polish, data.c_polish);
+  const double rj = normal_residual(je, data.polish, data.c_polish);
+  EXPECT_LT(ra, 1e-12) << "projected " << ra << ", joint " << rj;
+  EXPECT_GT(rj, 1e3 * ra) << "projected " << ra << ", joint " << rj;
+  // Here 1.4e-6 against 1.9e-3, on each instruction set of the jet.
+  EXPECT_LT(a.history.back()[2], 1e-2 * joint.history.back()[2])
+      << "L_RC after the polish: projected " << a.history.back()[2] << ", joint " << joint.history.back()[2];
+  EXPECT_LT(a.history.back()[1], 0.5 * a.polish_before);
+  auto pa = a.model->parameters(), pb = b.model->parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << "parameter " << i;
+}
+
 // sobol_box_states: a scrambled Sobol set in the box. Each 1-D projection of
 // its first 2^m points is stratified, one point in each of 2^m equal cells
 // (the net property, which a scramble with a unit diagonal keeps); the set
