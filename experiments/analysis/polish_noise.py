@@ -24,45 +24,20 @@ entirely: the polish kept it because its own 5,000 states favour it. The
 spread of e over the subsets is the sampling noise the polish can fit; the
 Sobol sets' is far smaller. Needs torch (/usr/bin/python3 has it).
 """
-import json
 import sys
 
 import torch
+
+import polished_run
 
 torch.set_num_threads(1)
 torch.set_default_dtype(torch.float64)
 run = sys.argv[1]
 subsets = int(sys.argv[2]) if len(sys.argv) > 2 else 20
-cfg = json.load(open(run + "/config.resolved.json"))
-if cfg["features"]["type"] != "linear" or cfg["cost"]["type"] != "quadratic":
-    sys.exit("polish_noise.py: needs linear features and a quadratic cost")
-W = torch.tensor(cfg["features"]["W"], dtype=torch.float64)
-w = torch.tensor(cfg["cost"]["weights"], dtype=torch.float64)
-ae = cfg["autoencoder"]
-n = W.shape[1]
-lo = torch.tensor(ae["lower"] if isinstance(ae["lower"], list) else [ae["lower"]] * n, dtype=torch.float64)
-hi = torch.tensor(ae["upper"] if isinstance(ae["upper"], list) else [ae["upper"]] * n, dtype=torch.float64)
-
-# The checkpoint is a pirl checked file: a 24-byte header, then a torch archive.
-payload = open(run + "/checkpoint.pt", "rb").read()[24:]
-tmp = "/tmp/polish_noise_%d.pt" % abs(hash(run))
-open(tmp, "wb").write(payload)
-m = torch.jit.load(tmp)
-P = {k: v.detach().double() for k, v in m.named_parameters()}
-B = {k: v.detach().double() for k, v in m.named_buffers()}
-
-
-def mlp(prefix, h):
-    i = 0
-    while "%s.l%d.weight" % (prefix, i + 1) in P:
-        h = torch.tanh(h @ P["%s.l%d.weight" % (prefix, i)].T + P["%s.l%d.bias" % (prefix, i)])
-        i += 1
-    return h @ P["%s.l%d.weight" % (prefix, i)].T + P["%s.l%d.bias" % (prefix, i)]
-
-
-enc = lambda x: mlp("encoder", (x - B["centre"]) * B["inv_half"])
-dec = lambda xi: mlp("decoder", xi)
-cost = lambda x: ((x @ W.T) ** 2 * w).sum(1)
+r = polished_run.load(run, "polish_noise.py")
+W, w, lo, hi, n = r.W, r.w, r.lo, r.hi, r.n
+ae = r.cfg["autoencoder"]
+enc, dec, cost = r.encode, r.decode, r.cost
 
 axes = [torch.arange(lo[j], hi[j] + 1e-9, ae["grid_step"]) for j in range(n)]
 X = torch.cartesian_prod(*axes)

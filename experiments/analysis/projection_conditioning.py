@@ -14,60 +14,20 @@ twice: by the normal equations (the "varpro" refit's solve) and by QR of
 two solutions' relative difference, the ridge loss at each and the gradient
 of that loss in the output layer at each. Needs torch (/usr/bin/python3).
 """
-import json
-import os
 import sys
 
 import torch
 
+import polished_run
+
 torch.set_default_dtype(torch.float64)
 run = sys.argv[1]
 states = int(sys.argv[2]) if len(sys.argv) > 2 else 5000
-# A restart's folder (restart_<i>/) has its run's config one level up.
-cfg_path = run + "/config.resolved.json"
-if not os.path.exists(cfg_path):
-    cfg_path = os.path.dirname(os.path.abspath(run)) + "/config.resolved.json"
-cfg = json.load(open(cfg_path))
-if cfg["features"]["type"] != "linear" or cfg["cost"]["type"] != "quadratic":
-    sys.exit("projection_conditioning.py: needs linear features and a quadratic cost")
-W = torch.tensor(cfg["features"]["W"], dtype=torch.float64)
-wc = torch.tensor(cfg["cost"]["weights"], dtype=torch.float64)
-ae = cfg["autoencoder"]
-n = W.shape[1]
-lo = torch.tensor(ae["lower"] if isinstance(ae["lower"], list) else [ae["lower"]] * n, dtype=torch.float64)
-hi = torch.tensor(ae["upper"] if isinstance(ae["upper"], list) else [ae["upper"]] * n, dtype=torch.float64)
-
-# The checkpoint is a pirl checked file: a 24-byte header, then a torch archive.
-payload = open(run + "/checkpoint.pt", "rb").read()[24:]
-tmp = "/tmp/projection_conditioning_%d.pt" % abs(hash(run))
-open(tmp, "wb").write(payload)
-m = torch.jit.load(tmp)
-P = {k: v.detach().double() for k, v in m.named_parameters()}
-B = {k: v.detach().double() for k, v in m.named_buffers()}
-
-
-def layers(prefix):
-    i = 0
-    while "%s.l%d.weight" % (prefix, i) in P:
-        i += 1
-    return i
-
-
-def hidden(prefix, h):
-    for i in range(layers(prefix) - 1):
-        h = torch.tanh(h @ P["%s.l%d.weight" % (prefix, i)].T + P["%s.l%d.bias" % (prefix, i)])
-    return h
-
-
-def mlp(prefix, h):
-    last = layers(prefix) - 1
-    return hidden(prefix, h) @ P["%s.l%d.weight" % (prefix, last)].T + P["%s.l%d.bias" % (prefix, last)]
-
-
-X = lo + (hi - lo) * torch.quasirandom.SobolEngine(n, scramble=True, seed=1).draw(states).double()
-C = (((X @ W.T) ** 2) * wc).sum(1, keepdim=True)
+r = polished_run.load(run, "projection_conditioning.py")
+X = r.lo + (r.hi - r.lo) * torch.quasirandom.SobolEngine(r.n, scramble=True, seed=1).draw(states).double()
+C = r.cost(X).unsqueeze(1)
 with torch.no_grad():
-    H = hidden("decoder", mlp("encoder", (X - B["centre"]) * B["inv_half"]))
+    H = r.hidden("decoder", r.encode(X))
 N = H.shape[0]
 A = torch.cat([H, torch.ones(N, 1)], 1)
 G = A.T @ A / N

@@ -466,12 +466,15 @@ LoadedState load_state(const std::string& bytes, models::FeatureAutoencoder& mod
 // so only the ridge bounds cond(G), at up to ~1e14, and the normal equations
 // give the output layer to ~1e-3 relative (2.3e-3 against a QR solve there:
 // experiments/analysis/projection_conditioning.py).
-// L_RC is flat along that error, but the envelope gradient is not: it is
-// off by as much. The refit tolerates it. The polish (polish_project)
-// line-searches a loss whose L_RC share is ~half, and there a gradient that
-// far off the function ended the L-BFGS runs as converged while L_CT still
-// fell (seed 1: at 940 of 4,000 iterations). With `qr` the same ridge
-// problem is solved by QR of [A/sqrt(N); sqrt(ridge) I] (cond up to ~1e7).
+// L_RC is flat along that error, but the envelope gradient 2(Aw - C)w'/N
+// that L-BFGS follows is not: it is off by as much. With `qr` (the polish's
+// projection) the same ridge problem is solved by QR of
+// [A/sqrt(N); sqrt(ridge) I] (cond up to ~1e7), and the gradient is the
+// ridge problem's own. (It did not stop projected polishes that end early
+// on a flat stretch, where an L-BFGS iteration gains less than its 1e-15
+// tolerance: [16, 64, 128, 64, 16] seed 1 ended at ~940 of 4,000 iterations
+// with the normal equations, at ~600 with QR.) The refit keeps the normal
+// equations, and its results.
 constexpr double kProjectRidge = 1e-12;
 
 struct OutputProjection {
