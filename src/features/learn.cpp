@@ -695,7 +695,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
   // The tangential loss by the encoder's fused third-order jet where it
   // applies (autoencoder.derivatives), else by nested autograd.
   const bool jet3 = tangential_by_jet(o, n, opts.device(), ctx.log);
-  OutputProjection* projection = nullptr;  // set during a projected polish (polish_project)
+  std::optional<OutputProjection> projection;  // set during a projected polish (polish_project)
   auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
                      double w_rc) {
     at::Tensor P;
@@ -844,14 +844,11 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
       res.polish_decoder_rc.push_back({double(total + done), before, fit.start_rc[size_t(fit.kept - 1)]});
     };
     Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
-    std::optional<OutputProjection> proj;
     std::vector<at::Tensor> moved = res.model->parameters();
     if (o.polish_project) {
-      proj.emplace(res.model->decoder(), /*by_qr=*/true);
-      projection = &*proj;
-      moved.clear();
-      for (const auto& p : res.model->encoder()->parameters()) moved.push_back(p);
-      for (const auto& p : proj->hidden_parameters()) moved.push_back(p);
+      projection.emplace(res.model->decoder(), /*by_qr=*/true);
+      moved = res.model->encoder()->parameters();
+      for (const auto& p : projection->hidden_parameters()) moved.push_back(p);
     }
     const LbfgsRun run = run_lbfgs(
         moved, o.polish_steps, 20,
@@ -889,7 +886,7 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     // The last closure call may have been a line-search trial point: the
     // history's last row is the loss at the final parameters.
     const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
-    projection = nullptr;  // the output layer stays at the final evaluation's solution
+    projection.reset();  // the output layer stays at the final evaluation's solution
     res.history.back() = {double(total + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
     res.polish_steps = done;
     if (widened) {

@@ -109,13 +109,14 @@ struct FeaturesOptions {
   // (refit_jitter), and keeps the best: the fit is non-convex, and from the
   // decoder as it is it may not move at all.
   int64_t polish_decoder_every = 0;
-  // Variable projection inside the polish: every loss evaluation solves the
-  // decoder's output layer by least squares (OutputProjection, as the
-  // "varpro" refit), and L-BFGS moves the encoder and the decoder's hidden
-  // layers only.
-  bool polish_project = false;
   int64_t polish_decoder_steps = 200;
   int64_t polish_decoder_starts = 1;
+  // Variable projection inside the polish: every loss evaluation solves the
+  // decoder's output layer by ridge least squares (OutputProjection, as the
+  // "varpro" refit, but by QR), and L-BFGS moves the encoder and the
+  // decoder's hidden layers only. L_RC then falls ~100x, so polish_w_rc
+  // must rise about as much to keep its share of the loss. No decoder fits.
+  bool polish_project = false;
   // Decoder refit: after training, the encoder is frozen and the decoder alone
   // is fitted to c(x) for this many Adam steps (lr decaying geometrically
   // from refit_lr to refit_lr / 100). The features, and so every
