@@ -80,13 +80,14 @@ pirl_library(NAME pirl_training  DIR src/training  TORCH DEPS pirl_pde pirl_samp
 pirl_library(NAME pirl_control   DIR src/control   TORCH DEPS pirl_sampling pirl_reference pirl_models)
 pirl_library(NAME pirl_features  DIR src/features  TORCH DEPS pirl_reduction pirl_models)
 pirl_library(NAME pirl_io        DIR src/io        TORCH DEPS pirl_training pirl_control pirl_features)
+pirl_library(NAME pirl_pipeline  DIR src/pipeline  TORCH DEPS pirl_io)
 
 # The CLI is a library (run_cli) plus a one-line main, so that tests can run
 # the binary's code path in-process.
 file(GLOB app_srcs CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/src/app/*.cpp)
 list(REMOVE_ITEM app_srcs ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 add_library(pirl_app STATIC ${app_srcs})
-target_link_libraries(pirl_app PUBLIC pirl_io pirl_parallel cxxopts::cxxopts)
+target_link_libraries(pirl_app PUBLIC pirl_pipeline pirl_parallel cxxopts::cxxopts)
 target_precompile_headers(pirl_app REUSE_FROM pirl_pch_torch)
 add_executable(pirl ${CMAKE_SOURCE_DIR}/src/app/main.cpp)
 target_link_libraries(pirl PRIVATE pirl_app)

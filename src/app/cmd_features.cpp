@@ -26,6 +26,7 @@
 #include "io/config.hpp"
 #include "io/json_reader.hpp"
 #include "io/plot.hpp"
+#include "io/run_report.hpp"
 #include "io/reduced_model_json.hpp"
 #include "models/jet.hpp"
 #include "reduction/reduce.hpp"
@@ -441,7 +442,8 @@ json learn_features(const CommandArgs& a, const io::ExperimentConfig& cfg, const
       if (!a.quiet) log << "\n=== pipeline on the " << name << " features: pirl run " << cfg_path.string() << "\n";
       const io::ExperimentConfig pc = io::load_config(cfg_path.string());
       a.check_resources(pc);
-      json m = run_experiment(a, pc, io::RunDir(dir.path() / ("pipeline_" + name)));
+      const io::RunDir sub(dir.path() / ("pipeline_" + name));
+      json m = io::to_json(pipeline::run(pc, a.context(pc), run_options(a, sub)));
       const json& st = m["state_eval"]["test"];
       cmp[name] = {{"config", cfg_path.filename().string()},
                    {"dir", "pipeline_" + name},

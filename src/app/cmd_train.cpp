@@ -16,14 +16,8 @@
 #include "core/error.hpp"
 #include "core/timer.hpp"
 #include "io/dataset_csv.hpp"
-#include "io/problem.hpp"
 #include "models/field.hpp"
-#include "reference/exact_solution.hpp"
-#include "training/train.hpp"
-#if __has_include("sampling/sampler.hpp")
-#include "sampling/sampler.hpp"
-#define PIRL_HAVE_SAMPLER 1
-#endif
+#include "pipeline/stages.hpp"
 
 namespace pirl::app {
 
@@ -32,25 +26,6 @@ void add_train_options(cxxopts::Options& o) {
                   cxxopts::value<std::string>()->default_value("mc"))(
       "resume", "continue from <out>/checkpoint.pt (ends bit-identical to an uninterrupted run)");
 }
-
-namespace {
-
-std::vector<Eigen::VectorXd> grid_points(const std::vector<std::vector<double>>& axes) {
-  std::vector<Eigen::VectorXd> pts(1, Eigen::VectorXd(0));
-  for (const auto& ax : axes) {
-    std::vector<Eigen::VectorXd> next;
-    for (const auto& p : pts)
-      for (double x : ax) {
-        Eigen::VectorXd q(p.size() + 1);
-        q << p, x;
-        next.push_back(q);
-      }
-    pts.swap(next);
-  }
-  return pts;
-}
-
-}  // namespace
 
 int run_train(const CommandArgs& a) {
   Stopwatch clock;
@@ -85,47 +60,23 @@ int run_train(const CommandArgs& a) {
   if (a.writes()) dir_holder.emplace(a.run_dir(cfg));
   RunContext ctx = a.context(cfg);
 
-  io::Problem problem = io::build_problem(cfg, ctx);
-  training::Domain dom;
-  dom.model = problem.model();
-  dom.T = cfg.problem.T;
-  dom.xi_axes = cfg.grid.xi;
-  dom.t_axis = cfg.grid.t;
-  dom.test_t = cfg.evaluate.test_t;
-
+  const io::Problem problem = pipeline::reduce(cfg, ctx);
   std::vector<double> times = cfg.grid.t;
   for (double t : cfg.evaluate.test_t) times.push_back(t);
   std::sort(times.begin(), times.end());
-  auto exact = reference::make_exact_solution(dom.model, dom.T, dom.xi_axes, times, cfg.reference);
-
+  const auto exact = pipeline::reference(cfg, problem.model(), times);
   if (data_arg == "mc") {
-#ifdef PIRL_HAVE_SAMPLER
-    data = sampling::simulate_reduced(dom.model, cfg.problem.kind, dom.T, grid_points(dom.xi_axes), dom.t_axis,
-                                      cfg.simulate, ctx);
-#else
-    throw InputError("--data mc: the reduced sampler (sampling/sampler.hpp) is not built; use --data exact");
-#endif
+    sampling::SimulateOptions so = cfg.simulate;
+    so.mode = sampling::SimulateOptions::Mode::reduced;  // --data mc is reduced Monte Carlo on the grid
+    so.states.clear();
+    data = pipeline::simulate(cfg, problem, so, ctx);
   } else if (data_arg == "exact") {
-    data.k = dom.k();
-    data.problem = cfg.problem.kind;
-    for (const auto& p : grid_points(dom.xi_axes))
-      for (double t : dom.t_axis) {
-        sampling::DataRow r;
-        r.xi.assign(p.data(), p.data() + p.size());
-        r.t = t;
-        r.horizon = cfg.problem.kind == reduction::ProblemKind::value ? dom.T - t : t;
-        r.value = exact->value(p, t);
-        // log φ for fits in V space (train.data_loss = "log_weighted"):
-        // −V from the reference, finite where φ underflows.
-        if (cfg.problem.kind == reduction::ProblemKind::value) r.log_value = -exact->cost_to_go(p, t);
-        data.rows.push_back(r);
-      }
-    data.meta["estimator"] = "exact reference (" + exact->method() + ")";
+    data = pipeline::exact_dataset(cfg, *exact);
   }
 
   training::TrainResult res;
   try {
-    res = training::train(dom, data, cfg.train, ctx, {out_path, resume, -1});
+    res = pipeline::train(cfg, problem.model(), data, ctx, {out_path, resume, -1});
   } catch (const Interrupted& e) {
     std::vector<std::string> extra;
     if (data_arg != "mc") extra = {"--data", data_arg};
@@ -136,7 +87,7 @@ int run_train(const CommandArgs& a) {
   const io::RunDir& dir = *dir_holder;
   dir.write_resolved_config(cfg.resolved, a.command, a.seed, a.threads);
   auto truth = [&](const Eigen::VectorXd& xi, double t) { return exact->value(xi, t); };
-  auto ev = training::evaluate(res.field, dom, truth, &res.selection, &data);
+  auto ev = training::evaluate(res.field, pipeline::domain(cfg, problem.model()), truth, &res.selection, &data);
   models::export_torchscript(res.field, dir.file("model.pt").string());
   auto metrics = training::metrics_json(res.summary, ev);
   metrics["reference"] = exact->method();

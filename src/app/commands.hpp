@@ -15,6 +15,7 @@
 #include "io/variants.hpp"
 #include "io/resources.hpp"
 #include "io/run_dir.hpp"
+#include "pipeline/run.hpp"
 
 namespace pirl::app {
 
@@ -78,11 +79,9 @@ int run_bench(const CommandArgs& a);
 int run_simulate(const CommandArgs& a);
 int run_reference(const CommandArgs& a);
 int run_pipeline(const CommandArgs& a);
-// One pipeline run of a validated config into `dir`; returns its metrics.json.
-nlohmann::json run_experiment(const CommandArgs& a, const io::ExperimentConfig& cfg, const io::RunDir& dir);
-// A sweep: one run_experiment per point in dir/<point>/, then sweep.csv,
-// metrics.json, plots and report.md that compare the points.
-int run_sweep(const CommandArgs& a, const io::Experiment& ex, const io::RunDir& dir);
+// The pipeline options of a run into `dir` for this command line: the
+// resume hint of an interrupted training, and a line printed per finished run.
+pipeline::RunOptions run_options(const CommandArgs& a, const io::RunDir& dir);
 int run_sample_complexity(const CommandArgs& a);
 int run_suite(const CommandArgs& a);
 void add_suite_options(cxxopts::Options& o);
