@@ -42,6 +42,6 @@ function(pirl_tests DIR)
   endforeach()
 endfunction()
 
-foreach(d core systems reduction sampling reference pde training io models control features app dist)
+foreach(d core systems reduction sampling reference pde training io models control features pipeline app dist)
   pirl_tests(${d})
 endforeach()

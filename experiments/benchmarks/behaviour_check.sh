@@ -2,7 +2,8 @@
 # Behaviour check of a refactor: runs the same commands with two pirl
 # binaries (same seed, one thread) and compares what they wrote:
 #   metrics.json        every figure equal, timings and dates aside
-#   dataset.csv, reference.csv, sweep/suite csv files   byte-identical
+#   dataset.csv, reference.csv   byte-identical; other csv files equal but
+#                       for timing columns; run-directory paths are masked
 #   model.pt, encoder.pt   the TorchScript parameters bit-identical
 # The cases are the ones of issue 33: run (quickstart, safety_3d), control
 # (control_3d), features (features_3d and features_loop_3d, smoke scale), the
@@ -101,6 +102,22 @@ def cmp(a, b, path):
             cmp(x, y, f"{path}[{i}]")
     elif a != b:
         diffs.append(f"{path}: {a!r} vs {b!r}")
+def norm(v, root):
+    return v.replace(root, '<RUN>') if isinstance(v, str) else v
+def strip_paths(j, root):
+    if isinstance(j, dict):
+        return {k: strip_paths(v, root) for k, v in j.items()}
+    if isinstance(j, list):
+        return [strip_paths(v, root) for v in j]
+    return norm(j, root)
+def csv_rows(p):
+    # Columns named like timings (wall_s, train_s, ...) are dropped.
+    lines = open(p).read().splitlines()
+    if not lines:
+        return lines
+    head = lines[0].split(',')
+    keep = [i for i, h in enumerate(head) if not volatile.search(h)]
+    return [','.join(c for i, c in enumerate(l.split(',')) if i in keep) for l in lines]
 files = 0
 for root, _, names in os.walk(a_dir):
     for n in names:
@@ -113,16 +130,17 @@ for root, _, names in os.walk(a_dir):
             if n.endswith(('.json', '.csv', '.pt')):
                 diffs.append(f"{rel}: missing in new")
             continue
-        if n == 'metrics.json' or (n.endswith('.json') and n not in ('config.resolved.json',) and not n.endswith('.meta.json')):
-            cmp(json.load(open(pa)), json.load(open(pb)), rel)
+        if n.endswith('.json') and n != 'config.resolved.json' and not n.endswith('.meta.json'):
+            ja = strip_paths(json.load(open(pa)), os.path.abspath(a_dir))
+            jb = strip_paths(json.load(open(pb)), os.path.abspath(b_dir))
+            ja = strip_paths(ja, a_dir); jb = strip_paths(jb, b_dir)
+            cmp(ja, jb, rel)
             files += 1
-        elif n.endswith('.csv') and n != 'loss_history.csv' or n == 'loss_history.csv' and 'features' not in rel:
-            if n == 'loss_history.csv':
-                # step,phase,lr,loss,pde,data,wall_s: all but the wall time
-                strip = lambda p: [l.rsplit(',', 1)[0] for l in open(p)]
-                same = strip(pa) == strip(pb)
-            else:
+        elif n.endswith('.csv'):
+            if n in ('dataset.csv', 'reference.csv'):
                 same = open(pa, 'rb').read() == open(pb, 'rb').read()
+            else:
+                same = csv_rows(pa) == csv_rows(pb)
             if not same:
                 diffs.append(f"{rel}: differs")
             files += 1

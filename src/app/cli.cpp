@@ -9,6 +9,7 @@
 #include "app/commands.hpp"
 #include "core/device.hpp"
 #include "core/error.hpp"
+#include "core/printable.hpp"
 #include "core/threads.hpp"
 #include "models/jet.hpp"
 #include "parallel/options.hpp"
@@ -55,7 +56,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     if (c.name == name) cmd = &c;
   if (cmd && !cmd->run) return run_launch(argc, argv, err);
   if (!cmd) {
-    err << "pirl: unknown command '" << name << "'\n\n";
+    err << "pirl: unknown command '" << pirl::printable(name) << "'\n\n";
     print_usage(err);
     return 2;
   }
@@ -151,19 +152,19 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     set_compute_threads(1);
     return cmd->run(a);
   } catch (const pirl::Interrupted& e) {
-    err << "pirl " << name << ": " << e.what() << "\n";
+    err << "pirl " << name << ": " << pirl::printable(e.what()) << "\n";
     return 128 + e.signal();
   } catch (const pirl::InputError& e) {
-    err << "pirl " << name << ": error: " << e.what() << "\n";
+    err << "pirl " << name << ": error: " << pirl::printable(e.what()) << "\n";
     return 2;
   } catch (const cxxopts::exceptions::exception& e) {
-    err << "pirl " << name << ": error: " << e.what() << "\n";
+    err << "pirl " << name << ": error: " << pirl::printable(e.what()) << "\n";
     return 2;
   } catch (const pirl::RuntimeFailure& e) {
-    err << "pirl " << name << ": failed: " << e.what() << "\n";
+    err << "pirl " << name << ": failed: " << pirl::printable(e.what()) << "\n";
     return 1;
   } catch (const std::exception& e) {
-    err << "pirl " << name << ": failed: " << e.what() << "\n";
+    err << "pirl " << name << ": failed: " << pirl::printable(e.what()) << "\n";
     return 1;
   }
 }

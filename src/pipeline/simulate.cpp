@@ -12,6 +12,7 @@
 #include "io/simulate_report.hpp"
 #include "pipeline/stages.hpp"
 #include "sampling/normals.hpp"
+#include "sampling/sampler_state.hpp"
 #include "sampling/start_points.hpp"
 
 namespace pirl::pipeline {

@@ -63,13 +63,6 @@ struct SamplerState {
   std::vector<double> moments;  // per unit and horizon: shift, mean, m2, n
 };
 
-// The state as bytes, for a checkpoint: "PIRLSIM1", the run's fingerprint
-// (a resume must be the same run), units, horizons, the done flags, then the
-// units' moments. The reader throws InputError naming `file` when the bytes
-// are not such a state or belong to another fingerprint.
-std::string sampler_state_bytes(const SamplerState& st, uint64_t fingerprint);
-SamplerState sampler_state_from_bytes(const std::string& bytes, uint64_t fingerprint, const std::string& file);
-
 struct SamplerControl {
   const SamplerState* resume = nullptr;  // units already done (must match this run's plan)
   SamplerState* state = nullptr;         // receives the units' state (complete or interrupted)

@@ -1,7 +1,7 @@
 #include <cstring>
 
 #include "core/error.hpp"
-#include "sampling/sampler.hpp"
+#include "sampling/sampler_state.hpp"
 
 namespace pirl::sampling {
 
