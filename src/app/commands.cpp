@@ -1,11 +1,10 @@
 #include "app/commands.hpp"
 
-#include <cstdlib>
 #include <iostream>
+#include <optional>
 
-#include "core/device.hpp"
-#include "core/error.hpp"
 #include "core/interrupt.hpp"
+#include "io/preflight.hpp"
 
 namespace pirl::app {
 
@@ -29,27 +28,12 @@ RunContext CommandArgs::context(const io::ExperimentConfig& cfg) const {
 
 io::Experiment CommandArgs::load_experiment() const {
   io::Experiment ex = io::load_experiment(config_path, sets);
-  // An unusable device is an input error before anything is written; a
-  // --device replaces the config's, also in what config.resolved.json records.
-  auto apply = [&](io::ExperimentConfig& c) {
-    if (device_given) {
-      c.device = device;
-      c.resolved["device"] = device;
-    } else {
-      validate_device(c.device, "device");
-    }
-  };
-  apply(ex.base);
-  for (auto& p : ex.points) apply(p.config);
+  io::use_device(ex, device_given ? std::optional<std::string>(device) : std::nullopt);
   return ex;
 }
 
 io::ExperimentConfig CommandArgs::load() const {
-  io::Experiment ex = load_experiment();
-  if (ex.is_sweep() && !quiet)
-    (log ? *log : std::cerr) << "pirl " << command << ": note: the config's sweep (" << ex.points.size()
-              << " points) is ignored; `pirl run` expands sweeps, or pin a point with --set\n";
-  return ex.base;
+  return io::single_config(load_experiment(), command, quiet, log ? *log : std::cerr);
 }
 
 std::filesystem::path CommandArgs::run_dir_path(const io::ExperimentConfig& cfg) const {
@@ -78,24 +62,8 @@ std::string CommandArgs::command_line(const std::vector<std::string>& extra) con
 void CommandArgs::check_resources(const io::ExperimentConfig& cfg, io::ResourceOptions opt) const {
   opt.command = command;
   opt.threads = threads;
-  const io::ResourceEstimate e = io::estimate_resources(cfg, opt);
-  double available = io::available_memory_bytes();
-  // Test hook, also a way to budget below a shared machine's free memory.
-  if (const char* s = std::getenv("PIRL_MEM_AVAILABLE")) {
-    char* end = nullptr;
-    const double v = std::strtod(s, &end);
-    if (end == s || *end != '\0' || !(v >= 0)) throw InputError("PIRL_MEM_AVAILABLE: expected a byte count, got '" + std::string(s) + "'");
-    available = v;
-  }
-  io::check_resources(e, available, force);
-  std::ostream& out = log ? *log : std::cerr;
-  if (force && available >= 0 && e.bytes() > available)
-    out << "pirl " << command << ": warning: --force: " << io::describe(e) << ", with "
-              << io::format_bytes(available) << " available\n";
-  else if (!quiet && e.seconds() > 60)
-    out << "pirl " << command << ": estimate: " << io::describe(e) << "\n";
+  io::check_resources_or_throw(cfg, opt, force, quiet, log ? *log : std::cerr);
 }
-
 
 io::RunDir CommandArgs::run_dir(const io::ExperimentConfig& cfg) const {
   if (out_given) return io::RunDir(out);

@@ -1,0 +1,220 @@
+#include "pipeline/suite.hpp"
+
+#include "core/error.hpp"
+#include "core/progress.hpp"
+#include "core/timer.hpp"
+#include "io/json_reader.hpp"
+#include "io/preflight.hpp"
+#include "io/simulate_report.hpp"
+#include "io/suite_report.hpp"
+#include "pipeline/simulate.hpp"
+#include "pipeline/stages.hpp"
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+
+namespace pirl::pipeline {
+
+namespace {
+
+json read_metrics(const fs::path& dir) { return io::read_json_file((dir / "metrics.json").string()); }
+
+std::vector<std::string> concat(std::vector<std::string> a, const std::vector<std::string>& b) {
+  a.insert(a.end(), b.begin(), b.end());
+  return a;
+}
+
+// Every selected config, with its sets and variants, loads and validates.
+std::vector<const io::SuiteEntry*> validate(const io::SuiteSpec& suite, const SuiteOptions& opt) {
+  std::vector<const io::SuiteEntry*> todo;
+  for (const auto& e : suite.entries) {
+    if (opt.report_only || (!opt.only.empty() && !opt.only.count(e.id))) continue;
+    const fs::path cfg = suite.dir / e.config;
+    const std::vector<std::string> sets = concat(opt.sets, e.sets);
+    try {
+      io::load_experiment(cfg.string(), sets);
+      for (const auto& v : e.variants) io::load_experiment(cfg.string(), concat(sets, v.sets));
+    } catch (const InputError& err) {
+      throw InputError("suite experiment " + e.id + " (" + cfg.string() + "): " + err.what());
+    }
+    todo.push_back(&e);
+  }
+  return todo;
+}
+
+class SuiteRunner {
+ public:
+  SuiteRunner(const io::SuiteSpec& suite, const RunContext& ctx, const SuiteOptions& opt, bool full_scale)
+      : suite_(suite), ctx_(ctx), opt_(opt), full_scale_(full_scale) {}
+
+  io::SuiteOutcome run_entry(const io::SuiteEntry& e) const {
+    io::SuiteOutcome o;
+    o.entry = &e;
+    o.dir = opt_.out / e.id;
+    Stopwatch clock;
+    const fs::path cfg = suite_.dir / e.config;
+    // Variants rerun the entry's command; those of sample_complexity, the pipeline.
+    const std::string variant_command = e.command == "features" ? "features" : "run";
+    try {
+      if (e.command == "sample_complexity") {
+        o.metrics = run_sample_complexity_entry(e, cfg, o.dir);
+      } else {
+        run_child({e.command, cfg, concat(opt_.sets, e.sets), o.dir});
+        o.metrics = read_metrics(o.dir);
+      }
+      for (size_t j = 0; j < e.variants.size(); ++j) {
+        const fs::path vdir = o.dir / ("variant_" + std::to_string(j + 1));
+        run_child({variant_command, cfg, concat(concat(opt_.sets, e.sets), e.variants[j].sets), vdir});
+        o.variants.push_back(read_metrics(vdir));
+      }
+    } catch (const std::exception& err) {
+      o.error = err.what();
+      *opt_.log << "suite: " << e.id << " FAILED: " << o.error << "\n";
+    }
+    o.wall_s = clock.seconds();
+    if (o.error.empty()) io::RunDir(o.dir).write_json("suite_entry.json", {{"id", e.id}, {"wall_s", o.wall_s}});
+    return o;
+  }
+
+ private:
+  io::Experiment load(const SuiteChild& c) const {
+    io::Experiment ex = io::load_experiment(c.config.string(), c.sets);
+    io::use_device(ex, opt_.device);
+    return ex;
+  }
+
+  void check_resources(const SuiteChild& c, const io::ExperimentConfig& cfg) const {
+    io::ResourceOptions ro;
+    ro.command = c.command;
+    ro.threads = ctx_.threads;
+    io::check_resources_or_throw(cfg, ro, opt_.force, opt_.quiet, *ctx_.log);
+  }
+
+  void run_child(const SuiteChild& c) const {
+    if (c.command == "features") {
+      if (!opt_.features) throw RuntimeFailure("suite: no feature learning given for " + c.config.string());
+      opt_.features(c);
+      return;
+    }
+    const io::Experiment ex = load(c);
+    // Every run of a sweep must fit: check them all before the first starts.
+    if (ex.is_sweep())
+      for (const auto& p : ex.points) check_resources(c, p.config);
+    else
+      check_resources(c, ex.base);
+    const io::RunDir dir(c.out);
+    RunContext ctx = ctx_;
+    ctx.device = ex.base.device;
+    RunOptions ro;
+    if (opt_.run_options) {
+      ro = opt_.run_options(c, dir);
+    } else {
+      ro.dir = &dir;
+      ro.command = c.command;
+    }
+    const json m = run(ex, ctx, ro);
+    if (opt_.run_done) opt_.run_done(c, ex, m, dir);
+  }
+
+  // simulate --sample-complexity of one mode.
+  void run_monte_carlo(const SuiteChild& c) const {
+    const io::Experiment ex = load(c);
+    const io::ExperimentConfig& cfg = io::single_config(ex, c.command, opt_.quiet, *ctx_.log);
+    const io::RunDir dir(c.out);
+    RunContext ctx = ctx_;
+    ctx.device = cfg.device;
+    const io::Problem problem = reduce(cfg, ctx);
+    const auto s = sample_complexity(cfg, problem, ctx);
+    dir.write_resolved_config(cfg.resolved, c.command, ctx.seed, ctx.threads);
+    std::string why;
+    const bool plotted = io::write_sample_complexity(dir, cfg, s, &why);
+    if (opt_.sample_complexity_done) opt_.sample_complexity_done(c, s, plotted, why, dir);
+  }
+
+  // MC without and with reduction, and the PINN trained on reduced MC data at
+  // each path count (the config's sweep); one plot with the three curves.
+  json run_sample_complexity_entry(const io::SuiteEntry& e, const fs::path& cfg, const fs::path& out) const {
+    std::vector<std::pair<std::string, json>> mc;
+    for (const auto& [mode, paths] : e.mc) {
+      std::vector<std::string> sets = e.sets;
+      sets.push_back("simulate.sample_complexity.modes=[\"" + mode + "\"]");
+      if (full_scale_) sets.push_back("simulate.sample_complexity.paths=" + json(paths).dump());
+      const fs::path dir = out / ("mc_" + mode);
+      run_monte_carlo({"simulate", cfg, concat(opt_.sets, sets), dir});
+      mc.emplace_back(mode, read_metrics(dir));
+    }
+    run_child({"run", cfg, concat(opt_.sets, e.sets), out / "pinn"});
+    return io::write_sample_complexity_entry(out, e.title, mc, read_metrics(out / "pinn"));
+  }
+
+  const io::SuiteSpec& suite_;
+  const RunContext& ctx_;
+  const SuiteOptions& opt_;
+  bool full_scale_;
+};
+
+// An experiment not run now, from its earlier run in `out`; false when there
+// is none, or an incomplete one.
+bool earlier_outcome(const io::SuiteEntry& e, const fs::path& out, io::SuiteOutcome* o) {
+  const fs::path dir = out / e.id;
+  if (!fs::exists(dir / "metrics.json")) return false;
+  try {
+    o->entry = &e;
+    o->dir = dir;
+    o->reused = true;
+    o->metrics = read_metrics(dir);
+    o->wall_s = -1;
+    if (fs::exists(dir / "suite_entry.json")) {
+      o->wall_s = io::read_json_file((dir / "suite_entry.json").string())["wall_s"].get<double>();
+    } else if (fs::exists(out / "metrics.json")) {  // written by the earlier suite run
+      const json earlier = read_metrics(out);
+      for (const auto& x : earlier["experiments"])
+        if (x["id"] == e.id && x["ok"].get<bool>()) o->wall_s = x["wall_s"].get<double>();
+    }
+    if (o->wall_s < 0) return false;
+    for (size_t j = 0; j < e.variants.size(); ++j)
+      o->variants.push_back(read_metrics(dir / ("variant_" + std::to_string(j + 1))));
+    return true;
+  } catch (const std::exception&) {
+    return false;  // an incomplete earlier run: leave it out of the report
+  }
+}
+
+}  // namespace
+
+io::SuiteSummary run_suite(const io::SuiteSpec& suite, const RunContext& ctx, const SuiteOptions& opt) {
+  Stopwatch total;
+  io::SuiteSummary s;
+  s.scale = io::suite_scale(opt.sets);
+  s.out = opt.out;
+  const std::vector<const io::SuiteEntry*> todo = validate(suite, opt);
+  std::ostream& log = *opt.log;
+  log << "suite: " << todo.size() << " experiments, scale " << s.scale << ", output " << opt.out.string() << "\n";
+
+  const SuiteRunner runner(suite, ctx, opt, s.scale == "full");
+  std::vector<io::SuiteOutcome> outcomes;
+  for (size_t i = 0; i < todo.size(); ++i) {
+    const io::SuiteEntry& e = *todo[i];
+    log << "\n##### [suite " << i + 1 << "/" << todo.size() << "] " << e.id << ": " << e.title << " (elapsed "
+        << format_duration(total.seconds()) << ")\n";
+    outcomes.push_back(runner.run_entry(e));
+    if (!outcomes.back().error.empty()) ++s.failed;
+  }
+  s.ran = todo.size();
+
+  // With --only, the report still covers the other experiments, from their
+  // earlier runs in the same output folder where those exist.
+  for (const auto& e : suite.entries) {
+    bool ran = false;
+    for (size_t i = 0; i < todo.size(); ++i)
+      if (todo[i] == &e) {
+        s.shown.push_back(outcomes[i]);
+        ran = true;
+      }
+    io::SuiteOutcome o;
+    if (!ran && earlier_outcome(e, opt.out, &o)) s.shown.push_back(std::move(o));
+  }
+  return s;
+}
+
+}  // namespace pirl::pipeline
