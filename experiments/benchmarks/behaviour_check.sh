@@ -80,16 +80,18 @@ resumed() {
 }
 
 compare() {
-  $PY - "$1" "$2" <<'EOF'
+  $PY - "$1" "$2" "$3" <<'EOF'
 import json, os, re, sys
-a_dir, b_dir = sys.argv[1], sys.argv[2]
+a_dir, b_dir, case = sys.argv[1], sys.argv[2], sys.argv[3]
 # Timings, rates, dates and machine names differ between any two runs.
 volatile = re.compile(r'(^|_)(s|wall_s|cpu_s|seconds|per_s|date|machine|time)$|_s$|per_s|per_cpu_s|rng_|^rate$|^eta|^resumed_from$|lacks_earlier')
+# A resumed run counts the work of its own invocation (the normals it drew).
+resumed_counts = re.compile(r'^normals$') if case.startswith('resume_') else None
 diffs = []
 def cmp(a, b, path):
     if isinstance(a, dict) and isinstance(b, dict):
         for k in sorted(set(a) | set(b)):
-            if volatile.search(k):
+            if volatile.search(k) or (resumed_counts and resumed_counts.search(k)):
                 continue
             if k not in a or k not in b:
                 diffs.append(f"{path}.{k}: only in {'new' if k in b else 'base'}")
@@ -102,8 +104,10 @@ def cmp(a, b, path):
             cmp(x, y, f"{path}[{i}]")
     elif a != b:
         diffs.append(f"{path}: {a!r} vs {b!r}")
+# Run-directory paths: WORKDIR/{base,new}/<case>, wherever WORKDIR was.
+run_path = re.compile(r'(/[^\s\'"]*)?/(base|new)/' + re.escape(case))
 def norm(v, root):
-    return v.replace(root, '<RUN>') if isinstance(v, str) else v
+    return run_path.sub('<RUN>', v.replace(root, '<RUN>')) if isinstance(v, str) else v
 def strip_paths(j, root):
     if isinstance(j, dict):
         return {k: strip_paths(v, root) for k, v in j.items()}
@@ -175,6 +179,6 @@ for c in $CASES; do
   t0=$(date +%s)
   run_case "$NEW" "$n" "$c" >"$n.log" 2>&1 || { echo "  new failed (see $n.log)"; status=1; continue; }
   echo "  new: $(($(date +%s) - t0)) s"
-  compare "$b" "$n" || status=1
+  compare "$b" "$n" "$c" || status=1
 done
 exit $status
