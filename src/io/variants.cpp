@@ -216,7 +216,10 @@ ExperimentConfig load_config(const std::string& path, const std::vector<std::str
 }
 
 Experiment load_experiment(const std::string& path, const std::vector<std::string>& overrides) {
-  json root = read_config_tree(path);
+  return parse_experiment(read_config_tree(path), path, overrides);
+}
+
+Experiment parse_experiment(json root, const std::string& path, const std::vector<std::string>& overrides) {
   std::vector<std::string> explicit_keys;
   for (const auto& o : overrides) {
     apply_override(root, o);

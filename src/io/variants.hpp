@@ -65,6 +65,11 @@ struct Experiment {
 // Reads the file, applies --set overrides, the scale and the sweep; validates
 // the base config and every sweep point.
 Experiment load_experiment(const std::string& path, const std::vector<std::string>& overrides = {});
+// The same of a config tree already in memory (its "base" chain resolved),
+// as if read from the file `source`: relative paths in it (a TorchScript
+// module, a data file) resolve against source's folder.
+Experiment parse_experiment(nlohmann::json root, const std::string& source,
+                            const std::vector<std::string>& overrides = {});
 
 // ---- the pieces, exposed for tests
 
