@@ -4,7 +4,7 @@
 
 #include "app/commands.hpp"
 #include "core/timer.hpp"
-#include "io/problem.hpp"
+#include "pipeline/stages.hpp"
 #include "io/reduced_model_json.hpp"
 #include "reduction/reduce.hpp"
 #include "systems/cost.hpp"
@@ -20,7 +20,7 @@ int run_reduce(const CommandArgs& a) {
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context(cfg);
 
-  io::Problem problem = io::build_problem(cfg, ctx);
+  const io::Problem problem = pipeline::reduce(cfg, ctx);
   const auto& summary = problem.reduction;
   const auto& sde = problem.sde;
   const auto& features = problem.features;

@@ -15,7 +15,7 @@
 #include "app/commands.hpp"
 #include "core/error.hpp"
 #include "core/timer.hpp"
-#include "io/problem.hpp"
+#include "pipeline/stages.hpp"
 #include "io/reference_csv.hpp"
 #include "reference/exact_solution.hpp"
 
@@ -28,7 +28,7 @@ int run_reference(const CommandArgs& a) {
   io::RunDir dir = a.run_dir(cfg);
   RunContext ctx = a.context(cfg);
 
-  io::Problem problem = io::build_problem(cfg, ctx);
+  const io::Problem problem = pipeline::reduce(cfg, ctx);
   const auto& model = problem.model();
   const double T = cfg.problem.T;
   auto sol = reference::make_exact_solution(model, T, cfg.grid.xi, cfg.grid.t, cfg.reference);

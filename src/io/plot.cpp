@@ -19,15 +19,7 @@ static std::string quoted(const std::string& s) {
   return q + "\"";
 }
 
-bool gnuplot_available() { return std::system("command -v gnuplot >/dev/null 2>&1") == 0; }
-
-bool render_png(const PlotSpec& spec, const std::filesystem::path& png, std::string* why) {
-  if (!gnuplot_available()) {
-    if (why) *why = "gnuplot not found (install gnuplot-nox)";
-    return false;
-  }
-  const auto tmp_png = temp_name_for(png);
-  const auto script = png.parent_path() / ("." + png.filename().string() + ".gp");
+std::string gnuplot_script(const PlotSpec& spec, const std::string& output) {
   std::ostringstream s;
   s.precision(10);
   for (size_t i = 0; i < spec.series.size(); ++i) {
@@ -43,12 +35,14 @@ bool render_png(const PlotSpec& spec, const std::filesystem::path& png, std::str
     s << "EOD\n";
   }
   s << "set terminal pngcairo size " << spec.width << "," << spec.height << " noenhanced font 'Sans,10'\n"
-    << "set output " << quoted(tmp_png.string()) << "\n"
+    << "set output " << quoted(output) << "\n"
     << "set title " << quoted(spec.title) << "\n"
     << "set xlabel " << quoted(spec.xlabel) << "\nset ylabel " << quoted(spec.ylabel) << "\n"
     << "set grid\nset key outside right top\n";
-  if (spec.logx) s << "set logscale x\n";
-  if (spec.logy) s << "set logscale y\n";
+  // Log axes span decades: their ticks in exponent notation (1e-08, not
+  // 0.00000001); %g keeps path counts such as 100 and 1000 as they are.
+  if (spec.logx) s << "set logscale x\nset format x \"%g\"\n";
+  if (spec.logy) s << "set logscale y\nset format y \"%.0e\"\n";
   if (spec.three_d) s << "set zlabel " << quoted(spec.zlabel) << " rotate parallel\nset view 60,35\nset ticslevel 0\n";
   s << (spec.three_d ? "splot " : "plot ");
   for (size_t i = 0; i < spec.series.size(); ++i) {
@@ -57,9 +51,22 @@ bool render_png(const PlotSpec& spec, const std::filesystem::path& png, std::str
       << " title " << quoted(spec.series[i].title);
   }
   s << "\nunset output\n";
+  return s.str();
+}
+
+bool gnuplot_available() { return std::system("command -v gnuplot >/dev/null 2>&1") == 0; }
+
+bool render_png(const PlotSpec& spec, const std::filesystem::path& png, std::string* why) {
+  if (!gnuplot_available()) {
+    if (why) *why = "gnuplot not found (install gnuplot-nox)";
+    return false;
+  }
+  const auto tmp_png = temp_name_for(png);
+  const auto script = png.parent_path() / ("." + png.filename().string() + ".gp");
+  const std::string text = gnuplot_script(spec, tmp_png.string());
   {
     std::ofstream f(script);
-    f << s.str();
+    f << text;
   }
   std::string cmd = "gnuplot " + quoted(script.string()) + " 2>" + quoted(script.string() + ".err");
   int rc = std::system(cmd.c_str());

@@ -23,6 +23,9 @@ struct PlotSpec {
   std::vector<Series> series;
 };
 
+// The gnuplot script that draws `spec` into the PNG file `output`.
+std::string gnuplot_script(const PlotSpec& spec, const std::string& output);
+
 // Whether a gnuplot executable is available.
 bool gnuplot_available();
 
