@@ -33,6 +33,8 @@ std::string fmt(double v, int digits = 4) {
   return s.str();
 }
 
+}  // namespace
+
 pipeline::FeaturesRunOptions features_options(const CommandArgs& a, bool resume) {
   pipeline::FeaturesRunOptions opt;
   opt.resume = resume;
@@ -53,8 +55,8 @@ void print_features(const io::FeaturesSummary& s, const std::string& dir) {
             << ")\nwrote " << dir << "/{encoder.pt,metrics.json,report.md,...}\n";
 }
 
-void print_sweep(const io::Experiment& ex, const pipeline::FeaturesSweepSummary& s, const std::string& dir,
-                 double wall_s) {
+void print_sweep(const io::Experiment& ex, const pipeline::FeaturesSweepSummary& s, const std::string& dir) {
+  const double wall_s = s.wall_s;
   if (!s.compared) {
     std::cout << "features sweep " << ex.base.name << ": ran " << s.ran << " of " << ex.points.size() << " points, "
               << format_duration(wall_s) << "\nwrote " << dir << "/<point>/; gather every point with --resume\n";
@@ -65,10 +67,7 @@ void print_sweep(const io::Experiment& ex, const pipeline::FeaturesSweepSummary&
             << "/{sweep.csv,metrics.json,report.md,<point>/}\n";
 }
 
-}  // namespace
-
 int run_features(const CommandArgs& a) {
-  Stopwatch clock;
   io::Experiment ex = a.load_experiment();
   const bool resume = a.parsed && a.parsed->count("resume") > 0;
   std::set<size_t> only;
@@ -87,7 +86,7 @@ int run_features(const CommandArgs& a) {
       if (only.empty() || only.count(i)) a.check_resources(ex.points[i].config);
     const io::RunDir dir = a.run_dir(ex.base);
     const auto s = pipeline::learn_features_sweep(ex, dir, a.context(ex.base), opt, only);
-    print_sweep(ex, s, dir.path().string(), clock.seconds());
+    print_sweep(ex, s, dir.path().string());
     return 0;
   }
   a.check_resources(ex.base);

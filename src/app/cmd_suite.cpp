@@ -57,8 +57,21 @@ void add_child_hooks(const CommandArgs& a, pipeline::SuiteOptions& opt) {
     std::cout << "wrote " << dir.path().string() << "/{sample_complexity.csv,metrics.json"
               << (plotted ? ",sample_complexity.png" : "") << "}\n";
   };
-  // The seam (pipeline/suite.hpp): feature learning is still `pirl features`.
-  opt.features = [a](const pipeline::SuiteChild& c) { run_features(child_args(a, c)); };
+  opt.features_options = [a](const pipeline::SuiteChild& c) {
+    // The child's own command line: its resume hint, its checks and runs.
+    auto child = std::make_shared<CommandArgs>(child_args(a, c));
+    auto o = features_options(*child, false);
+    o.check_resources = [child](const io::ExperimentConfig& cfg) { child->check_resources(cfg); };
+    o.run_options = [child](const io::RunDir& sub) { return run_options(*child, sub); };
+    return o;
+  };
+  opt.features_done = [](const pipeline::SuiteChild&, const io::FeaturesSummary& s, const io::RunDir& dir) {
+    print_features(s, dir.path().string());
+  };
+  opt.features_sweep_done = [](const pipeline::SuiteChild&, const io::Experiment& ex,
+                               const pipeline::FeaturesSweepSummary& s, const io::RunDir& dir) {
+    print_sweep(ex, s, dir.path().string());
+  };
 }
 
 }  // namespace

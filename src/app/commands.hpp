@@ -15,6 +15,7 @@
 #include "io/variants.hpp"
 #include "io/resources.hpp"
 #include "io/run_dir.hpp"
+#include "pipeline/features.hpp"
 #include "pipeline/run.hpp"
 
 namespace pirl::app {
@@ -87,6 +88,11 @@ int run_suite(const CommandArgs& a);
 void add_suite_options(cxxopts::Options& o);
 int run_control(const CommandArgs& a);
 int run_features(const CommandArgs& a);
+// The feature-learning options of this command line, and the lines printed
+// after a run and after a sweep (also for the suite's "features" entries).
+pipeline::FeaturesRunOptions features_options(const CommandArgs& a, bool resume);
+void print_features(const io::FeaturesSummary& s, const std::string& dir);
+void print_sweep(const io::Experiment& ex, const pipeline::FeaturesSweepSummary& s, const std::string& dir);
 void add_features_options(cxxopts::Options& o);
 // pirl launch -n N -- <command> ...: parses its own arguments (argv[1] is "launch").
 int run_launch(int argc, char** argv, std::ostream& err);

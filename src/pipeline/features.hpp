@@ -45,6 +45,7 @@ struct FeaturesSweepSummary {
   size_t ran = 0;         // points run or kept by this invocation
   int kept = 0;           // points an earlier invocation finished (--resume)
   bool compared = false;  // sweep.csv, metrics.json and report.md written (every point was selected)
+  double wall_s = 0.0;    // this invocation's
 };
 
 // A sweep (the paper's architecture tables: autoencoder.encoder over widths):

@@ -66,9 +66,11 @@ FeaturesSweepSummary learn_features_sweep(const io::Experiment& ex, const io::Ru
     points.push_back(std::move(point));
   }
   out.ran = points.size();
-  if (!only.empty()) return out;
-  io::write_features_sweep(dir, ex, points, ctx.seed, total.seconds());
-  out.compared = true;
+  if (only.empty()) {
+    io::write_features_sweep(dir, ex, points, ctx.seed, total.seconds());
+    out.compared = true;
+  }
+  out.wall_s = total.seconds();
   return out;
 }
 

@@ -1,5 +1,7 @@
 #include "pipeline/suite.hpp"
 
+#include "pipeline/features.hpp"
+
 #include "core/error.hpp"
 #include "core/progress.hpp"
 #include "core/timer.hpp"
@@ -91,11 +93,7 @@ class SuiteRunner {
   }
 
   void run_child(const SuiteChild& c) const {
-    if (c.command == "features") {
-      if (!opt_.features) throw RuntimeFailure("suite: no feature learning given for " + c.config.string());
-      opt_.features(c);
-      return;
-    }
+    if (c.command == "features") return learn(c);
     const io::Experiment ex = load(c);
     // Every run of a sweep must fit: check them all before the first starts.
     if (ex.is_sweep())
@@ -114,6 +112,28 @@ class SuiteRunner {
     }
     const json m = run(ex, ctx, ro);
     if (opt_.run_done) opt_.run_done(c, ex, m, dir);
+  }
+
+  // Feature learning (pipeline/features.hpp), of one config or of every
+  // point of its sweep.
+  void learn(const SuiteChild& c) const {
+    const io::Experiment ex = load(c);
+    if (ex.is_sweep())
+      for (const auto& p : ex.points) check_resources(c, p.config);
+    else
+      check_resources(c, ex.base);
+    const io::RunDir dir(c.out);
+    RunContext ctx = ctx_;
+    ctx.device = ex.base.device;
+    FeaturesRunOptions fo;
+    if (opt_.features_options) fo = opt_.features_options(c);
+    if (ex.is_sweep()) {
+      const auto s = learn_features_sweep(ex, dir, ctx, fo);
+      if (opt_.features_sweep_done) opt_.features_sweep_done(c, ex, s, dir);
+    } else {
+      const auto s = learn_features(ex.base, dir, ctx, fo);
+      if (opt_.features_done) opt_.features_done(c, s, dir);
+    }
   }
 
   // simulate --sample-complexity of one mode.

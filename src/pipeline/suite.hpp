@@ -24,6 +24,7 @@
 #include "core/context.hpp"
 #include "io/suite.hpp"
 #include "io/summary.hpp"
+#include "pipeline/features.hpp"
 #include "pipeline/run.hpp"
 
 namespace pirl::pipeline {
@@ -56,12 +57,13 @@ struct SuiteOptions {
   std::function<void(const SuiteChild&, const io::SampleComplexitySummary&, bool plotted, const std::string& why,
                      const io::RunDir&)>
       sample_complexity_done;
-  // Feature learning of a "features" child: loads child.config with
-  // child.sets, checks its resources and learns into child.out (metrics.json
-  // there). The seam to replace: feature learning still lives in the CLI
-  // (`pirl features`); once it is a pipeline function, the suite calls it
-  // here like pipeline::run, and this callback goes.
-  std::function<void(const SuiteChild&)> features;
+  // A "features" child: its FeaturesRunOptions (empty: the defaults), and
+  // what is reported after its pipeline::learn_features (or, for a sweep,
+  // learn_features_sweep).
+  std::function<FeaturesRunOptions(const SuiteChild&)> features_options;
+  std::function<void(const SuiteChild&, const io::FeaturesSummary&, const io::RunDir&)> features_done;
+  std::function<void(const SuiteChild&, const io::Experiment&, const FeaturesSweepSummary&, const io::RunDir&)>
+      features_sweep_done;
 };
 
 // Validates every selected experiment (InputError "suite experiment <id>
