@@ -84,7 +84,7 @@ compare() {
 import json, os, re, sys
 a_dir, b_dir, case = sys.argv[1], sys.argv[2], sys.argv[3]
 # Timings, rates, dates and machine names differ between any two runs.
-volatile = re.compile(r'(^|_)(s|wall_s|cpu_s|seconds|per_s|date|machine|time)$|_s$|per_s|per_cpu_s|rng_|^rate$|^eta|^resumed_from$|lacks_earlier')
+volatile = re.compile(r'(^|_)(s|wall_s|cpu_s|seconds|per_s|date|machine|time)$|_s$|per_s|per_cpu_s|rng_|^rate$|^s_per_|^eta|^resumed_from$|lacks_earlier')
 # A resumed run counts the work of its own invocation (the normals it drew).
 resumed_counts = re.compile(r'^normals$') if case.startswith('resume_') else None
 diffs = []
