@@ -4,6 +4,7 @@
 #include <array>
 #include <cmath>
 #include <functional>
+#include <memory>
 #include <optional>
 #include <sstream>
 
@@ -607,163 +608,242 @@ bool tangential_by_jet(const FeaturesOptions& o, int64_t n, c10::Device device, 
   return false;
 }
 
-FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
-                                   const RunContext& ctx, const FeaturesTrainControl& control) {
-  const int n = sde.dim();
-  const auto dtype = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
+namespace {
+
+// A checkpoint written after the polish serves only a resume that asks the same polish.
+void check_same_polish(const PolishRecord& p, const FeaturesOptions& o, const std::filesystem::path& dir) {
+  auto same = [&](bool ok, const std::string& holds, const std::string& asks, const std::string& key) {
+    if (!ok)
+      throw InputError("--resume: the checkpoint in " + dir.string() + " holds a polish " + holds +
+                       ", the config asks " + asks + " (autoencoder." + key + "); a resume continues the same run");
+  };
+  same(p.requested == o.polish_steps, "of " + std::to_string(p.requested) + " iterations",
+       std::to_string(o.polish_steps), "polish_steps");
+  same(p.project == int64_t(o.polish_project), p.project ? "with the projected output layer" : "without the projection",
+       o.polish_project ? "true" : "false", "polish_project");
+  same(p.decoder_every == o.polish_decoder_every,
+       "with a decoder fit every " + std::to_string(p.decoder_every) + " iterations",
+       std::to_string(o.polish_decoder_every), "polish_decoder_every; 0: none");
+  same(p.sampling == sampling_code(o), std::string("on ") + (p.sampling ? "Sobol" : "subset") + " states",
+       "\"" + o.polish_sampling + "\"", "polish_sampling");
+}
+
+// Algorithm 1 as a type: the autoencoder and its Adam state, the loss, the
+// Adam phase over seeded minibatches, the L-BFGS polish and the checkpoints.
+class FeatureTrainer {
+ public:
+  FeatureTrainer(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data, const RunContext& ctx,
+                 const FeaturesTrainControl& control);
+  FeaturesTrainResult run();
+
+ private:
+  struct LossTerms {
+    at::Tensor total, rc, ct;
+  };
+  // The loss of states X (which require grad) with costs c; the preimage
+  // groups are recomputed from these states' features when refresh is set.
+  LossTerms loss_of(const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
+                    double w_rc);
+  void resume();
+  void adam_phase();
+  void polish();
+  void polish_states(c10::ScalarType dtype, at::Tensor& X, at::Tensor& c) const;
+  void fit_decoder(const at::Tensor& X, const at::Tensor& c, int64_t done);
+  void restore_polish(const PolishRecord& p);
+  double adam_seconds() const;
+  void checkpoint(int64_t step, const PolishRecord* polish = nullptr);
+  void interrupt_now(int64_t step, bool polishing);
+  static void check_finite(int64_t step, double lv, double rv, double cv, const char* hint);
+
+  const systems::Sde& sde_;
+  const FeaturesOptions& o_;
+  const FeaturesData& data_;
+  const RunContext& ctx_;
+  const FeaturesTrainControl& control_;
+  const int n_;
+  const c10::ScalarType dtype_;
+  FeaturesTrainResult res_;
+  torch::TensorOptions opts_;  // every tensor of the training lives on the run's device
+  std::unique_ptr<torch::optim::Adam> opt_;
+  at::Tensor sigma_;  // float64 during a float64 polish
+  double length_ = 0.0;
+  at::Tensor Xall_, Call_;
+  int64_t N_ = 0, B_ = 0, per_epoch_ = 0, total_ = 0;
+  std::filesystem::path ckpt_, prev_;
+  int64_t start_ = 0;
+  std::optional<PolishRecord> polished_;  // a resume from the checkpoint written after the polish
+  Stopwatch clock_;                       // this invocation's training
+  // The Adam seconds so far: earlier invocations' and this one's (until
+  // adam_end_ is set at the Adam phase's end).
+  double adam_end_ = -1.0;
+  PreimageBins bins_;
+  CtTerms terms_;
+  bool jet3_ = false;                          // the tangential loss by the fused jet (tangential_by_jet)
+  std::optional<OutputProjection> projection_;  // set during a projected polish (polish_project)
+};
+
+FeatureTrainer::FeatureTrainer(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
+                               const RunContext& ctx, const FeaturesTrainControl& control)
+    : sde_(sde), o_(o), data_(data), ctx_(ctx), control_(control), n_(sde.dim()),
+      dtype_(o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32),
+      terms_{o.w_cross, o.w_unit, o.w_split, o.drift_norm == "variation"} {
   torch::manual_seed(ctx.seed);
   models::AutoencoderOptions ao;
-  ao.n = n;
+  ao.n = n_;
   ao.k = o.k;
   ao.encoder = o.encoder;
   ao.decoder = o.decoder;
   ao.activation = o.activation;
   ao.lower = o.lower;
   ao.upper = o.upper;
-  FeaturesTrainResult res;
-  res.model = models::FeatureAutoencoder(ao);
-  const auto opts = run_options(ctx, dtype);  // every tensor of the training lives on the run's device
-  res.model->to(opts.device(), dtype);
-  torch::optim::Adam opt(res.model->parameters(), torch::optim::AdamOptions(o.lr));
+  res_.model = models::FeatureAutoencoder(ao);
+  opts_ = run_options(ctx, dtype_);
+  res_.model->to(opts_.device(), dtype_);
+  opt_ = std::make_unique<torch::optim::Adam>(res_.model->parameters(), torch::optim::AdamOptions(o.lr));
 
-  at::Tensor sigma = matrix_to_tensor(sde.sigma().matrix(), opts);  // float64 during a float64 polish
-  double length = 0.0;
-  for (size_t j = 0; j < o.lower.size(); ++j) length += std::pow(0.5 * (o.upper[j] - o.lower[j]), 2);
-  length = std::sqrt(length / double(o.lower.size()));
-  const at::Tensor Xall = matrix_to_tensor(data.train, opts);
-  const at::Tensor Call = matrix_to_tensor(data.c_train, opts);
-  const int64_t N = Xall.size(0), B = std::min<int64_t>(o.batch, N);
-  const int64_t per_epoch = std::min<int64_t>(o.iterations, std::max<int64_t>(1, N / B));
-  const int64_t total = o.epochs * per_epoch;
-
-  const std::filesystem::path ckpt = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.pt";
-  const std::filesystem::path prev = control.dir.empty() ? std::filesystem::path() : control.dir / "checkpoint.prev.pt";
-  int64_t start = 0;
-  std::optional<PolishRecord> polished;  // a resume from the checkpoint written after the polish
-  if (control.resume) {
-    std::string why;
-    auto bytes = read_checked_file(ckpt, &why);
-    if (!bytes) {
-      *ctx.log << "features: " << ckpt.string() << " is unusable (" << why << "); trying " << prev.string() << "\n";
-      bytes = read_checked_file(prev, &why);
-    }
-    if (!bytes) throw InputError("--resume: no usable checkpoint in " + control.dir.string() + " (" + why + ")");
-    const LoadedState st = load_state(*bytes, res.model, opt, res.history);
-    start = st.step;
-    polished = st.polish;
-    // A checkpoint written after the polish serves only a resume that asks the same polish.
-    auto same_polish = [&](bool same, const std::string& holds, const std::string& asks, const std::string& key) {
-      if (!same)
-        throw InputError("--resume: the checkpoint in " + control.dir.string() + " holds a polish " + holds +
-                         ", the config asks " + asks + " (autoencoder." + key + "); a resume continues the same run");
-    };
-    if (polished) {
-      same_polish(polished->requested == o.polish_steps, "of " + std::to_string(polished->requested) + " iterations",
-                  std::to_string(o.polish_steps), "polish_steps");
-      same_polish(polished->project == int64_t(o.polish_project),
-                  polished->project ? "with the projected output layer" : "without the projection",
-                  o.polish_project ? "true" : "false", "polish_project");
-      same_polish(polished->decoder_every == o.polish_decoder_every,
-                  "with a decoder fit every " + std::to_string(polished->decoder_every) + " iterations",
-                  std::to_string(o.polish_decoder_every), "polish_decoder_every; 0: none");
-      same_polish(polished->sampling == sampling_code(o),
-                  std::string("on ") + (polished->sampling ? "Sobol" : "subset") + " states",
-                  "\"" + o.polish_sampling + "\"", "polish_sampling");
-    }
-    res.resumed_from = start;
-    res.adam_s_before = st.adam_seconds;
+  sigma_ = matrix_to_tensor(sde.sigma().matrix(), opts_);
+  for (size_t j = 0; j < o.lower.size(); ++j) length_ += std::pow(0.5 * (o.upper[j] - o.lower[j]), 2);
+  length_ = std::sqrt(length_ / double(o.lower.size()));
+  Xall_ = matrix_to_tensor(data.train, opts_);
+  Call_ = matrix_to_tensor(data.c_train, opts_);
+  N_ = Xall_.size(0);
+  B_ = std::min<int64_t>(o.batch, N_);
+  per_epoch_ = std::min<int64_t>(o.iterations, std::max<int64_t>(1, N_ / B_));
+  total_ = o.epochs * per_epoch_;
+  if (!control.dir.empty()) {
+    ckpt_ = control.dir / "checkpoint.pt";
+    prev_ = control.dir / "checkpoint.prev.pt";
   }
-  Stopwatch clock;  // this invocation's training
-  // The Adam seconds so far: earlier invocations' and this one's (until
-  // adam_end is set at the Adam phase's end).
-  double adam_end = -1.0;
-  auto adam_seconds = [&] {
-    return std::max(0.0, res.adam_s_before) + (adam_end >= 0 ? adam_end : clock.seconds());
-  };
-  auto checkpoint = [&](int64_t step, const PolishRecord* polish = nullptr) {
-    if (!ckpt.empty())
-      write_checked_file(ckpt, save_state(res.model, opt, step, res.history, adam_seconds(), polish), prev);
-  };
+}
 
-  // The loss of states X (which require grad) with costs c; the preimage
-  // groups are recomputed from these states' features when refresh is set.
-  PreimageBins bins;
-  struct LossTerms {
-    at::Tensor total, rc, ct;
-  };
-  const CtTerms terms{o.w_cross, o.w_unit, o.w_split, o.drift_norm == "variation"};
+FeaturesTrainResult FeatureTrainer::run() {
+  if (control_.resume) resume();
+  clock_.reset();
   // The tangential loss by the encoder's fused third-order jet where it
   // applies (autoencoder.derivatives), else by nested autograd.
-  const bool jet3 = tangential_by_jet(o, n, opts.device(), ctx.log);
-  std::optional<OutputProjection> projection;  // set during a projected polish (polish_project)
-  auto loss_of = [&](const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
-                     double w_rc) {
-    at::Tensor P;
-    TangentialTerms tangential;
-    const bool by_jet = kind == "tangential" && jet3;
-    if (by_jet)
-      tangential = tangential_terms_jet(sde, sigma, X, res.model, &P);
-    else
-      P = res.model->encode(X);
-    at::Tensor rc = projection ? projection->rc(P, c) : (res.model->decode(P) - c).pow(2).mean();
-    at::Tensor ct = torch::zeros({}, X.options());
-    if (kind == "preimage") {
-      if (refresh) bins = preimage_bins(P, o.eps_fraction);
-      ct = ct_loss_preimage(sde, sigma, X, P, bins, terms);
-    } else if (kind == "tangential") {
-      ct = by_jet ? ct_loss_tangential(tangential, sigma, length, terms)
-                  : ct_loss_tangential(sde, sigma, X, P, length, terms);
-    }
-    return LossTerms{w_rc * rc + ramp * o.w_ct * ct, rc, ct};
-  };
-  auto check_finite = [](int64_t step, double lv, double rv, double cv, const char* hint) {
-    if (std::isfinite(lv)) return;
-    std::ostringstream m;
-    m << "features: non-finite loss at step " << step << " (L_RC = " << rv << ", L_CT = " << cv << "); " << hint;
-    throw RuntimeFailure(m.str());
-  };
-  // In the Adam phase the checkpoint is written at the interrupted step; in
-  // the polish it is left at the end of the Adam phase (written there), so
-  // --resume redoes the whole polish and gives the uninterrupted result. The
-  // polish's end writes another, from which a resume skips the polish.
-  auto interrupt_now = [&](int64_t step, bool polishing) {
-    if (const int sig = ctx.interrupted()) {
-      if (!polishing) checkpoint(step);
-      throw Interrupted(sig, std::string("features: ") + (polishing ? "polish" : "training") + " interrupted by " +
-                                 signal_name(sig) + " at step " + std::to_string(step) +
-                                 (ckpt.empty() ? std::string()
-                                  : polishing ? "; the checkpoint holds the end of the Adam steps, rerun with --resume "
-                                                "to redo the polish"
-                                              : "; checkpoint written, rerun with --resume to continue"));
-    }
-  };
+  jet3_ = tangential_by_jet(o_, n_, opts_.device(), ctx_.log);
+  adam_phase();
+  // Polish: L-BFGS over one seeded subset of the training states (Adam's
+  // minibatch noise floor stops short of the minimum, where L_CT vanishes
+  // for exact features). A run resumed from the Adam steps' checkpoint
+  // redoes the polish (interrupt_now); one resumed from the polish's own
+  // checkpoint skips it.
+  const double adam_s = clock_.seconds();
+  adam_end_ = adam_s;
+  res_.adam_s = adam_s;
+  if (polished_) {  // the checkpoint's model is the polished one
+    restore_polish(*polished_);
+    return res_;
+  }
+  if (o_.polish_steps > 0) polish();
+  res_.polish_s = clock_.seconds() - adam_s;
+  res_.train_s = adam_seconds() + res_.polish_s;
+  if (o_.polish_steps > 0) {
+    const PolishRecord rec{o_.polish_steps,      res_.polish_steps,  res_.polish_restarts,
+                           res_.polish_states,   res_.polish_before, res_.polish_s,
+                           o_.polish_decoder_every, sampling_code(o_), int64_t(o_.polish_project),
+                           res_.polish_decoder_rc};
+    checkpoint(total_, &rec);
+  }
+  return res_;
+}
 
-  Progress progress("features", total, "steps", *ctx.log, 1.0, ctx.progress, start);
+void FeatureTrainer::resume() {
+  std::string why;
+  auto bytes = read_checked_file(ckpt_, &why);
+  if (!bytes) {
+    *ctx_.log << "features: " << ckpt_.string() << " is unusable (" << why << "); trying " << prev_.string() << "\n";
+    bytes = read_checked_file(prev_, &why);
+  }
+  if (!bytes) throw InputError("--resume: no usable checkpoint in " + control_.dir.string() + " (" + why + ")");
+  const LoadedState st = load_state(*bytes, res_.model, *opt_, res_.history);
+  start_ = st.step;
+  polished_ = st.polish;
+  if (polished_) check_same_polish(*polished_, o_, control_.dir);
+  res_.resumed_from = start_;
+  res_.adam_s_before = st.adam_seconds;
+}
+
+double FeatureTrainer::adam_seconds() const {
+  return std::max(0.0, res_.adam_s_before) + (adam_end_ >= 0 ? adam_end_ : clock_.seconds());
+}
+
+void FeatureTrainer::checkpoint(int64_t step, const PolishRecord* polish) {
+  if (!ckpt_.empty())
+    write_checked_file(ckpt_, save_state(res_.model, *opt_, step, res_.history, adam_seconds(), polish), prev_);
+}
+
+FeatureTrainer::LossTerms FeatureTrainer::loss_of(const at::Tensor& X, const at::Tensor& c, bool refresh,
+                                                  double ramp, const std::string& kind, double w_rc) {
+  at::Tensor P;
+  TangentialTerms tangential;
+  const bool by_jet = kind == "tangential" && jet3_;
+  if (by_jet)
+    tangential = tangential_terms_jet(sde_, sigma_, X, res_.model, &P);
+  else
+    P = res_.model->encode(X);
+  at::Tensor rc = projection_ ? projection_->rc(P, c) : (res_.model->decode(P) - c).pow(2).mean();
+  at::Tensor ct = torch::zeros({}, X.options());
+  if (kind == "preimage") {
+    if (refresh) bins_ = preimage_bins(P, o_.eps_fraction);
+    ct = ct_loss_preimage(sde_, sigma_, X, P, bins_, terms_);
+  } else if (kind == "tangential") {
+    ct = by_jet ? ct_loss_tangential(tangential, sigma_, length_, terms_)
+                : ct_loss_tangential(sde_, sigma_, X, P, length_, terms_);
+  }
+  return LossTerms{w_rc * rc + ramp * o_.w_ct * ct, rc, ct};
+}
+
+void FeatureTrainer::check_finite(int64_t step, double lv, double rv, double cv, const char* hint) {
+  if (std::isfinite(lv)) return;
+  std::ostringstream m;
+  m << "features: non-finite loss at step " << step << " (L_RC = " << rv << ", L_CT = " << cv << "); " << hint;
+  throw RuntimeFailure(m.str());
+}
+
+// In the Adam phase the checkpoint is written at the interrupted step; in
+// the polish it is left at the end of the Adam phase (written there), so
+// --resume redoes the whole polish and gives the uninterrupted result. The
+// polish's end writes another, from which a resume skips the polish.
+void FeatureTrainer::interrupt_now(int64_t step, bool polishing) {
+  if (const int sig = ctx_.interrupted()) {
+    if (!polishing) checkpoint(step);
+    throw Interrupted(sig, std::string("features: ") + (polishing ? "polish" : "training") + " interrupted by " +
+                               signal_name(sig) + " at step " + std::to_string(step) +
+                               (ckpt_.empty() ? std::string()
+                                : polishing ? "; the checkpoint holds the end of the Adam steps, rerun with --resume "
+                                              "to redo the polish"
+                                            : "; checkpoint written, rerun with --resume to continue"));
+  }
+}
+
+void FeatureTrainer::adam_phase() {
+  Progress progress("features", total_, "steps", *ctx_.log, 1.0, ctx_.progress, start_);
   std::vector<int64_t> perm;
   int64_t perm_epoch = -1;
-  for (int64_t step = start; step < total; ++step) {
-    const int64_t epoch = step / per_epoch, it = step % per_epoch;
+  for (int64_t step = start_; step < total_; ++step) {
+    const int64_t epoch = step / per_epoch_, it = step % per_epoch_;
     if (epoch != perm_epoch) {  // a seeded permutation per epoch
-      perm = shuffled_indices(N, ctx.seed, 0x5EA7u + uint64_t(epoch));
+      perm = shuffled_indices(N_, ctx_.seed, 0x5EA7u + uint64_t(epoch));
       perm_epoch = epoch;
     }
-    at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone().to(Xall.device());
-    at::Tensor X = Xall.index_select(0, idx).requires_grad_(true);
-    at::Tensor c = Call.index_select(0, idx);
+    at::Tensor idx = torch::from_blob(perm.data() + it * B_, {B_}, torch::kLong).clone().to(Xall_.device());
+    at::Tensor X = Xall_.index_select(0, idx).requires_grad_(true);
+    at::Tensor c = Call_.index_select(0, idx);
     // Geometric learning-rate decay lr -> lr_final.
-    const double lr = o.lr * std::pow(o.lr_final / o.lr, total > 1 ? double(step) / double(total - 1) : 0.0);
-    for (auto& g : opt.param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
+    const double lr = o_.lr * std::pow(o_.lr_final / o_.lr, total_ > 1 ? double(step) / double(total_ - 1) : 0.0);
+    for (auto& g : opt_->param_groups()) static_cast<torch::optim::AdamOptions&>(g.options()).lr(lr);
 
-    opt.zero_grad();
-    const double ramp = o.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o.ct_warmup * double(total))) : 1.0;
-    const bool refresh = bins.empty() || step % o.refresh == 0;
-    const LossTerms L = loss_of(X, c, refresh, ramp, o.loss, o.w_rc);
+    opt_->zero_grad();
+    const double ramp = o_.ct_warmup > 0 ? std::min(1.0, double(step + 1) / (o_.ct_warmup * double(total_))) : 1.0;
+    const bool refresh = bins_.empty() || step % o_.refresh == 0;
+    const LossTerms L = loss_of(X, c, refresh, ramp, o_.loss, o_.w_rc);
     const double lv = L.total.item<double>(), rv = L.rc.item<double>(), cv = L.ct.item<double>();
     check_finite(step + 1, lv, rv, cv, "lower autoencoder.lr or use float64");
     L.total.backward();
-    opt.step();
-    res.history.push_back({double(step + 1), lv, rv, cv});
-    if (control.checkpoint_every > 0 && (step + 1) % control.checkpoint_every == 0) checkpoint(step + 1);
+    opt_->step();
+    res_.history.push_back({double(step + 1), lv, rv, cv});
+    if (control_.checkpoint_every > 0 && (step + 1) % control_.checkpoint_every == 0) checkpoint(step + 1);
     interrupt_now(step + 1, false);
     std::ostringstream extra;
     extra.precision(3);
@@ -771,139 +851,138 @@ FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOption
     progress.update(step + 1, extra.str());
   }
   progress.finish();
-  if (!polished) checkpoint(total);
-  res.steps = total;
+  if (!polished_) checkpoint(total_);
+  res_.steps = total_;
+}
 
-  // Polish: L-BFGS over one seeded subset of the training states (Adam's
-  // minibatch noise floor stops short of the minimum, where L_CT vanishes
-  // for exact features). Its comparison-theorem term is the tangential one
-  // whatever the Adam phase used (unless that was "none"): L-BFGS line-
-  // searches the function whose gradient it follows, and the preimage loss
-  // is piecewise in θ (states change groups) with a surrogate gradient (the
-  // groups' trends use detached features). A run resumed from the Adam
-  // steps' checkpoint redoes the polish (interrupt_now); one resumed from
-  // the polish's own checkpoint skips it.
-  const double adam_s = clock.seconds();
-  adam_end = adam_s;
-  res.adam_s = adam_s;
-  if (polished) {  // the checkpoint's model is the polished one
-    res.polish_steps = polished->iterations;
-    res.polish_restarts = polished->restarts;
-    res.polish_states = polished->states;
-    res.polish_before = polished->before;
-    res.polish_s = polished->seconds;
-    res.polish_decoder_rc = polished->decoder_rc;
-    res.train_s = adam_seconds() + polished->seconds;
-    *ctx.log << "features: the checkpoint holds the finished polish (" << polished->iterations
-             << " L-BFGS iterations); resuming after it\n";
-    return res;
+// The result of a polish that the resumed checkpoint holds.
+void FeatureTrainer::restore_polish(const PolishRecord& p) {
+  res_.polish_steps = p.iterations;
+  res_.polish_restarts = p.restarts;
+  res_.polish_states = p.states;
+  res_.polish_before = p.before;
+  res_.polish_s = p.seconds;
+  res_.polish_decoder_rc = p.decoder_rc;
+  res_.train_s = adam_seconds() + p.seconds;
+  *ctx_.log << "features: the checkpoint holds the finished polish (" << p.iterations
+            << " L-BFGS iterations); resuming after it\n";
+}
+
+// The polish's states and costs, in its dtype: the caller's own
+// (FeaturesData::polish, polish_sampling "sobol") or a seeded subset of the
+// training states.
+void FeatureTrainer::polish_states(c10::ScalarType dt, at::Tensor& X, at::Tensor& c) const {
+  if (o_.polish_sampling == "sobol") {
+    if (data_.polish.rows() == 0 || data_.polish.rows() != data_.c_polish.size())
+      throw std::logic_error("train_features: polish_sampling \"sobol\" needs FeaturesData::polish and c_polish");
+    X = matrix_to_tensor(data_.polish, opts_).to(dt).requires_grad_(true);
+    c = matrix_to_tensor(data_.c_polish, opts_).to(dt);
+  } else {
+    const at::Tensor idx = seeded_subset(N_, o_.polish_states, ctx_.seed, 0x9011u, Xall_.device());
+    X = Xall_.index_select(0, idx).to(dt).requires_grad_(true);
+    c = Call_.index_select(0, idx).to(dt);
   }
-  if (o.polish_steps > 0) {
-    // polish_dtype "float64" on a float32 run: the model, the states and σ
-    // are widened for the polish and return to the run's dtype after it.
-    const auto pdtype = polish_dtype(o) == "float64" ? torch::kFloat64 : torch::kFloat32;
-    const bool widened = pdtype != dtype;
-    if (widened) {
-      retype(res.model, pdtype);
-      sigma = sigma.to(pdtype);
-    }
-    at::Tensor X, c;
-    if (o.polish_sampling == "sobol") {  // the caller's own states (FeaturesData::polish)
-      if (data.polish.rows() == 0 || data.polish.rows() != data.c_polish.size())
-        throw std::logic_error("train_features: polish_sampling \"sobol\" needs FeaturesData::polish and c_polish");
-      X = matrix_to_tensor(data.polish, opts).to(pdtype).requires_grad_(true);
-      c = matrix_to_tensor(data.c_polish, opts).to(pdtype);
-    } else {
-      const at::Tensor idx = seeded_subset(N, o.polish_states, ctx.seed, 0x9011u, Xall.device());
-      X = Xall.index_select(0, idx).to(pdtype).requires_grad_(true);
-      c = Call.index_select(0, idx).to(pdtype);
-    }
-    res.polish_states = X.size(0);
-    const std::string kind = o.loss == "none" ? "none" : "tangential";
-    const double w_rc = polish_w_rc(o);
-    bool first = true;
-    double rv = 0.0, cv = 0.0, lv = 0.0;
-    // polish_decoder_every: the decoder alone, fitted by L-BFGS to these
-    // states' cost with the encoder's current features held fixed. Joint
-    // L-BFGS leaves the decoder's misfit far above what the features allow
-    // (the refit after a polish lowers it 8-30x), and that misfit, not the
-    // features' own deficit, is what L_RC's gradient then pulls the encoder
-    // by. The polish's L-BFGS then starts afresh (run_lbfgs, `after`
-    // returning true).
-    auto fit_decoder = [&](int64_t done) {
-      at::Tensor P;
-      {
-        torch::NoGradGuard ng;
-        P = res.model->encode(X);
-      }
-      const double before = (res.model->decode(P) - c).pow(2).mean().item<double>();
-      const uint64_t stream = 0xDEC0'0000ULL + 1024ULL * uint64_t(res.polish_decoder_rc.size());
-      const DecoderFit fit = fit_decoder_starts(res.model->decoder(), P, c, o.polish_decoder_steps,
-                                                o.polish_decoder_starts, o.refit_jitter, ctx.seed, stream,
-                                                [&](int64_t, int64_t, double) { interrupt_now(total + done, true); });
-      res.polish_decoder_rc.push_back({double(total + done), before, fit.start_rc[size_t(fit.kept - 1)]});
-    };
-    Progress polish("polish", o.polish_steps, "iterations", *ctx.log, 1.0, ctx.progress);
-    std::vector<at::Tensor> moved = res.model->parameters();
-    if (o.polish_project) {
-      projection.emplace(res.model->decoder(), /*by_qr=*/true);
-      moved = res.model->encoder()->parameters();
-      for (const auto& p : projection->hidden_parameters()) moved.push_back(p);
-    }
-    const LbfgsRun run = run_lbfgs(
-        moved, o.polish_steps, 20,
-        [&]() -> torch::Tensor {
-          const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
-          lv = L.total.item<double>();
-          if (first) res.polish_before = lv;
-          first = false;
-          rv = L.rc.item<double>();
-          cv = L.ct.item<double>();
-          if (std::isfinite(lv)) L.total.backward();
-          return L.total.detach();
-        },
-        [&](int64_t done, double) {
-          check_finite(total + done, lv, rv, cv, "the polish diverged; lower autoencoder.polish_steps or use float64");
-          res.history.push_back({double(total + done), lv, rv, cv});
-          interrupt_now(total + done, true);
-          std::ostringstream extra;
-          extra.precision(3);
-          extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
-          // At the first chunk end at or past each multiple of polish_decoder_every.
-          const bool fit = o.polish_decoder_every > 0 &&
-                           done / o.polish_decoder_every > int64_t(res.polish_decoder_rc.size());
-          if (fit) {
-            fit_decoder(done);
-            extra << "  decoder fit L_RC " << res.polish_decoder_rc.back()[1] << " -> "
-                  << res.polish_decoder_rc.back()[2];
-          }
-          polish.update(done, extra.str());
-          return fit;
-        });
-    polish.finish();
-    const int64_t done = run.iterations;
-    res.polish_restarts = run.restarts;
-    // The last closure call may have been a line-search trial point: the
-    // history's last row is the loss at the final parameters.
-    const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
-    projection.reset();  // the output layer stays at the final evaluation's solution
-    res.history.back() = {double(total + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
-    res.polish_steps = done;
-    if (widened) {
-      retype(res.model, dtype);
-      sigma = sigma.to(dtype);
-    }
+}
+
+// polish_decoder_every: the decoder alone, fitted by L-BFGS to these
+// states' cost with the encoder's current features held fixed. Joint
+// L-BFGS leaves the decoder's misfit far above what the features allow
+// (the refit after a polish lowers it 8-30x), and that misfit, not the
+// features' own deficit, is what L_RC's gradient then pulls the encoder
+// by. The polish's L-BFGS then starts afresh (run_lbfgs, `after`
+// returning true).
+void FeatureTrainer::fit_decoder(const at::Tensor& X, const at::Tensor& c, int64_t done) {
+  at::Tensor P;
+  {
+    torch::NoGradGuard ng;
+    P = res_.model->encode(X);
   }
-  res.polish_s = clock.seconds() - adam_s;
-  res.train_s = adam_seconds() + res.polish_s;
-  if (o.polish_steps > 0) {
-    const PolishRecord rec{o.polish_steps,     res.polish_steps, res.polish_restarts,
-                           res.polish_states,  res.polish_before, res.polish_s,
-                           o.polish_decoder_every, sampling_code(o),
-                           int64_t(o.polish_project), res.polish_decoder_rc};
-    checkpoint(total, &rec);
+  const double before = (res_.model->decode(P) - c).pow(2).mean().item<double>();
+  const uint64_t stream = 0xDEC0'0000ULL + 1024ULL * uint64_t(res_.polish_decoder_rc.size());
+  const DecoderFit fit = fit_decoder_starts(res_.model->decoder(), P, c, o_.polish_decoder_steps,
+                                            o_.polish_decoder_starts, o_.refit_jitter, ctx_.seed, stream,
+                                            [&](int64_t, int64_t, double) { interrupt_now(total_ + done, true); });
+  res_.polish_decoder_rc.push_back({double(total_ + done), before, fit.start_rc[size_t(fit.kept - 1)]});
+}
+
+// L-BFGS on the same loss. Its comparison-theorem term is the tangential
+// one whatever the Adam phase used (unless that was "none"): L-BFGS line-
+// searches the function whose gradient it follows, and the preimage loss is
+// piecewise in θ (states change groups) with a surrogate gradient (the
+// groups' trends use detached features).
+void FeatureTrainer::polish() {
+  // polish_dtype "float64" on a float32 run: the model, the states and σ
+  // are widened for the polish and return to the run's dtype after it.
+  const auto pdtype = polish_dtype(o_) == "float64" ? torch::kFloat64 : torch::kFloat32;
+  const bool widened = pdtype != dtype_;
+  if (widened) {
+    retype(res_.model, pdtype);
+    sigma_ = sigma_.to(pdtype);
   }
-  return res;
+  at::Tensor X, c;
+  polish_states(pdtype, X, c);
+  res_.polish_states = X.size(0);
+  const std::string kind = o_.loss == "none" ? "none" : "tangential";
+  const double w_rc = polish_w_rc(o_);
+  bool first = true;
+  double rv = 0.0, cv = 0.0, lv = 0.0;
+  Progress progress("polish", o_.polish_steps, "iterations", *ctx_.log, 1.0, ctx_.progress);
+  std::vector<at::Tensor> moved = res_.model->parameters();
+  if (o_.polish_project) {
+    projection_.emplace(res_.model->decoder(), /*by_qr=*/true);
+    moved = res_.model->encoder()->parameters();
+    for (const auto& p : projection_->hidden_parameters()) moved.push_back(p);
+  }
+  const LbfgsRun run = run_lbfgs(
+      moved, o_.polish_steps, 20,
+      [&]() -> torch::Tensor {
+        const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
+        lv = L.total.item<double>();
+        if (first) res_.polish_before = lv;
+        first = false;
+        rv = L.rc.item<double>();
+        cv = L.ct.item<double>();
+        if (std::isfinite(lv)) L.total.backward();
+        return L.total.detach();
+      },
+      [&](int64_t done, double) {
+        check_finite(total_ + done, lv, rv, cv, "the polish diverged; lower autoencoder.polish_steps or use float64");
+        res_.history.push_back({double(total_ + done), lv, rv, cv});
+        interrupt_now(total_ + done, true);
+        std::ostringstream extra;
+        extra.precision(3);
+        extra << "loss " << lv << "  L_RC " << rv << "  L_CT " << cv;
+        // At the first chunk end at or past each multiple of polish_decoder_every.
+        const bool fit = o_.polish_decoder_every > 0 &&
+                         done / o_.polish_decoder_every > int64_t(res_.polish_decoder_rc.size());
+        if (fit) {
+          fit_decoder(X, c, done);
+          extra << "  decoder fit L_RC " << res_.polish_decoder_rc.back()[1] << " -> "
+                << res_.polish_decoder_rc.back()[2];
+        }
+        progress.update(done, extra.str());
+        return fit;
+      });
+  progress.finish();
+  const int64_t done = run.iterations;
+  res_.polish_restarts = run.restarts;
+  // The last closure call may have been a line-search trial point: the
+  // history's last row is the loss at the final parameters.
+  const LossTerms L = loss_of(X, c, /*refresh=*/false, 1.0, kind, w_rc);
+  projection_.reset();  // the output layer stays at the final evaluation's solution
+  res_.history.back() = {double(total_ + done), L.total.item<double>(), L.rc.item<double>(), L.ct.item<double>()};
+  res_.polish_steps = done;
+  if (widened) {
+    retype(res_.model, dtype_);
+    sigma_ = sigma_.to(dtype_);
+  }
+}
+
+}  // namespace
+
+FeaturesTrainResult train_features(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
+                                   const RunContext& ctx, const FeaturesTrainControl& control) {
+  return FeatureTrainer(sde, o, data, ctx, control).run();
 }
 
 RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOptions& o, const FeaturesData& data,

@@ -500,78 +500,64 @@ std::vector<double> stretched_grid(double lo, double hi, double focus_lo, double
   return x;
 }
 
-std::unique_ptr<ExactSolution> solve_fd(const ReducedModel& model, double T,
-                                        const std::vector<std::vector<double>>& region,
-                                        const std::vector<double>& times, const ReferenceOptions& opt) {
-  const int k = model.k();
-  if (int(region.size()) != k)
-    throw InputError("grid.xi: expected " + std::to_string(k) + " axes (one per feature), got " +
-                     std::to_string(region.size()));
-  const bool safety = model.problem == ProblemKind::safety;
+namespace {
+
+// What both solvers share: the model, its barrier bounds, the horizons and
+// the time steps, and the summary they complete.
+struct FdSetup {
+  const ReducedModel& model;
+  double T;
+  const std::vector<std::vector<double>>& region;
+  const ReferenceOptions& opt;
+  bool safety = false, separable = true, empty = false;
+  std::vector<Bounds> bounds{};
+  std::vector<double> taus{};
+  std::vector<Step> steps{};
+};
+
+// Product of 1-D solutions, one per feature (features with no barrier piece
+// contribute a factor 1 to a safety problem and are skipped).
+std::unique_ptr<ExactSolution> solve_product(const FdSetup& su, ReferenceSummary sum) {
+  const auto& model = su.model;
   const auto& spec = model.cost.spec();
-  if (safety && spec.kind != systems::CostSpec::Kind::min_affine)
-    throw InputError("cost.type: a safety problem needs a min_affine barrier, got quadratic");
-  bool separable = true, empty = false;
-  std::vector<Bounds> bounds(static_cast<size_t>(k));
-  if (safety) bounds = barrier_bounds(spec, k, &separable, &empty);
-  else separable = spec.kind == systems::CostSpec::Kind::quadratic;
-
-  const std::vector<double> taus = snapshot_horizons(model.problem, T, times);
-  int full_steps = 0;
-  const std::vector<Step> steps = plan_steps(taus, opt.fd_dt, opt.fd_rannacher_steps, &full_steps);
-
-  ReferenceSummary sum;
-  sum.problem = model.problem;
-  sum.T = T;
-  sum.fd_steps = full_steps;
-  for (size_t i = 1; i < taus.size(); ++i)
-    sum.fd_dt = std::max(sum.fd_dt, (taus[i] - taus[i - 1]) / std::ceil((taus[i] - taus[i - 1]) / opt.fd_dt - 1e-9));
-  sum.ode_check = std::numeric_limits<double>::quiet_NaN();
-
-  if (separable && (opt.fd_split || k == 1)) {
-    sum.method = "fd_1d_product";
-    sum.reason = safety ? "each barrier piece involves one feature: F is the product of 1-D survival probabilities"
-                        : "the cost is a sum over features: phi is the product of 1-D solutions";
-    std::vector<ProductFd::Factor> factors;
-    for (int i = 0; i < k; ++i) {
-      const auto& f = model.features[size_t(i)];
-      if (safety && !std::isfinite(bounds[size_t(i)].lo) && !std::isfinite(bounds[size_t(i)].hi)) continue;
-      FeatureGrid g = feature_grid(f, T, region[size_t(i)], bounds[size_t(i)], opt);
-      const size_t n = g.x.size();
-      NodeData nd;
-      nd.resize(n);
-      for (size_t j = 0; j < n; ++j) {
-        const double x = g.x[j];
-        if (safety) {
-          nd.g0[j] = 1.0;
-        } else {
-          nd.c[j] = spec.weights[i] * x * x;
-          nd.g0[j] = std::exp(-spec.terminal_weights[i] * x * x);
-        }
+  sum.method = "fd_1d_product";
+  sum.reason = su.safety ? "each barrier piece involves one feature: F is the product of 1-D survival probabilities"
+                         : "the cost is a sum over features: phi is the product of 1-D solutions";
+  std::vector<ProductFd::Factor> factors;
+  for (int i = 0; i < model.k(); ++i) {
+    const auto& f = model.features[size_t(i)];
+    const Bounds& b = su.bounds[size_t(i)];
+    if (su.safety && !std::isfinite(b.lo) && !std::isfinite(b.hi)) continue;
+    FeatureGrid g = feature_grid(f, su.T, su.region[size_t(i)], b, su.opt);
+    const size_t n = g.x.size();
+    NodeData nd;
+    nd.resize(n);
+    for (size_t j = 0; j < n; ++j) {
+      const double x = g.x[j];
+      if (su.safety) {
+        nd.g0[j] = 1.0;
+      } else {
+        nd.c[j] = spec.weights[i] * x * x;
+        nd.g0[j] = std::exp(-spec.terminal_weights[i] * x * x);
       }
-      nd.fixed.front() = nd.fixed.back() = 1;
-      if (g.lo_barrier) nd.g0.front() = 0.0;
-      if (g.hi_barrier) nd.g0.back() = 0.0;
-      AxisOperator op = make_operator(f, g.x);
-      auto snaps = solve_1d(op, nd, steps, taus.size());
-      sum.fd_points.push_back(int(n));
-      sum.fd_domain.emplace_back(g.x.front(), g.x.back());
-      sum.fd_min_spacing.push_back(min_spacing(g.x));
-      factors.push_back({i, std::move(op.x), std::move(snaps)});
     }
-    auto sol = std::make_unique<ProductFd>(model, T, taus, std::move(factors), empty);
-    sol->set_summary(std::move(sum));
-    return sol;
+    nd.fixed.front() = nd.fixed.back() = 1;
+    if (g.lo_barrier) nd.g0.front() = 0.0;
+    if (g.hi_barrier) nd.g0.back() = 0.0;
+    AxisOperator op = make_operator(f, g.x);
+    auto snaps = solve_1d(op, nd, su.steps, su.taus.size());
+    sum.fd_points.push_back(int(n));
+    sum.fd_domain.emplace_back(g.x.front(), g.x.back());
+    sum.fd_min_spacing.push_back(min_spacing(g.x));
+    factors.push_back({i, std::move(op.x), std::move(snaps)});
   }
+  auto sol = std::make_unique<ProductFd>(model, su.T, su.taus, std::move(factors), su.empty);
+  sol->set_summary(std::move(sum));
+  return sol;
+}
 
-  if (k != 2)
-    throw InputError("reference.method: finite differences solve coupled problems with k <= 2 features, got k = " +
-                     std::to_string(k));
-  sum.method = "fd_2d_adi";
-  sum.reason = separable ? "reference.fd_split is off: one 2-D grid"
-                         : (safety ? "a barrier piece couples the features" : "the cost couples the features");
-  FeatureGrid g1 = feature_grid(model.features[0], T, region[0], bounds[0], opt);
-  FeatureGrid g2 = feature_grid(model.features[1], T, region[1], bounds[1], opt);
+// Initial data, reaction and Dirichlet nodes of the 2-D grid g1 × g2.
+NodeData grid_nodes(const FdSetup& su, const FeatureGrid& g1, const FeatureGrid& g2) {
   const size_t n1 = g1.x.size(), n2 = g2.x.size();
   NodeData nd;
   nd.resize(n1 * n2);
@@ -581,29 +567,86 @@ std::unique_ptr<ExactSolution> solve_fd(const ReducedModel& model, double T,
       const size_t q = i * n2 + j;
       xi << g1.x[i], g2.x[j];
       const bool edge = i == 0 || j == 0 || i + 1 == n1 || j + 1 == n2;
-      if (safety) {
+      if (su.safety) {
         const bool on_barrier = (i == 0 && g1.lo_barrier) || (i + 1 == n1 && g1.hi_barrier) ||
                                 (j == 0 && g2.lo_barrier) || (j + 1 == n2 && g2.hi_barrier);
-        const bool safe = !empty && !on_barrier && model.cost.barrier(xi) > 0.0;
+        const bool safe = !su.empty && !on_barrier && su.model.cost.barrier(xi) > 0.0;
         nd.g0[q] = safe ? 1.0 : 0.0;
         nd.fixed[q] = edge || !safe;
       } else {
-        nd.c[q] = model.cost.running(xi);
-        nd.g0[q] = std::exp(-model.cost.terminal(xi));
+        nd.c[q] = su.model.cost.running(xi);
+        nd.g0[q] = std::exp(-su.model.cost.terminal(xi));
         nd.fixed[q] = edge;
       }
     }
-  // Keep the sub-block over the region (plus the cubic stencil's reach).
-  auto block = [](const std::vector<double>& x, const std::vector<double>& axis, size_t* b0, size_t* b1) {
-    const double lo = *std::min_element(axis.begin(), axis.end()), hi = *std::max_element(axis.begin(), axis.end());
-    size_t i0 = size_t(std::lower_bound(x.begin(), x.end(), lo) - x.begin());
-    size_t i1 = size_t(std::upper_bound(x.begin(), x.end(), hi) - x.begin());
-    *b0 = i0 >= 3 ? i0 - 3 : 0;
-    *b1 = std::min(x.size(), i1 + 3);
+  return nd;
+}
+
+// Shortley–Weller: a node next to a barrier piece that is not a grid line
+// sees the barrier (F = 0) at its true distance along each axis instead of at
+// the next node, which keeps the scheme second order there rather than first
+// (staircase). The distance is floored at h/4: nearer nodes give very stiff
+// rows that ring under Crank–Nicolson.
+void shortley_weller(const ReducedModel& model, const FeatureGrid& g1, const FeatureGrid& g2, const NodeData& nd,
+                     GridOperator& op) {
+  const size_t n1 = g1.x.size(), n2 = g2.x.size();
+  auto to_barrier = [&](Eigen::Vector2d from, Eigen::Vector2d dir, double h) {
+    double a = 0.0, b = h;  // r(from + a dir) > 0 >= r(from + b dir)
+    for (int it = 0; it < 60; ++it) {
+      const double m = 0.5 * (a + b);
+      (model.cost.barrier(from + m * dir) > 0.0 ? a : b) = m;
+    }
+    return std::max(0.5 * (a + b), 0.25 * h);
   };
+  auto masked = [&](size_t q) { return nd.fixed[q] && nd.g0[q] == 0.0; };
+  for (size_t i = 1; i + 1 < n1; ++i)
+    for (size_t j = 1; j + 1 < n2; ++j) {
+      const size_t q = i * n2 + j;
+      if (nd.fixed[q]) continue;
+      const Eigen::Vector2d x(g1.x[i], g2.x[j]);
+      const bool lo1 = masked(q - n2) && i - 1 > 0, up1 = masked(q + n2) && i + 1 < n1 - 1;
+      const bool lo2 = masked(q - 1) && j - 1 > 0, up2 = masked(q + 1) && j + 1 < n2 - 1;
+      if (lo1 || up1) {
+        double hm = g1.x[i] - g1.x[i - 1], hp = g1.x[i + 1] - g1.x[i];
+        if (lo1) hm = to_barrier(x, Eigen::Vector2d(-1, 0), hm);
+        if (up1) hp = to_barrier(x, Eigen::Vector2d(1, 0), hp);
+        const auto& f = model.features[0];
+        stencil(hm, hp, 0.5 * f.alpha(x[0]), f.drift(x[0]), &op.lo1[q], &op.di1[q], &op.up1[q]);
+      }
+      if (lo2 || up2) {
+        double hm = g2.x[j] - g2.x[j - 1], hp = g2.x[j + 1] - g2.x[j];
+        if (lo2) hm = to_barrier(x, Eigen::Vector2d(0, -1), hm);
+        if (up2) hp = to_barrier(x, Eigen::Vector2d(0, 1), hp);
+        const auto& f = model.features[1];
+        stencil(hm, hp, 0.5 * f.alpha(x[1]), f.drift(x[1]), &op.lo2[q], &op.di2[q], &op.up2[q]);
+      }
+    }
+}
+
+// The sub-block [b0, b1) of grid x over the region's axis, plus the cubic
+// stencil's reach.
+void region_block(const std::vector<double>& x, const std::vector<double>& axis, size_t* b0, size_t* b1) {
+  const double lo = *std::min_element(axis.begin(), axis.end()), hi = *std::max_element(axis.begin(), axis.end());
+  size_t i0 = size_t(std::lower_bound(x.begin(), x.end(), lo) - x.begin());
+  size_t i1 = size_t(std::upper_bound(x.begin(), x.end(), hi) - x.begin());
+  *b0 = i0 >= 3 ? i0 - 3 : 0;
+  *b1 = std::min(x.size(), i1 + 3);
+}
+
+// One 2-D grid (k = 2) by Douglas ADI.
+std::unique_ptr<ExactSolution> solve_grid(const FdSetup& su, ReferenceSummary sum) {
+  const auto& model = su.model;
+  sum.method = "fd_2d_adi";
+  sum.reason = su.separable ? "reference.fd_split is off: one 2-D grid"
+                            : (su.safety ? "a barrier piece couples the features" : "the cost couples the features");
+  FeatureGrid g1 = feature_grid(model.features[0], su.T, su.region[0], su.bounds[0], su.opt);
+  FeatureGrid g2 = feature_grid(model.features[1], su.T, su.region[1], su.bounds[1], su.opt);
+  const size_t n1 = g1.x.size(), n2 = g2.x.size();
+  const NodeData nd = grid_nodes(su, g1, g2);
+  // Keep the sub-block over the region (plus the cubic stencil's reach).
   size_t i0, i1, j0, j1;
-  block(g1.x, region[0], &i0, &i1);
-  block(g2.x, region[1], &j0, &j1);
+  region_block(g1.x, su.region[0], &i0, &i1);
+  region_block(g2.x, su.region[1], &j0, &j1);
   auto keep = [&](const std::vector<double>& u) {
     std::vector<double> s;
     s.reserve((i1 - i0) * (j1 - j0));
@@ -620,53 +663,54 @@ std::unique_ptr<ExactSolution> solve_fd(const ReducedModel& model, double T,
       op.lo1[q] = o1.lo[i], op.di1[q] = o1.di[i], op.up1[q] = o1.up[i];
       op.lo2[q] = o2.lo[j], op.di2[q] = o2.di[j], op.up2[q] = o2.up[j];
     }
-  if (safety) {
-    // Shortley–Weller: a node next to a barrier piece that is not a grid
-    // line sees the barrier (F = 0) at its true distance along each axis
-    // instead of at the next node, which keeps the scheme second order
-    // there rather than first (staircase). The distance is floored at h/4:
-    // nearer nodes give very stiff rows that ring under Crank–Nicolson.
-    auto to_barrier = [&](Eigen::Vector2d from, Eigen::Vector2d dir, double h) {
-      double a = 0.0, b = h;  // r(from + a dir) > 0 >= r(from + b dir)
-      for (int it = 0; it < 60; ++it) {
-        const double m = 0.5 * (a + b);
-        (model.cost.barrier(from + m * dir) > 0.0 ? a : b) = m;
-      }
-      return std::max(0.5 * (a + b), 0.25 * h);
-    };
-    auto masked = [&](size_t q) { return nd.fixed[q] && nd.g0[q] == 0.0; };
-    for (size_t i = 1; i + 1 < n1; ++i)
-      for (size_t j = 1; j + 1 < n2; ++j) {
-        const size_t q = i * n2 + j;
-        if (nd.fixed[q]) continue;
-        const Eigen::Vector2d x(g1.x[i], g2.x[j]);
-        const bool lo1 = masked(q - n2) && i - 1 > 0, up1 = masked(q + n2) && i + 1 < n1 - 1;
-        const bool lo2 = masked(q - 1) && j - 1 > 0, up2 = masked(q + 1) && j + 1 < n2 - 1;
-        if (lo1 || up1) {
-          double hm = g1.x[i] - g1.x[i - 1], hp = g1.x[i + 1] - g1.x[i];
-          if (lo1) hm = to_barrier(x, Eigen::Vector2d(-1, 0), hm);
-          if (up1) hp = to_barrier(x, Eigen::Vector2d(1, 0), hp);
-          const auto& f = model.features[0];
-          stencil(hm, hp, 0.5 * f.alpha(x[0]), f.drift(x[0]), &op.lo1[q], &op.di1[q], &op.up1[q]);
-        }
-        if (lo2 || up2) {
-          double hm = g2.x[j] - g2.x[j - 1], hp = g2.x[j + 1] - g2.x[j];
-          if (lo2) hm = to_barrier(x, Eigen::Vector2d(0, -1), hm);
-          if (up2) hp = to_barrier(x, Eigen::Vector2d(0, 1), hp);
-          const auto& f = model.features[1];
-          stencil(hm, hp, 0.5 * f.alpha(x[1]), f.drift(x[1]), &op.lo2[q], &op.di2[q], &op.up2[q]);
-        }
-      }
-  }
-  auto snaps = solve_2d(n1, n2, op, nd, steps, taus.size(), keep);
+  if (su.safety) shortley_weller(model, g1, g2, nd, op);
+  auto snaps = solve_2d(n1, n2, op, nd, su.steps, su.taus.size(), keep);
   sum.fd_points = {int(n1), int(n2)};
   sum.fd_domain = {{g1.x.front(), g1.x.back()}, {g2.x.front(), g2.x.back()}};
   sum.fd_min_spacing = {min_spacing(g1.x), min_spacing(g2.x)};
   std::vector<double> xs(g1.x.begin() + long(i0), g1.x.begin() + long(i1));
   std::vector<double> ys(g2.x.begin() + long(j0), g2.x.begin() + long(j1));
-  auto sol = std::make_unique<GridFd>(model, T, taus, std::move(xs), std::move(ys), std::move(snaps));
+  auto sol = std::make_unique<GridFd>(model, su.T, su.taus, std::move(xs), std::move(ys), std::move(snaps));
   sol->set_summary(std::move(sum));
   return sol;
+}
+
+}  // namespace
+
+std::unique_ptr<ExactSolution> solve_fd(const ReducedModel& model, double T,
+                                        const std::vector<std::vector<double>>& region,
+                                        const std::vector<double>& times, const ReferenceOptions& opt) {
+  const int k = model.k();
+  if (int(region.size()) != k)
+    throw InputError("grid.xi: expected " + std::to_string(k) + " axes (one per feature), got " +
+                     std::to_string(region.size()));
+  FdSetup su{model, T, region, opt};
+  su.safety = model.problem == ProblemKind::safety;
+  const auto& spec = model.cost.spec();
+  if (su.safety && spec.kind != systems::CostSpec::Kind::min_affine)
+    throw InputError("cost.type: a safety problem needs a min_affine barrier, got quadratic");
+  su.bounds.resize(size_t(k));
+  if (su.safety) su.bounds = barrier_bounds(spec, k, &su.separable, &su.empty);
+  else su.separable = spec.kind == systems::CostSpec::Kind::quadratic;
+
+  su.taus = snapshot_horizons(model.problem, T, times);
+  int full_steps = 0;
+  su.steps = plan_steps(su.taus, opt.fd_dt, opt.fd_rannacher_steps, &full_steps);
+
+  ReferenceSummary sum;
+  sum.problem = model.problem;
+  sum.T = T;
+  sum.fd_steps = full_steps;
+  for (size_t i = 1; i < su.taus.size(); ++i)
+    sum.fd_dt = std::max(sum.fd_dt, (su.taus[i] - su.taus[i - 1]) /
+                                        std::ceil((su.taus[i] - su.taus[i - 1]) / opt.fd_dt - 1e-9));
+  sum.ode_check = std::numeric_limits<double>::quiet_NaN();
+
+  if (su.separable && (opt.fd_split || k == 1)) return solve_product(su, std::move(sum));
+  if (k != 2)
+    throw InputError("reference.method: finite differences solve coupled problems with k <= 2 features, got k = " +
+                     std::to_string(k));
+  return solve_grid(su, std::move(sum));
 }
 
 }  // namespace pirl::reference
