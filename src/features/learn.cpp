@@ -8,7 +8,7 @@
 #include <optional>
 #include <sstream>
 
-#include "core/checked_file.hpp"
+#include "core/checkpoint.hpp"
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
@@ -357,6 +357,9 @@ struct PolishRecord {
   std::vector<std::array<double, 3>> decoder_rc;  // FeaturesTrainResult::polish_decoder_rc
 };
 
+// The checkpoints' payload: save_state's LibTorch archive; tied to the seed.
+const CheckpointFormat kCheckpointFormat{"features", 1};
+
 // PolishRecord::sampling of autoencoder.polish_sampling.
 int64_t sampling_code(const FeaturesOptions& o) { return o.polish_sampling == "sobol" ? 1 : 0; }
 
@@ -669,7 +672,7 @@ class FeatureTrainer {
   double length_ = 0.0;
   at::Tensor Xall_, Call_;
   int64_t N_ = 0, B_ = 0, per_epoch_ = 0, total_ = 0;
-  std::filesystem::path ckpt_, prev_;
+  std::optional<CheckpointFile> ckpt_;  // control.dir/checkpoint.pt (and .prev.pt), or none
   int64_t start_ = 0;
   std::optional<PolishRecord> polished_;  // a resume from the checkpoint written after the polish
   Stopwatch clock_;                       // this invocation's training
@@ -710,10 +713,7 @@ FeatureTrainer::FeatureTrainer(const systems::Sde& sde, const FeaturesOptions& o
   B_ = std::min<int64_t>(o.batch, N_);
   per_epoch_ = std::min<int64_t>(o.iterations, std::max<int64_t>(1, N_ / B_));
   total_ = o.epochs * per_epoch_;
-  if (!control.dir.empty()) {
-    ckpt_ = control.dir / "checkpoint.pt";
-    prev_ = control.dir / "checkpoint.prev.pt";
-  }
+  if (!control.dir.empty()) ckpt_.emplace(control.dir / "checkpoint.pt", kCheckpointFormat);
 }
 
 FeaturesTrainResult FeatureTrainer::run() {
@@ -749,14 +749,24 @@ FeaturesTrainResult FeatureTrainer::run() {
 }
 
 void FeatureTrainer::resume() {
-  std::string why;
-  auto bytes = read_checked_file(ckpt_, &why);
-  if (!bytes) {
-    *ctx_.log << "features: " << ckpt_.string() << " is unusable (" << why << "); trying " << prev_.string() << "\n";
-    bytes = read_checked_file(prev_, &why);
-  }
-  if (!bytes) throw InputError("--resume: no usable checkpoint in " + control_.dir.string() + " (" + why + ")");
-  const LoadedState st = load_state(*bytes, res_.model, *opt_, res_.history);
+  if (!ckpt_) throw InputError("--resume: no run directory to resume from");
+  LoadedState st;
+  auto accept = [&](const std::string& payload) -> std::string {
+    try {
+      st = load_state(payload, res_.model, *opt_, res_.history);
+    } catch (const c10::Error& e) {
+      std::string w = e.what_without_backtrace();
+      return "does not match this configuration (" + w.substr(0, w.find('\n')) + ")";
+    }
+    return {};
+  };
+  auto explain = [&](uint64_t written) {
+    return "written with seed " + std::to_string(written) + ", this run uses seed " + std::to_string(ctx_.seed);
+  };
+  const LoadedCheckpoint c = ckpt_->load(ctx_.seed, accept, explain);
+  if (!c.passed_over.empty())
+    *ctx_.log << "features: note: " << c.passed_over << "; resuming from " << c.path.filename().string() << " (step "
+              << st.step << ")\n";
   start_ = st.step;
   polished_ = st.polish;
   if (polished_) check_same_polish(*polished_, o_, control_.dir);
@@ -769,8 +779,7 @@ double FeatureTrainer::adam_seconds() const {
 }
 
 void FeatureTrainer::checkpoint(int64_t step, const PolishRecord* polish) {
-  if (!ckpt_.empty())
-    write_checked_file(ckpt_, save_state(res_.model, *opt_, step, res_.history, adam_seconds(), polish), prev_);
+  if (ckpt_) ckpt_->save(save_state(res_.model, *opt_, step, res_.history, adam_seconds(), polish), ctx_.seed);
 }
 
 FeatureTrainer::LossTerms FeatureTrainer::loss_of(const at::Tensor& X, const at::Tensor& c, bool refresh,
@@ -810,7 +819,7 @@ void FeatureTrainer::interrupt_now(int64_t step, bool polishing) {
     if (!polishing) checkpoint(step);
     throw Interrupted(sig, std::string("features: ") + (polishing ? "polish" : "training") + " interrupted by " +
                                signal_name(sig) + " at step " + std::to_string(step) +
-                               (ckpt_.empty() ? std::string()
+                               (!ckpt_ ? std::string()
                                 : polishing ? "; the checkpoint holds the end of the Adam steps, rerun with --resume "
                                               "to redo the polish"
                                             : "; checkpoint written, rerun with --resume to continue"));

@@ -2,7 +2,7 @@
 
 #include <string>
 
-#include "core/checked_file.hpp"
+#include "core/checkpoint.hpp"
 #include "core/error.hpp"
 
 namespace pirl::training {
@@ -37,10 +37,16 @@ std::vector<HistoryRow> history_from(const torch::Tensor& t) {
   return h;
 }
 
+namespace {
+
+// The payload's layout: a LibTorch archive of model, adam, lbfgs, step,
+// history and seed.
+const CheckpointFormat kFormat{"train", 1};
+
+}  // namespace
+
 TrainCheckpoint::TrainCheckpoint(const std::filesystem::path& dir)
-    : dir_(dir),
-      path_(dir.empty() ? std::filesystem::path() : dir / "checkpoint.pt"),
-      prev_(dir.empty() ? std::filesystem::path() : dir / "checkpoint.prev.pt") {}
+    : path_(dir.empty() ? std::filesystem::path() : dir / "checkpoint.pt") {}
 
 void TrainCheckpoint::save(models::PinnField& field, FusedAdam& adam, torch::optim::LBFGS& lbfgs, int64_t step,
                            const std::vector<HistoryRow>& history, uint64_t seed,
@@ -73,26 +79,21 @@ void TrainCheckpoint::save(models::PinnField& field, FusedAdam& adam, torch::opt
     payload.append(static_cast<const char*>(buf), n);
     return n;
   });
-  write_checked_file(path_, payload, prev_);
+  CheckpointFile(path_, kFormat).save(payload, seed);
 }
 
 int64_t TrainCheckpoint::load(models::PinnField& field, FusedAdam& adam, torch::optim::LBFGS& lbfgs,
                               std::vector<HistoryRow>& history, uint64_t seed, std::ostream& log) const {
   if (!enabled()) throw InputError("--resume: no run directory to resume from");
   // The latest checkpoint, or the previous one when the latest is damaged
-  // (a kill while it was written, a bad disk): never a corrupt one.
-  std::vector<std::string> problems;
-  for (const auto& path : {path_, prev_}) {
-    std::string why;
-    auto payload = read_checked_file(path, &why);
-    if (!payload) {
-      problems.push_back(path.filename().string() + ": " + why);
-      continue;
-    }
-    torch::Tensor st, h, sd;
+  // (a kill while it was written, a bad disk) or does not fit this
+  // configuration: never a corrupt one.
+  int64_t step = 0;
+  auto accept = [&](const std::string& payload) -> std::string {
+    torch::Tensor st, h;
     try {
       torch::serialize::InputArchive a, am, aa, al;
-      a.load_from(payload->data(), payload->size());
+      a.load_from(payload.data(), payload.size());
       a.read("model", am);
       field->load(am);
       a.read("adam", aa);
@@ -101,26 +102,22 @@ int64_t TrainCheckpoint::load(models::PinnField& field, FusedAdam& adam, torch::
       lbfgs.load(al);
       a.read("step", st);
       a.read("history", h);
-      a.read("seed", sd);
     } catch (const c10::Error& e) {
       std::string w = e.what_without_backtrace();
-      problems.push_back(path.filename().string() + ": does not match this configuration (" +
-                         w.substr(0, w.find('\n')) + ")");
-      continue;
+      return "does not match this configuration (" + w.substr(0, w.find('\n')) + ")";
     }
-    if (uint64_t(sd.item<int64_t>()) != seed)
-      throw InputError("--resume: " + path.string() + " was written with seed " + std::to_string(sd.item<int64_t>()) +
-                       ", this run uses --seed " + std::to_string(seed));
-    const int64_t step = st.item<int64_t>();
+    step = st.item<int64_t>();
     history = history_from(h);
-    if (!problems.empty())
-      log << "train: note: " << problems.front() << "; resuming from " << path.filename().string() << " (step "
-          << step << ")\n";
-    return step;
-  }
-  std::string all;
-  for (const auto& p : problems) all += (all.empty() ? "" : "; ") + p;
-  throw InputError("--resume: no valid checkpoint in " + dir_.string() + " (" + all + ")");
+    return {};
+  };
+  auto explain = [&](uint64_t written) {
+    return "written with seed " + std::to_string(written) + ", this run uses --seed " + std::to_string(seed);
+  };
+  const LoadedCheckpoint c = CheckpointFile(path_, kFormat).load(seed, accept, explain);
+  if (!c.passed_over.empty())
+    log << "train: note: " << c.passed_over << "; resuming from " << c.path.filename().string() << " (step " << step
+        << ")\n";
+  return step;
 }
 
 }  // namespace pirl::training

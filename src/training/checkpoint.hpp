@@ -1,7 +1,8 @@
 // The trainer's checkpoints: the field, both optimisers' states, the step
-// and the loss history, in one self-verifying file (checkpoint.pt, the one
-// before it kept as checkpoint.prev.pt), so that a resumed run continues bit
-// for bit where the interrupted one stopped.
+// and the loss history, in one core/checkpoint.hpp file of kind "train"
+// (checkpoint.pt, the one before it kept as checkpoint.prev.pt) tied to the
+// run's seed, so that a resumed run continues bit for bit where the
+// interrupted one stopped.
 #pragma once
 #include <cstdint>
 #include <filesystem>
@@ -35,12 +36,13 @@ class TrainCheckpoint {
   // Loads the latest checkpoint, or the previous one when the latest is
   // damaged or does not fit this configuration (a note on `log` then), into
   // field and optimisers; returns the step and sets `history`. InputError
-  // when neither loads, or when the run's seed is not the checkpoint's.
+  // (core/checkpoint.hpp's refusals) when neither loads, or when the run's
+  // seed is not the checkpoint's.
   int64_t load(models::PinnField& field, FusedAdam& adam, torch::optim::LBFGS& lbfgs,
                std::vector<HistoryRow>& history, uint64_t seed, std::ostream& log) const;
 
  private:
-  std::filesystem::path dir_, path_, prev_;
+  std::filesystem::path path_;
 };
 
 }  // namespace pirl::training

@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include "core/checked_file.hpp"
+#include "core/checkpoint.hpp"
 #include "core/error.hpp"
 #include "support/test_support.hpp"
 #include "training/tiny_problem.hpp"
@@ -27,10 +28,10 @@ void expect_same_parameters(training::TrainResult& a, training::TrainResult& b) 
 
 int64_t checkpoint_step(const std::filesystem::path& p) {
   std::string why;
-  auto payload = read_checked_file(p, &why);
-  if (!payload) return -1;
+  auto record = read_checkpoint(p, &why);
+  if (!record) return -1;
   torch::serialize::InputArchive a;
-  a.load_from(payload->data(), payload->size());
+  a.load_from(record->payload.data(), record->payload.size());
   torch::Tensor st;
   a.read("step", st);
   return st.item<int64_t>();

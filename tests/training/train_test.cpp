@@ -6,7 +6,7 @@
 
 #include <gtest/gtest.h>
 
-#include "core/checked_file.hpp"
+#include "core/checkpoint.hpp"
 #include "core/error.hpp"
 #include "core/grid.hpp"
 #include "pde/lq_closed_form.hpp"
@@ -255,10 +255,12 @@ TEST(Train, NonFiniteLossFailsAndKeepsCheckpoint) {
   EXPECT_THROW(training::train(d, ds, o, quiet_ctx(), {dir}), RuntimeFailure);
   ASSERT_TRUE(std::filesystem::exists(dir / "checkpoint.pt"));
   std::string why;
-  auto payload = read_checked_file(dir / "checkpoint.pt", &why);
-  ASSERT_TRUE(payload) << why;
+  auto record = read_checkpoint(dir / "checkpoint.pt", &why);
+  ASSERT_TRUE(record) << why;
+  EXPECT_EQ(record->format.kind, "train");
+  const std::string& payload = record->payload;
   torch::serialize::InputArchive a;
-  a.load_from(payload->data(), payload->size());
+  a.load_from(payload.data(), payload.size());
   torch::Tensor st;
   a.read("step", st);
   EXPECT_GE(st.item<int64_t>(), 1);
