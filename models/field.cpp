@@ -9,6 +9,7 @@
 #include "core/atomic_file.hpp"
 #include "core/error.hpp"
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 
 #if __has_include("models/jet.hpp")
 #include "models/jet.hpp"
@@ -65,7 +66,7 @@ PinnFieldImpl::PinnFieldImpl(FieldOptions options) : options_(std::move(options)
     for (size_t l = 0; l < layers.size(); ++l) {
       auto& w = layers[l]->weight;
       const double fan_out = double(w.size(0)), fan_in = double(w.size(1));
-      RandomStream rs(options_.seed, 0x5049'4e4e'0000'0000ULL + l);  // "PINN" + layer
+      RandomStream rs(options_.seed, streams::kPinnInit + l);
       std::vector<double> v(size_t(w.numel()));
       if (options_.net.init == "glorot_normal") {
         const double sd = std::sqrt(2.0 / (fan_in + fan_out));

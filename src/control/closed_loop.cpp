@@ -16,7 +16,7 @@ namespace pirl::control {
 
 namespace {
 
-constexpr uint64_t kClosedLoopTag = 0x434C;  // "CL"
+using streams::kClosedLoopTag;
 
 int64_t whole_steps(double span, double dt, const std::string& where) {
   if (!(dt > 0) || !std::isfinite(dt)) throw_input(where, "expected a positive step, got " + std::to_string(dt));

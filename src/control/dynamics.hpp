@@ -7,6 +7,7 @@
 #include <Eigen/Dense>
 #include <Eigen/Sparse>
 
+#include "core/rng_streams.hpp"
 #include "systems/cost.hpp"
 #include "systems/features.hpp"
 #include "systems/sde.hpp"
@@ -46,10 +47,8 @@ class BatchDynamics {
   bool linear_features_ = false;
 };
 
-// Philox stream ids of the control command, disjoint from the sampler's
-// (start << 32 | block): a 16-bit tag, then three 16-bit indices.
-inline uint64_t control_stream(uint64_t tag, uint64_t a, uint64_t b, uint64_t c) {
-  return (tag << 48) | ((a & 0xFFFF) << 32) | ((b & 0xFFFF) << 16) | (c & 0xFFFF);
-}
+// Philox stream ids of the control command (core/rng_streams.hpp): a 16-bit
+// tag, then three 16-bit indices.
+using streams::control_stream;
 
 }  // namespace pirl::control

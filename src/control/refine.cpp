@@ -19,8 +19,8 @@ namespace pirl::control {
 
 namespace {
 
-constexpr uint64_t kNaiveTag = 0x5049;       // "PI": path integral, uncontrolled
-constexpr uint64_t kImportanceTag = 0x4953;  // "IS"
+using streams::kImportanceTag;
+using streams::kNaiveTag;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 // One replication's rollouts: log-weights −S^û and y = M ∫_t^s dW / (s − t).

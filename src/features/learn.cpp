@@ -15,6 +15,7 @@
 #include "core/lbfgs.hpp"
 #include "core/progress.hpp"
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 #include "core/timer.hpp"
 #include "models/jet.hpp"
 #include "reduction/coefficients.hpp"
@@ -82,7 +83,7 @@ Eigen::MatrixXd sobol_box_states(const FeaturesOptions& o, int n, int64_t count,
   // Scramble: a random lower-triangular binary matrix per dimension (unit
   // diagonal, so it is invertible and the net property is kept) and a random
   // digital shift, which is also the first point.
-  RandomStream rng(seed, 0x50B01u);
+  RandomStream rng(seed, streams::kSobolScramble);
   auto bit = [&] { return rng.uniform() < 0.5 ? int64_t(1) : int64_t(0); };
   std::vector<int64_t> shift(size_t(n), 0), ltm(size_t(n * kBits * kBits), 0);
   for (int64_t d = 0; d < n; ++d) {
@@ -833,7 +834,7 @@ void FeatureTrainer::adam_phase() {
   for (int64_t step = start_; step < total_; ++step) {
     const int64_t epoch = step / per_epoch_, it = step % per_epoch_;
     if (epoch != perm_epoch) {  // a seeded permutation per epoch
-      perm = shuffled_indices(N_, ctx_.seed, 0x5EA7u + uint64_t(epoch));
+      perm = shuffled_indices(N_, ctx_.seed, streams::kMinibatch + uint64_t(epoch));
       perm_epoch = epoch;
     }
     at::Tensor idx = torch::from_blob(perm.data() + it * B_, {B_}, torch::kLong).clone().to(Xall_.device());
@@ -887,7 +888,7 @@ void FeatureTrainer::polish_states(c10::ScalarType dt, at::Tensor& X, at::Tensor
     X = matrix_to_tensor(data_.polish, opts_).to(dt).requires_grad_(true);
     c = matrix_to_tensor(data_.c_polish, opts_).to(dt);
   } else {
-    const at::Tensor idx = seeded_subset(N_, o_.polish_states, ctx_.seed, 0x9011u, Xall_.device());
+    const at::Tensor idx = seeded_subset(N_, o_.polish_states, ctx_.seed, streams::kPolishSubset, Xall_.device());
     X = Xall_.index_select(0, idx).to(dt).requires_grad_(true);
     c = Call_.index_select(0, idx).to(dt);
   }
@@ -907,7 +908,7 @@ void FeatureTrainer::fit_decoder(const at::Tensor& X, const at::Tensor& c, int64
     P = res_.model->encode(X);
   }
   const double before = (res_.model->decode(P) - c).pow(2).mean().item<double>();
-  const uint64_t stream = 0xDEC0'0000ULL + 1024ULL * uint64_t(res_.polish_decoder_rc.size());
+  const uint64_t stream = streams::kPolishDecoderFit + 1024ULL * uint64_t(res_.polish_decoder_rc.size());
   const DecoderFit fit = fit_decoder_starts(res_.model->decoder(), P, c, o_.polish_decoder_steps,
                                             o_.polish_decoder_starts, o_.refit_jitter, ctx_.seed, stream,
                                             [&](int64_t, int64_t, double) { interrupt_now(total_ + done, true); });
@@ -1019,7 +1020,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     // One seeded subset, full batch: the k-dimensional fit is cheap, and
     // L-BFGS runs it to convergence (chunks of 20 iterations between
     // progress lines and interrupt checks).
-    const at::Tensor idx = seeded_subset(N, o.refit_states, ctx.seed, 0x2EF17u, Pall.device());
+    const at::Tensor idx = seeded_subset(N, o.refit_states, ctx.seed, streams::kRefit, Pall.device());
     // In float64: near its minimum a float32 L_RC over 20,000 states is at
     // its rounding floor, where the line searches find no decrease and the
     // fit stops short (at 5e-6 or 9e-6, depending on rounding elsewhere).
@@ -1029,7 +1030,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     retype(dec, torch::kDouble);
     const at::Tensor P = Pall.index_select(0, idx).to(torch::kDouble), C = Call.index_select(0, idx).to(torch::kDouble);
     const DecoderFit fit = fit_decoder_starts(
-        dec, P, C, o.refit_steps, o.refit_starts, o.refit_jitter, ctx.seed, 0x2EF1'7000ULL,
+        dec, P, C, o.refit_steps, o.refit_starts, o.refit_jitter, ctx.seed, streams::kRefitStarts,
         [&](int64_t st, int64_t step, double rc) {
           interrupted(step);
           std::ostringstream extra;
@@ -1050,7 +1051,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
     std::vector<int64_t> perm;
     for (int64_t step = 0; step < o.refit_steps; ++step) {
       const int64_t epoch = step / per_epoch, it = step % per_epoch;
-      if (it == 0) perm = shuffled_indices(N, ctx.seed, 0x2EF17u + uint64_t(epoch));
+      if (it == 0) perm = shuffled_indices(N, ctx.seed, streams::kRefit + uint64_t(epoch));
       at::Tensor idx = torch::from_blob(perm.data() + it * B, {B}, torch::kLong).clone().to(Pall.device());
       const double lr =
           o.refit_lr * std::pow(1e-2, o.refit_steps > 1 ? double(step) / double(o.refit_steps - 1) : 0.0);

@@ -125,7 +125,7 @@ struct FeaturesData {
 // `count` points of a scrambled Sobol sequence in the box [lower, upper] of
 // `o` (n dimensions, n <= 21201), one per row: ATen's Sobol direction
 // numbers, with a random linear matrix scramble and digital shift drawn from
-// RandomStream(seed, 0x50B01) (the scheme of torch.quasirandom.SobolEngine,
+// RandomStream(seed, streams::kSobolScramble) (the scheme of torch.quasirandom.SobolEngine,
 // with pirl's generator), so the set depends on the seed alone.
 Eigen::MatrixXd sobol_box_states(const FeaturesOptions& o, int n, int64_t count, uint64_t seed);
 

@@ -12,6 +12,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 #include "core/timer.hpp"
 
 namespace pirl::reduction {
@@ -103,7 +104,7 @@ Eigen::MatrixXd level_states(const LevelProbe& pr, int i, size_t l, double level
   xi[i] = level;
   const Eigen::VectorXd x0 = pr.features.lift(xi);
   const int S = pr.options.samples_per_level, n = pr.sde.dim();
-  RandomStream rng(pr.ctx.seed, (uint64_t(i) << 32) | uint64_t(l));
+  RandomStream rng(pr.ctx.seed, streams::reduction_level(uint64_t(i), uint64_t(l)));
   Eigen::MatrixXd X(S, n);  // one state per row
   for (int s = 0; s < S; ++s)
     for (int j = 0; j < n; ++j) X(s, j) = x0[j] + pr.options.sample_scale * rng.normal();

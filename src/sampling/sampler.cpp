@@ -12,6 +12,7 @@
 #include "core/interrupt.hpp"
 #include "core/parallel_for.hpp"
 #include "core/progress.hpp"
+#include "core/rng_streams.hpp"
 #include "core/timer.hpp"
 #include "parallel/communicator.hpp"
 #include "sampling/normals.hpp"
@@ -466,7 +467,7 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
     int64_t task_paths = 0, task_normals = 0;
     for (int64_t b = b0; b < b1; ++b) {
       if (ctx.interrupted()) return;  // the unit is dropped whole; a resume redoes it
-      NormalStream rng(ctx.seed, (uint64_t(s) << 32) | uint64_t(b));
+      NormalStream rng(ctx.seed, streams::sampler_unit(uint64_t(s), uint64_t(b)));
       const int64_t in_block = std::min(plan.block, plan.paths - b * plan.block);
       for (int64_t sub = 0; sub < in_block; sub += kLanes) {
         const int valid = int(std::min<int64_t>(kLanes, in_block - sub));

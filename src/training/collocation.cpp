@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 
 namespace pirl::training {
 
@@ -28,7 +29,7 @@ void collocation_points(const Domain& dom, const TrainOptions& o, uint64_t seed,
   TORCH_CHECK(d <= 15, "collocation: at most 14 features");
   const int64_t n = o.collocation;
   auto [t_lo, t_hi] = pde_time_range(dom, o);
-  RandomStream rs(seed, 0x434f4c4c00000000ULL + uint64_t(epoch));  // "COLL" + epoch
+  RandomStream rs(seed, streams::kCollocation + uint64_t(epoch));
   std::vector<double> shift(static_cast<size_t>(d));
   for (auto& s : shift) s = rs.uniform();
   const bool uniform = o.sampler == "random";

@@ -7,6 +7,7 @@
 
 #include "core/device.hpp"
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 #include "reference/exact_solution.hpp"
 
 namespace pirl::training {
@@ -49,7 +50,7 @@ StateEvalSummary evaluate_at_states(models::PinnField& field, const systems::Sde
   const bool value = o.problem == reduction::ProblemKind::value;
 
   Eigen::MatrixXd X(o.count, n);
-  RandomStream rng(ctx.seed, 0x57A7Eu);
+  RandomStream rng(ctx.seed, streams::kStateEval);
   for (int64_t r = 0; r < o.count; ++r)
     for (int j = 0; j < n; ++j) X(r, j) = o.lower[size_t(j)] + (o.upper[size_t(j)] - o.lower[size_t(j)]) * rng.uniform();
   const Eigen::MatrixXd P = features_of(features, X), XI = features_of(truth_features, X);

@@ -24,7 +24,7 @@
 namespace pirl::training {
 
 struct StateEvalOptions {
-  int64_t count = 2000;                  // states drawn uniformly in [lower, upper] (Philox stream 0x57A7E)
+  int64_t count = 2000;                  // states drawn uniformly in [lower, upper] (streams::kStateEval)
   std::vector<double> lower, upper;      // the box (n entries each)
   std::vector<double> times;             // slices evaluated (the test slices)
   double T = 1.0;                        // the problem's final time / horizon
