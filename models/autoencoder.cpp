@@ -2,6 +2,7 @@
 
 #include <sstream>
 
+#include <ATen/CPUGeneratorImpl.h>
 #include <torch/script.h>
 
 #include "core/atomic_file.hpp"
@@ -22,8 +23,10 @@ FeatureAutoencoderImpl::FeatureAutoencoderImpl(const AutoencoderOptions& o) : op
   d.outputs = 1;
   d.hidden = o.decoder;
   d.activation = o.activation;
-  encoder_ = register_module("encoder", PinnMlp(e));
-  decoder_ = register_module("decoder", PinnMlp(d));
+  c10::optional<at::Generator> gen;
+  if (o.seed) gen = at::detail::createCPUGenerator(*o.seed);
+  encoder_ = register_module("encoder", PinnMlp(e, gen));
+  decoder_ = register_module("decoder", PinnMlp(d, gen));
   std::vector<double> c(size_t(o.n)), h(size_t(o.n));
   for (size_t j = 0; j < size_t(o.n); ++j) {
     TORCH_CHECK(o.upper[j] > o.lower[j], "FeatureAutoencoder: empty box in coordinate ", j);

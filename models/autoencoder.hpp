@@ -7,6 +7,7 @@
 // States are normalised to [-1, 1] over the training box inside the encoder.
 #pragma once
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -23,6 +24,10 @@ struct AutoencoderOptions {
   std::vector<int64_t> decoder = {10, 100};    // hidden widths of g_θ
   std::string activation = "tanh";             // "tanh" | "sin" | "softplus" | "gelu"
   std::vector<double> lower, upper;            // the training box (n entries each)
+  // The initial weights' seed: a generator of its own, the encoder's draws
+  // then the decoder's (the weights the global generator gives right after
+  // it is seeded with `seed`); unset: torch's global generator, as it is.
+  std::optional<uint64_t> seed;
 };
 
 class FeatureAutoencoderImpl : public torch::nn::Module {

@@ -5,7 +5,7 @@
 
 namespace pirl::models {
 
-PinnMlpImpl::PinnMlpImpl(const PinnOptions& options) : options_(options) {
+PinnMlpImpl::PinnMlpImpl(const PinnOptions& options, c10::optional<at::Generator> generator) : options_(options) {
   TORCH_CHECK(options_.inputs >= 1, "PinnMlp: inputs must be >= 1");
   int64_t in = options_.inputs;
   std::vector<int64_t> widths = options_.hidden;
@@ -16,11 +16,20 @@ PinnMlpImpl::PinnMlpImpl(const PinnOptions& options) : options_(options) {
     auto lin = register_module("l" + std::to_string(l), torch::nn::Linear(in, widths[l]));
     torch::NoGradGuard g;
     double fan_in = double(in), fan_out = double(widths[l]);
+    if (generator) {
+      // torch::nn::Linear's own initialisation (kaiming_uniform_ of the
+      // weight, then a uniform bias) draws from the global generator; the
+      // same draws are taken from `generator`, so that the weights below are
+      // those the global generator would give in its place.
+      const double bound = 1.0 / std::sqrt(fan_in);
+      lin->weight.uniform_(-bound, bound, generator);
+      lin->bias.uniform_(-bound, bound, generator);
+    }
     if (options_.init == "glorot_normal") {
-      lin->weight.normal_(0.0, std::sqrt(2.0 / (fan_in + fan_out)));
+      lin->weight.normal_(0.0, std::sqrt(2.0 / (fan_in + fan_out)), generator);
     } else {
       double a = std::sqrt(6.0 / (fan_in + fan_out));
-      lin->weight.uniform_(-a, a);
+      lin->weight.uniform_(-a, a, generator);
     }
     lin->bias.zero_();
     layers_.push_back(lin);

@@ -21,7 +21,9 @@ struct PinnOptions {
 
 class PinnMlpImpl : public torch::nn::Module {
  public:
-  explicit PinnMlpImpl(const PinnOptions& options);
+  // The initial weights (options.init) come from `generator`, or from
+  // torch's global generator when none is given.
+  explicit PinnMlpImpl(const PinnOptions& options, c10::optional<at::Generator> generator = c10::nullopt);
 
   // z: (N×d) -> (N×1).
   torch::Tensor forward(const torch::Tensor& z);

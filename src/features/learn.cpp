@@ -691,7 +691,6 @@ FeatureTrainer::FeatureTrainer(const systems::Sde& sde, const FeaturesOptions& o
     : sde_(sde), o_(o), data_(data), ctx_(ctx), control_(control), n_(sde.dim()),
       dtype_(o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32),
       terms_{o.w_cross, o.w_unit, o.w_split, o.drift_norm == "variation"} {
-  torch::manual_seed(ctx.seed);
   models::AutoencoderOptions ao;
   ao.n = n_;
   ao.k = o.k;
@@ -700,6 +699,7 @@ FeatureTrainer::FeatureTrainer(const systems::Sde& sde, const FeaturesOptions& o
   ao.activation = o.activation;
   ao.lower = o.lower;
   ao.upper = o.upper;
+  ao.seed = ctx.seed;  // the initial weights: no global generator state
   res_.model = models::FeatureAutoencoder(ao);
   opts_ = run_options(ctx, dtype_);
   res_.model->to(opts_.device(), dtype_);
