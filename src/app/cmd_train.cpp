@@ -12,6 +12,7 @@
 #include <cstdio>
 #include <iostream>
 
+#include "io/training_json.hpp"
 #include "app/commands.hpp"
 #include "core/error.hpp"
 #include "core/timer.hpp"
@@ -89,7 +90,7 @@ int run_train(const CommandArgs& a) {
   auto truth = [&](const Eigen::VectorXd& xi, double t) { return exact->value(xi, t); };
   auto ev = training::evaluate(res.field, pipeline::domain(cfg, problem.model()), truth, &res.selection, &data);
   models::export_torchscript(res.field, dir.file("model.pt").string());
-  auto metrics = training::metrics_json(res.summary, ev);
+  auto metrics = io::train_metrics_json(res.summary, ev);
   metrics["reference"] = exact->method();
   metrics["data"] = {{"source", data_arg}, {"rows", data.rows.size()}, {"meta", data.meta}};
   metrics["wall_s"] = clock.seconds();

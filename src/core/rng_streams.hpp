@@ -40,7 +40,7 @@ constexpr uint64_t kPolishDecoderFit = 0xDEC0'0000ULL;  // + 1024·fit + start: 
 constexpr uint64_t kRefit = 0x2EF17;
 constexpr uint64_t kRefitStarts = 0x2EF1'7000ULL;      // + start: jitter of the refit's L-BFGS starts
 
-// ---- the features command (src/app/cmd_features.cpp)
+// ---- the features stage (src/pipeline/features.cpp, features_loop.cpp)
 
 constexpr uint64_t kFeatureStates = 0xFEA7;     // uniform training states in the box
 constexpr uint64_t kHeldOutSplit = 0x5917;      // the permutation that splits training and held-out states

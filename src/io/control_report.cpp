@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "io/plot.hpp"
+#include "io/training_json.hpp"
 
 namespace pirl::io {
 
@@ -53,7 +54,7 @@ json model_json(const ControlModelSummary& m) {
     out = {{"source", "train"}, {"path", m.path},
            {"simulate", {{"sampler", ss.sampler}, {"paths_per_start", ss.paths_per_start}, {"starts", ss.starts},
                          {"dt_sim", ss.dt_sim}, {"wall_s", m.simulate_s}}}};
-    out["train"] = m.eval ? training::metrics_json(m.train, *m.eval) : training::to_json(m.train);
+    out["train"] = m.eval ? train_metrics_json(m.train, *m.eval) : to_json(m.train);
     out["wall_s"] = m.wall_s;
   } else {
     out = {{"source", "file"}, {"path", m.path}, {"describe", m.describe}};

@@ -9,6 +9,7 @@
 #include "core/machine.hpp"
 #include "core/progress.hpp"
 #include "io/plot.hpp"
+#include "io/training_json.hpp"
 #include "io/reduced_model_json.hpp"
 
 namespace pirl::io {
@@ -32,7 +33,7 @@ json to_json(const McSliceError& e) {
 }
 
 json to_json(const RunSummary& s) {
-  json m = training::metrics_json(s.train, s.evaluate.grid);
+  json m = train_metrics_json(s.train, s.evaluate.grid);
   const auto& red = s.reduce.reduction;
   m["reduce"] = to_json(red);
   m["reduce"]["features"] = to_json(red.model)["features"];
@@ -51,7 +52,7 @@ json to_json(const RunSummary& s) {
     m["mc"]["test"] = {{"t", s.evaluate.mc_test->t},
                        {"abs_err", s.evaluate.mc_test->abs_err},
                        {"pct_err", s.evaluate.mc_test->pct_err}};
-  if (s.evaluate.states) m["state_eval"] = training::to_json(*s.evaluate.states);
+  if (s.evaluate.states) m["state_eval"] = to_json(*s.evaluate.states);
   m["plots"] = s.plots;
   m["stages"] = {{"reduce_s", s.reduce.wall_s},          {"reference_s", s.reference.wall_s},
                  {"simulate_s", s.simulate.wall_s},      {"train_s", s.train_stage_s},

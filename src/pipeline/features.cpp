@@ -9,6 +9,7 @@
 #include "core/device.hpp"
 #include "core/error.hpp"
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 #include "core/timer.hpp"
 #include "features/learn.hpp"
 #include "io/features_report.hpp"
@@ -47,7 +48,7 @@ Eigen::MatrixXd box_states(const features::FeaturesOptions& o, int n, uint64_t s
     return X;
   }
   Eigen::MatrixXd X(o.samples, n);
-  RandomStream rng(seed, 0xFEA7u);  // stream id: see core/rng_streams.hpp
+  RandomStream rng(seed, streams::kFeatureStates);
   for (int64_t r = 0; r < o.samples; ++r)
     for (int j = 0; j < n; ++j) X(r, j) = o.lower[size_t(j)] + (o.upper[size_t(j)] - o.lower[size_t(j)]) * rng.uniform();
   return X;
@@ -71,7 +72,7 @@ features::FeaturesData feature_data(const io::ExperimentConfig& cfg, const syste
   const int n = cfg.n();
   Eigen::MatrixXd X = box_states(o, n, seed);
   const int64_t N = X.rows();
-  const std::vector<int64_t> perm = shuffled_indices(N, seed, 0x5917u);  // stream id: see core/rng_streams.hpp
+  const std::vector<int64_t> perm = shuffled_indices(N, seed, streams::kHeldOutSplit);
   const int64_t n_test_all = std::max<int64_t>(2, int64_t(std::round(o.held_out * double(N))));
   const int64_t n_test = std::min(n_test_all, o.eval_states), n_train = N - n_test_all;
   if (n_train < 2) throw_input("autoencoder.held_out", "leaves fewer than 2 training states");

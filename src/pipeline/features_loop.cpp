@@ -6,6 +6,7 @@
 
 #include "core/error.hpp"
 #include "core/rng.hpp"
+#include "core/rng_streams.hpp"
 #include "core/timer.hpp"
 #include "io/features_report.hpp"
 #include "io/json_reader.hpp"
@@ -70,7 +71,7 @@ void decoder_range(const LoopInputs& in, io::FeaturesRestart& best, const Eigen:
                    const Eigen::VectorXd& hi, uint64_t seed, io::FeaturesLoopSummary& l) {
   const int64_t k = in.cfg.autoencoder.k;
   Eigen::MatrixXd B(20000, k);
-  RandomStream rs(seed, 0xB0C5u, 0);  // stream id: see core/rng_streams.hpp
+  RandomStream rs(seed, streams::kDecoderRangeCheck, 0);
   for (int64_t r = 0; r < B.rows(); ++r)
     for (int i = 0; i < k; ++i) B(r, i) = lo[i] + (hi[i] - lo[i]) * rs.uniform();
   const Eigen::VectorXd g = features::decode(best.res.model, B);

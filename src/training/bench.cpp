@@ -72,8 +72,8 @@ StepRunner make_runner(const BenchCase& b, models::DerivativePath path, uint64_t
   t.path = path;
   t.k = b.k;
   t.mode = jet_mode(b.second_order);
-  torch::manual_seed(seed);  // both paths start from the same network
-  t.net = models::PinnMlp(network_of(b));
+  // Both paths start from the same network, drawn from a generator of its own.
+  t.net = models::PinnMlp(network_of(b), at::make_generator<at::CPUGeneratorImpl>(seed));
   t.net->to(device, dtype);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(seed + 1);
   // Normalised inputs in [-1, 1]; value-3d-like coefficients: quadratic cost,

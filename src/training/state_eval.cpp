@@ -95,22 +95,4 @@ StateEvalSummary evaluate_at_states(models::PinnField& field, const systems::Sde
   return s;
 }
 
-nlohmann::json to_json(const StateEvalSummary& s) {
-  auto slice = [](const SliceError& e) {
-    return nlohmann::json{{"t", e.t},           {"points", e.points},   {"pct_err", e.pct_err},
-                          {"abs_err", e.abs_err}, {"max_abs_err", e.max_abs_err}, {"v_abs_err", e.v_abs_err}};
-  };
-  nlohmann::json sl = nlohmann::json::array();
-  for (const auto& e : s.slices) sl.push_back(slice(e));
-  nlohmann::json all = slice(s.all);
-  all.erase("t");
-  return {{"states", s.states},
-          {"outside_field_box", s.outside_field_box},
-          {"truth", {{"method", s.truth_method}, {"exact", s.truth_exact}, {"features", s.truth_features}}},
-          {"slices", sl},
-          {"test", s.slices.empty() ? nlohmann::json() : slice(s.slices.front())},
-          {"all", all},
-          {"seed", s.seed}};
-}
-
 }  // namespace pirl::training

@@ -54,6 +54,5 @@ StateEvalSummary evaluate_at_states(models::PinnField& field, const systems::Sde
                                     const systems::FeatureCost& truth_cost, const StateEvalOptions& options,
                                     const RunContext& ctx);
 
-nlohmann::json to_json(const StateEvalSummary& s);
 
 }  // namespace pirl::training

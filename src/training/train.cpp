@@ -257,47 +257,4 @@ EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& t
   return ev;
 }
 
-static nlohmann::json slice_json(const SliceError& s) {
-  return {{"t", s.t},           {"points", s.points},   {"abs_err", s.abs_err},
-          {"pct_err", s.pct_err}, {"v_abs_err", s.v_abs_err}, {"max_abs_err", s.max_abs_err}};
-}
-
-nlohmann::json to_json(const TrainSummary& s) {
-  return {{"seed", s.seed},
-          {"output", s.output},
-          {"residual", s.residual},
-          {"data_loss", s.data_loss},
-          {"protocol", s.protocol},
-          {"dtype", s.dtype},
-          {"derivatives", s.derivatives},
-          {"adam_steps", s.adam_steps},
-          {"lbfgs_steps", s.lbfgs_steps},
-          {"n_collocation", s.n_collocation},
-          {"ranks", s.ranks},
-          {"n_data", s.n_data},
-          {"n_data_interior", s.n_data_interior},
-          {"n_data_lateral", s.n_data_lateral},
-          {"parameters", s.parameters},
-          {"steps_done", s.steps_done},
-          {"resumed_from", s.resumed_from},
-          {"termination", s.termination},
-          {"final_loss", s.final_loss},
-          {"final_pde", s.final_pde},
-          {"final_data", s.final_data},
-          {"train_s", s.train_s},
-          {"steps_per_s", s.steps_per_s}};
-}
-
-nlohmann::json metrics_json(const TrainSummary& s, const EvalSummary& e) {
-  nlohmann::json j;
-  j["test"] = slice_json(e.test);
-  j["test_unseen"] = slice_json(e.test_unseen);
-  j["slices"] = nlohmann::json::array();
-  for (const auto& sl : e.slices) j["slices"].push_back(slice_json(sl));
-  j["train_s"] = s.train_s;
-  j["steps_per_s"] = s.steps_per_s;
-  j["train"] = to_json(s);
-  return j;
-}
-
 }  // namespace pirl::training

@@ -6,7 +6,7 @@
 //   auto res = training::train(dom, dataset, cfg.train, ctx, {run_dir});
 //   auto ev  = training::evaluate(res.field, dom, truth, &res.selection);
 //   models::export_torchscript(res.field, run_dir / "model.pt");
-//   dir.write_json("metrics.json", training::metrics_json(res.summary, ev));
+//   dir.write_json("metrics.json", io::train_metrics_json(res.summary, ev));  // io/training_json.hpp
 #pragma once
 #include <cstdint>
 #include <filesystem>
@@ -122,10 +122,6 @@ struct EvalSummary {
 EvalSummary evaluate(models::PinnField& field, const Domain& dom, const Truth& truth,
                      const DataSelection* trained = nullptr, const sampling::Dataset* data = nullptr);
 
-// metrics.json: {"test": {"abs_err", "pct_err", "v_abs_err", ...}, "test_unseen": {...},
-// "slices": [...], "train_s", "steps_per_s", "train": {...}}.
-nlohmann::json metrics_json(const TrainSummary& s, const EvalSummary& e);
-nlohmann::json to_json(const TrainSummary& s);
 
 // Writes loss_history.csv (step,phase,lr,loss,pde,data,wall_s) atomically.
 void write_history_csv(const std::vector<HistoryRow>& h, const std::filesystem::path& path);

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include "io/training_json.hpp"
 #include "core/checkpoint.hpp"
 #include "core/error.hpp"
 #include "core/grid.hpp"
@@ -104,7 +105,7 @@ TEST(Train, TinyProblemReachesStatedError) {
   EXPECT_LT(ev.test_unseen.pct_err, 0.5);
   EXPECT_GT(ev.test_unseen.points, 0);
   EXPECT_LT(ev.test.v_abs_err, 0.005);
-  auto m = training::metrics_json(res.summary, ev);
+  auto m = io::train_metrics_json(res.summary, ev);
   EXPECT_DOUBLE_EQ(m["test"]["pct_err"].get<double>(), ev.test.pct_err);
   EXPECT_TRUE(m.contains("train_s"));
   EXPECT_TRUE(m.contains("steps_per_s"));

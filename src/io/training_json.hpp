@@ -1,0 +1,17 @@
+// metrics.json entries of the PINN trainer and of its evaluations.
+#pragma once
+#include <nlohmann/json.hpp>
+
+#include "training/state_eval.hpp"
+#include "training/train.hpp"
+
+namespace pirl::io {
+
+nlohmann::json to_json(const training::TrainSummary& s);
+nlohmann::json to_json(const training::SliceError& e);
+nlohmann::json to_json(const training::StateEvalSummary& s);
+// {"test": {"abs_err", "pct_err", "v_abs_err", ...}, "test_unseen": {...},
+// "slices": [...], "train_s", "steps_per_s", "train": to_json(s)}.
+nlohmann::json train_metrics_json(const training::TrainSummary& s, const training::EvalSummary& e);
+
+}  // namespace pirl::io
