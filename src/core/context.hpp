@@ -6,7 +6,7 @@
 #include <iostream>
 #include <string>
 
-#include "parallel/communicator.hpp"
+#include "core/communicator.hpp"
 
 namespace pirl {
 
@@ -16,9 +16,9 @@ struct RunContext {
   std::ostream* log = &std::cerr;  // progress and notices
   bool progress = true;          // show progress lines
   std::string device = "cpu";    // tensor device for training ("cpu")
-  // The process group of a distributed run (parallel/), or null: a single
-  // process, which creates nothing and pays nothing for it.
-  parallel::Communicator* comm = nullptr;
+  // The process group of a distributed run (implemented in parallel/), or
+  // null: a single process, which creates nothing and pays nothing for it.
+  Communicator* comm = nullptr;
   // Set by the CLI to its SIGINT/SIGTERM flag (core/interrupt.hpp): nonzero
   // asks long loops to stop at the next unit of work. Null: never interrupted.
   const std::atomic<int>* interrupt = nullptr;

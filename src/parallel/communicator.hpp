@@ -1,25 +1,5 @@
-// The collectives that pirl's algorithms need from a process group, as a small
-// interface without LibTorch or c10d headers, so that the samplers (a light
-// library) and the trainer can be handed one through RunContext. The only
-// implementation wraps c10d::ProcessGroupGloo (process_group.cpp); a
-// single-process run has none (RunContext::comm is null) and pays nothing.
+// The process-group interface is core's (core/communicator.hpp, which also
+// keeps the name parallel::Communicator), so that core/context.hpp includes
+// nothing above core; parallel implements it (process_group.cpp).
 #pragma once
-#include <cstddef>
-#include <vector>
-
-namespace pirl::parallel {
-
-class Communicator {
- public:
-  virtual ~Communicator() = default;
-  virtual int rank() const = 0;
-  virtual int size() const = 0;
-  // Sum over ranks, in place; every rank receives the same values.
-  virtual void allreduce_sum(double* data, size_t n) = 0;
-  // Every rank's `n` doubles, rank after rank (size() * n values), on every
-  // rank. A pure copy: no arithmetic touches the values.
-  virtual std::vector<double> allgather(const double* data, size_t n) = 0;
-  virtual void barrier() = 0;
-};
-
-}  // namespace pirl::parallel
+#include "core/communicator.hpp"

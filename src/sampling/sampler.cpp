@@ -14,7 +14,6 @@
 #include "core/progress.hpp"
 #include "core/rng_streams.hpp"
 #include "core/timer.hpp"
-#include "parallel/communicator.hpp"
 #include "sampling/normals.hpp"
 #include "sampling/simd.hpp"
 
@@ -384,7 +383,7 @@ struct Plan {
 // (unit t belongs to rank t mod N). Gathers all of them, and the done flags
 // and counters, onto every rank. A pure copy of the values: the merge order
 // stays that of a single process.
-void exchange_units(parallel::Communicator& comm, std::vector<Moments>& chunk, std::vector<uint8_t>& done, int H,
+void exchange_units(Communicator& comm, std::vector<Moments>& chunk, std::vector<uint8_t>& done, int H,
                     std::atomic<int64_t>& normals, std::atomic<int64_t>& done_paths) {
   const int64_t tasks = int64_t(done.size()), world = comm.size(), rank = comm.rank();
   const size_t per_unit = 1 + size_t(H) * 4;

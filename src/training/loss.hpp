@@ -53,7 +53,7 @@ class PinnLoss {
   bool log_space_;  // the data term fits V = −log φ
   const TrainOptions& o_;
   const RunContext& ctx_;
-  parallel::Communicator* comm_;  // null: a single process
+  Communicator* comm_;  // null: a single process
   double points_all_, rows_all_;  // the full-batch means' counts
   LossTerms last_;
 };

@@ -74,7 +74,7 @@ class PinnTrainer {
   TrainSummary& sum_ = res_.summary;
   torch::Dtype dtype_ = torch::kFloat32;
   torch::TensorOptions dt_;          // every tensor of the run: its dtype on its device
-  parallel::Communicator* comm_;     // null: a single process
+  Communicator* comm_;               // null: a single process
   models::JetFunction jet_;
   std::optional<pde::FeaturePde> pde_;
   DataRows rows_;                    // the selected rows on the host
