@@ -67,7 +67,7 @@ endfunction()
 pirl_library(NAME pirl_core      DIR src/core)
 # The process group (c10d Gloo) and the local launcher. Light PCH: only
 # process_group.cpp includes the c10d headers; the algorithms see the
-# header-only parallel::Communicator through RunContext.
+# Communicator interface (core/communicator.hpp) through RunContext.
 pirl_library(NAME pirl_parallel  DIR src/parallel  DEPS pirl_core)
 target_link_libraries(pirl_parallel PUBLIC ${TORCH_LIBRARIES})
 pirl_library(NAME pirl_systems   DIR src/systems   TORCH DEPS pirl_core)
