@@ -92,14 +92,20 @@ class SuiteRunner {
     io::check_resources_or_throw(cfg, ro, opt_.force, opt_.quiet, *ctx_.log);
   }
 
-  void run_child(const SuiteChild& c) const {
-    if (c.command == "features") return learn(c);
-    const io::Experiment ex = load(c);
-    // Every run of a sweep must fit: check them all before the first starts.
+  // The child's experiment, every run of which must fit: all are checked
+  // before the first starts.
+  io::Experiment load_checked(const SuiteChild& c) const {
+    io::Experiment ex = load(c);
     if (ex.is_sweep())
       for (const auto& p : ex.points) check_resources(c, p.config);
     else
       check_resources(c, ex.base);
+    return ex;
+  }
+
+  void run_child(const SuiteChild& c) const {
+    if (c.command == "features") return learn(c);
+    const io::Experiment ex = load_checked(c);
     const io::RunDir dir(c.out);
     RunContext ctx = ctx_;
     ctx.device = ex.base.device;
@@ -117,11 +123,7 @@ class SuiteRunner {
   // Feature learning (pipeline/features.hpp), of one config or of every
   // point of its sweep.
   void learn(const SuiteChild& c) const {
-    const io::Experiment ex = load(c);
-    if (ex.is_sweep())
-      for (const auto& p : ex.points) check_resources(c, p.config);
-    else
-      check_resources(c, ex.base);
+    const io::Experiment ex = load_checked(c);
     const io::RunDir dir(c.out);
     RunContext ctx = ctx_;
     ctx.device = ex.base.device;
