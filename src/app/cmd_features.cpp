@@ -12,6 +12,7 @@
 
 #include "app/commands.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/progress.hpp"
 #include "core/timer.hpp"
 #include "pipeline/features.hpp"
@@ -24,16 +25,6 @@ void add_features_options(cxxopts::Options& o) {
       "points", "for a sweep: run only these points (1-based, comma-separated), e.g. to run them in parallel processes",
       cxxopts::value<std::vector<int>>());
 }
-
-namespace {
-
-std::string fmt(double v, int digits = 4) {
-  std::ostringstream s;
-  s << std::setprecision(digits) << v;
-  return s.str();
-}
-
-}  // namespace
 
 pipeline::FeaturesRunOptions features_options(const CommandArgs& a, bool resume) {
   pipeline::FeaturesRunOptions opt;
@@ -48,8 +39,8 @@ pipeline::FeaturesRunOptions features_options(const CommandArgs& a, bool resume)
 
 void print_features(const io::FeaturesSummary& s, const std::string& dir) {
   const auto& o = s.options;
-  std::cout << "representation error " << fmt(s.best.rep.pct) << "%, reconstruction error " << fmt(s.best.rec)
-            << "%, Assumption-1 spread " << fmt(s.best.spread, 3) << " (train " << fmt(s.train_s, 3) << " s"
+  std::cout << "representation error " << format_number(s.best.rep.pct) << "%, reconstruction error " << format_number(s.best.rec)
+            << "%, Assumption-1 spread " << format_number(s.best.spread, 3) << " (train " << format_number(s.train_s, 3) << " s"
             << (o.restarts > 1 ? ", restart " + std::to_string(s.kept + 1) + " of " + std::to_string(o.restarts) + " kept"
                                : "")
             << ")\nwrote " << dir << "/{encoder.pt,metrics.json,report.md,...}\n";

@@ -5,6 +5,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "core/format.hpp"
 #include "io/plot.hpp"
 #include "io/training_json.hpp"
 
@@ -13,12 +14,6 @@ namespace pirl::io {
 namespace {
 
 using json = nlohmann::json;
-
-std::string fmt(double v, int prec = 4) {
-  std::ostringstream s;
-  s << std::setprecision(prec) << v;
-  return s.str();
-}
 
 std::vector<double> vec(const Eigen::VectorXd& v) { return std::vector<double>(v.data(), v.data() + v.size()); }
 
@@ -214,7 +209,7 @@ PlotSpec cost_histogram(const ExperimentConfig& cfg, const ControlSummary& s) {
       }
     Series se;
     auto st = control::cost_stats(set.cost);
-    se.title = set.controller + " (mean " + fmt(st.mean) + " +- " + fmt(st.se, 2) + ")";
+    se.title = set.controller + " (mean " + format_number(st.mean) + " +- " + format_number(st.se, 2) + ")";
     se.style = style("histeps lw 2", set.controller);
     for (int b = 0; b < bins; ++b) {
       se.x.push_back(lo + (b + 0.5) * w);
@@ -251,8 +246,8 @@ PlotSpec trajectories(const ExperimentConfig& cfg, const ControlSummary& s, int 
 PlotSpec refine_error(const ExperimentConfig& cfg, const ControlRefineState& q) {
   const auto& r = q.result;
   PlotSpec spec;
-  spec.title = cfg.name + ": error of u* estimates at state " + std::to_string(q.state) + " (t = " + fmt(r.t) +
-               ", window " + fmt(r.window) + "), RMSE over " + std::to_string(cfg.control.refine.replications) +
+  spec.title = cfg.name + ": error of u* estimates at state " + std::to_string(q.state) + " (t = " + format_number(r.t) +
+               ", window " + format_number(r.window) + "), RMSE over " + std::to_string(cfg.control.refine.replications) +
                " replications";
   spec.xlabel = "rollouts N";
   spec.ylabel = "RMSE |v - v*| (whitened feature coordinates)";

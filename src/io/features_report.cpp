@@ -6,6 +6,7 @@
 #include <sstream>
 #include <thread>
 
+#include "core/format.hpp"
 #include "core/machine.hpp"
 #include "core/progress.hpp"
 #include "io/plot.hpp"
@@ -17,12 +18,6 @@ namespace pirl::io {
 namespace {
 
 using json = nlohmann::json;
-
-std::string fmt(double v, int digits = 4) {
-  std::ostringstream s;
-  s << std::setprecision(digits) << v;
-  return s.str();
-}
 
 json restart_json(const FeaturesRestartRow& r) {
   json j = {{"seed", r.seed}, {"assumption1_spread", std::isfinite(r.spread) ? json(r.spread) : json()},
@@ -184,7 +179,7 @@ void plot_features(const RunDir& dir, const FeaturesSummary& s) {
   for (int i = 0; i < s.xi_test.cols(); ++i) {
     Eigen::VectorXd fit = D * qr.solve(Eigen::VectorXd(s.xi_test.col(i)));
     Series e;
-    e.title = "xi_" + std::to_string(i + 1) + " (" + fmt(s.best.rep.per_feature_pct[size_t(i)], 3) + "%)";
+    e.title = "xi_" + std::to_string(i + 1) + " (" + format_number(s.best.rep.per_feature_pct[size_t(i)], 3) + "%)";
     e.style = "points pt 7 ps 0.4";
     for (int64_t r = 0; r < shown(s); ++r) {
       e.x.push_back(s.xi_test(r, i));
@@ -194,7 +189,7 @@ void plot_features(const RunDir& dir, const FeaturesSummary& s) {
   }
   render_png(p, dir.file("features_scatter.png"));
   PlotSpec q;
-  q.title = s.name + ": reconstructed cost r_hat(xi_hat) vs c(x) (" + fmt(s.best.rec, 3) + "%)";
+  q.title = s.name + ": reconstructed cost r_hat(xi_hat) vs c(x) (" + format_number(s.best.rec, 3) + "%)";
   q.xlabel = "c(x)";
   q.ylabel = "r_hat(p_theta(x))";
   Series c;
@@ -240,8 +235,8 @@ std::string restart_table(const FeaturesSummary& s) {
   for (size_t i = 0; i < s.restarts.size(); ++i) {
     const auto& x = s.restarts[i];
     t << "| " << i + 1 << (int64_t(i) == s.kept ? " (kept)" : "") << " | " << x.seed << " | "
-      << (std::isfinite(x.spread) ? fmt(x.spread, 3) : std::string("reduce check failed")) << " | " << fmt(x.rec, 3)
-      << " | " << fmt(x.rep_pct, 3) << " | " << fmt(x.train_s, 3) << " |\n";
+      << (std::isfinite(x.spread) ? format_number(x.spread, 3) : std::string("reduce check failed")) << " | " << format_number(x.rec, 3)
+      << " | " << format_number(x.rep_pct, 3) << " | " << format_number(x.train_s, 3) << " |\n";
   }
   t << "\n";
   return t.str();
@@ -254,19 +249,19 @@ std::string polish_lines(const FeaturesSummary& s) {
   if (res.polish_steps > 0)
     p << "- Polish: " << res.polish_steps << " L-BFGS iterations on " << res.polish_states
       << (o.polish_sampling == "sobol" ? " scrambled Sobol" : "") << " states (tangential L_CT, w_RC "
-      << fmt(features::polish_w_rc(o), 3) << (o.polish_project ? ", the decoder's output layer projected" : "")
-      << "): loss " << fmt(res.polish_before, 3) << " -> " << fmt(res.history.back()[1], 3) << " in "
-      << fmt(res.polish_s, 3) << " s\n";
+      << format_number(features::polish_w_rc(o), 3) << (o.polish_project ? ", the decoder's output layer projected" : "")
+      << "): loss " << format_number(res.polish_before, 3) << " -> " << format_number(res.history.back()[1], 3) << " in "
+      << format_number(res.polish_s, 3) << " s\n";
   if (!res.polish_decoder_rc.empty())
     p << "- Decoder fits in the polish: " << res.polish_decoder_rc.size() << " (every " << o.polish_decoder_every
       << " iterations, " << o.polish_decoder_steps << " L-BFGS iterations each); L_RC "
-      << fmt(res.polish_decoder_rc.front()[1], 3) << " -> " << fmt(res.polish_decoder_rc.front()[2], 3)
-      << " at the first, " << fmt(res.polish_decoder_rc.back()[1], 3) << " -> "
-      << fmt(res.polish_decoder_rc.back()[2], 3) << " at the last\n";
+      << format_number(res.polish_decoder_rc.front()[1], 3) << " -> " << format_number(res.polish_decoder_rc.front()[2], 3)
+      << " at the first, " << format_number(res.polish_decoder_rc.back()[1], 3) << " -> "
+      << format_number(res.polish_decoder_rc.back()[2], 3) << " at the last\n";
   if (o.refit_steps > 0)
     p << "- Decoder refit: " << s.best.refit.steps << " " << o.refit_optimizer << " steps: L_RC "
-      << fmt(s.best.refit.rc_before, 3) << " -> " << fmt(s.best.refit.rc_after, 3) << " in "
-      << fmt(s.best.refit.train_s, 3) << " s\n";
+      << format_number(s.best.refit.rc_before, 3) << " -> " << format_number(s.best.refit.rc_after, 3) << " in "
+      << format_number(s.best.refit.train_s, 3) << " s\n";
   return p.str();
 }
 
@@ -277,7 +272,7 @@ std::string loop_report(const FeaturesLoopSummary& l) {
     << "`pirl run` on the learned features (encoder.pt, with its decoder as the cost) and on the analytic "
        "ones, both evaluated at the same states of the box against the analytic reduction's exact "
        "solution (`evaluate.states`).\n\n"
-    << "| pipeline | Assumption 1 | % error of phi at states, t = " << fmt(l.test_t)
+    << "| pipeline | Assumption 1 | % error of phi at states, t = " << format_number(l.test_t)
     << " | abs error of V at states | PINN % error on its own grid | MC data % error | train s | run |\n"
     << "|---|---|---|---|---|---|---|---|\n";
   for (const auto& run : l.runs) {
@@ -285,10 +280,10 @@ std::string loop_report(const FeaturesLoopSummary& l) {
     const json& st = m["state_eval"]["test"];
     const std::string& name = run.name;
     r << "| " << name << " | " << (m["exact"].get<bool>() ? "holds" : "fails") << " | "
-      << fmt(st["pct_err"].get<double>(), 3) << " | " << fmt(st["v_abs_err"].get<double>(), 3) << " | "
-      << fmt(m["test"]["pct_err"].get<double>(), 3) << " | "
-      << (m["mc"].contains("test") ? fmt(m["mc"]["test"]["pct_err"].get<double>(), 3) : std::string("-")) << " | "
-      << fmt(m["train_s"].get<double>(), 3) << " | [pipeline_" << name << "](pipeline_" << name << "/report.md) |\n";
+      << format_number(st["pct_err"].get<double>(), 3) << " | " << format_number(st["v_abs_err"].get<double>(), 3) << " | "
+      << format_number(m["test"]["pct_err"].get<double>(), 3) << " | "
+      << (m["mc"].contains("test") ? format_number(m["mc"]["test"]["pct_err"].get<double>(), 3) : std::string("-")) << " | "
+      << format_number(m["train_s"].get<double>(), 3) << " | [pipeline_" << name << "](pipeline_" << name << "/report.md) |\n";
   }
   r << "\nThe learned pipeline's own grid error is against the finite-difference solution of its fitted "
        "reduced model; the state errors of both are against the same ground truth.\n\n";
@@ -308,13 +303,13 @@ std::string features_report_md(const FeaturesSummary& s) {
     << json(o.decoder).dump() << ", " << o.activation << "; loss w_RC = " << o.w_rc << ", w_CT = " << o.w_ct << " ("
     << o.loss << ")\n"
     << "- States: " << s.n_train << " training, " << s.n_test << " held-out; " << res.steps << " Adam steps of batch "
-    << o.batch << " in " << fmt(res.train_s - res.polish_s, 3) << " s\n"
+    << o.batch << " in " << format_number(res.train_s - res.polish_s, 3) << " s\n"
     << polish_lines(s) << "\n"
     << "| measure | value |\n|---|---|\n"
-    << "| representation error (best affine map of learned to analytic features) | " << fmt(b.rep.pct) << "% |\n"
-    << "| reconstruction error of c(x) | " << fmt(b.rec) << "% |\n"
-    << "| Assumption-1 spread on the learned features (reduce machinery) | " << fmt(b.spread, 3) << " |\n"
-    << "| cross-diffusion of the learned features | " << fmt(b.red.model.cross_diffusion, 3) << " |\n\n"
+    << "| representation error (best affine map of learned to analytic features) | " << format_number(b.rep.pct) << "% |\n"
+    << "| reconstruction error of c(x) | " << format_number(b.rec) << "% |\n"
+    << "| Assumption-1 spread on the learned features (reduce machinery) | " << format_number(b.spread, 3) << " |\n"
+    << "| cross-diffusion of the learned features | " << format_number(b.red.model.cross_diffusion, 3) << " |\n\n"
     << restart_table(s) << (s.loop ? loop_report(*s.loop) : std::string())
     << "![features](features_scatter.png)\n\n![reconstruction](reconstruction.png)\n\n![loss](loss.png)\n\n"
     << "`encoder.pt` is the feature map: `torch.jit.load(\"encoder.pt\")(x)` gives xi_hat, `.decode(xi)` the "
@@ -364,7 +359,7 @@ json write_features_sweep(const RunDir& dir, const Experiment& ex, const std::ve
     }
     for (const char* key : kMeasures) {
       point[key] = m[key];
-      csv += "," + fmt(m[key].get<double>(), 8);
+      csv += "," + format_number(m[key].get<double>(), 8);
     }
     csv += "\n";
     rows.push_back(point);
@@ -389,7 +384,7 @@ json write_features_sweep(const RunDir& dir, const Experiment& ex, const std::ve
     << "|---|---|---|---|---|---|\n";
   for (const auto& p : rows) {
     r << "| " << p["label"].get<std::string>() << " | ";
-    for (const char* key : kMeasures) r << fmt(p[key].get<double>(), 3) << " | ";
+    for (const char* key : kMeasures) r << format_number(p[key].get<double>(), 3) << " | ";
     r << "[" << p["dir"].get<std::string>() << "](" << p["dir"].get<std::string>() << "/report.md) |\n";
   }
   bool any_with = false;

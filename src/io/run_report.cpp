@@ -6,23 +6,18 @@
 #include <map>
 #include <sstream>
 
+#include "core/format.hpp"
 #include "core/machine.hpp"
 #include "core/progress.hpp"
 #include "io/plot.hpp"
-#include "io/training_json.hpp"
 #include "io/reduced_model_json.hpp"
+#include "io/training_json.hpp"
 
 namespace pirl::io {
 
 namespace {
 
 using json = nlohmann::json;
-
-std::string fmt(double v, int prec = 4) {
-  std::ostringstream s;
-  s << std::setprecision(prec) << v;
-  return s.str();
-}
 
 const char* quantity(const RunSummary& s) { return s.safety ? "F" : "phi"; }
 
@@ -90,7 +85,7 @@ void plot_run(const RunDir& dir, const ExperimentConfig& cfg, const std::vector<
   for (const auto& sl : s.evaluate.surfaces) {
     if (k > 2) continue;
     PlotSpec sp;
-    sp.title = cfg.name + ": " + q + " at t = " + fmt(sl.t) + " (horizon " + fmt(s.safety ? sl.t : cfg.problem.T - sl.t) +
+    sp.title = cfg.name + ": " + q + " at t = " + format_number(sl.t) + " (horizon " + format_number(s.safety ? sl.t : cfg.problem.T - sl.t) +
                ")";
     Series ex{"exact (" + s.reference.solver.method + ")", {}, {}, {}, k == 2 ? "points pt 6 ps 1.2" : "lines lw 2"};
     Series pn{"PINN", {}, {}, {}, k == 2 ? "points pt 7 ps 0.7" : "lines dt 2 lw 2"};
@@ -105,7 +100,7 @@ void plot_run(const RunDir& dir, const ExperimentConfig& cfg, const std::vector<
     sp.ylabel = k == 2 ? "xi_2" : q;
     sp.zlabel = q;
     sp.series = {ex, pn, mc};
-    plot(sp, "surface_t" + fmt(sl.t) + ".png");
+    plot(sp, "surface_t" + format_number(sl.t) + ".png");
   }
   {
     PlotSpec sp;
@@ -154,8 +149,8 @@ void reduction_section(std::ostream& r, const ExperimentConfig& cfg, const RunSu
     << "\n\n| feature | alpha(xi) | drift alpha*beta(xi) | spread of a | spread of a*b |\n|---|---|---|---|---|\n";
   for (int i = 0; i < model.k(); ++i)
     r << "| xi_" << i + 1 << " | " << model.features[size_t(i)].alpha.describe() << " | "
-      << model.features[size_t(i)].drift.describe() << " | " << fmt(red.features[size_t(i)].spread_a, 2) << " | "
-      << fmt(red.features[size_t(i)].spread_drift, 2) << " |\n";
+      << model.features[size_t(i)].drift.describe() << " | " << format_number(red.features[size_t(i)].spread_a, 2) << " | "
+      << format_number(red.features[size_t(i)].spread_drift, 2) << " |\n";
   for (const auto& n : red.notes) r << "\n- " << n;
 }
 
@@ -170,13 +165,13 @@ void errors_section(std::ostream& r, const ExperimentConfig& cfg, const RunSumma
     const auto& m = s.evaluate.mc_slices[i];
     bool test = false;
     for (double t : cfg.evaluate.test_t) test |= std::abs(t - e.t) < 1e-9;
-    r << "| t = " << fmt(e.t) << (test ? " (test)" : "") << " | " << fmt(s.safety ? e.t : cfg.problem.T - e.t)
-      << " | " << fmt(e.abs_err, 3) << " | " << fmt(e.pct_err, 3) << " | " << fmt(m.abs_err, 3) << " | "
-      << fmt(m.pct_err, 3) << " |\n";
+    r << "| t = " << format_number(e.t) << (test ? " (test)" : "") << " | " << format_number(s.safety ? e.t : cfg.problem.T - e.t)
+      << " | " << format_number(e.abs_err, 3) << " | " << format_number(e.pct_err, 3) << " | " << format_number(m.abs_err, 3) << " | "
+      << format_number(m.pct_err, 3) << " |\n";
   }
-  r << "\nTest slice(s): PINN abs " << fmt(ev.test.abs_err, 3) << ", pct " << fmt(ev.test.pct_err, 3) << "%";
-  if (!s.safety) r << ", |V error| " << fmt(ev.test.v_abs_err, 3);
-  r << "; on test points never used as data: pct " << fmt(ev.test_unseen.pct_err, 3) << "% ("
+  r << "\nTest slice(s): PINN abs " << format_number(ev.test.abs_err, 3) << ", pct " << format_number(ev.test.pct_err, 3) << "%";
+  if (!s.safety) r << ", |V error| " << format_number(ev.test.v_abs_err, 3);
+  r << "; on test points never used as data: pct " << format_number(ev.test_unseen.pct_err, 3) << "% ("
     << ev.test_unseen.points << " points).\n\n";
 }
 
@@ -191,9 +186,9 @@ void states_section(std::ostream& r, const ExperimentConfig& cfg, const RunSumma
     << "| slice | horizon | % error | abs error |" << (s.safety ? "" : " abs error of V |") << "\n|---|---|---|---|"
     << (s.safety ? "" : "---|") << "\n";
   for (const auto& e : se.slices) {
-    r << "| t = " << fmt(e.t) << " | " << fmt(s.safety ? e.t : cfg.problem.T - e.t) << " | " << fmt(e.pct_err, 3)
-      << " | " << fmt(e.abs_err, 3) << " |";
-    if (!s.safety) r << " " << fmt(e.v_abs_err, 3) << " |";
+    r << "| t = " << format_number(e.t) << " | " << format_number(s.safety ? e.t : cfg.problem.T - e.t) << " | " << format_number(e.pct_err, 3)
+      << " | " << format_number(e.abs_err, 3) << " |";
+    if (!s.safety) r << " " << format_number(e.v_abs_err, 3) << " |";
     r << "\n";
   }
   r << "\n";
@@ -211,14 +206,14 @@ std::string run_report_md(const ExperimentConfig& cfg, const RunSummary& s) {
   reduction_section(r, cfg, s);
   r << "\n## Reference\n\n" << s.reference.solver.method << ": " << s.reference.solver.reason << ".\n\n"
     << "## Data\n\n" << ss.sampler << " Monte Carlo (" << ss.estimator << "), " << ss.paths_per_start
-    << " paths per start point, " << ss.starts << " start points, dt_sim = " << ss.dt_sim << ", " << fmt(ss.wall_s, 3)
+    << " paths per start point, " << ss.starts << " start points, dt_sim = " << ss.dt_sim << ", " << format_number(ss.wall_s, 3)
     << " s.\n\n"
     << "## Training\n\n"
     << "Protocol `" << tr.protocol << "`: " << tr.n_data << " data rows (" << tr.n_data_interior << " interior, "
     << tr.n_data_lateral << " on the lateral faces), " << tr.n_collocation << " collocation points; "
     << tr.adam_steps << " Adam + " << tr.lbfgs_steps << " L-BFGS steps, derivatives via " << tr.derivatives << ", "
-    << tr.dtype << ", " << fmt(tr.train_s, 3) << " s (" << fmt(tr.steps_per_s, 3) << " steps/s). Final loss "
-    << fmt(tr.final_loss, 3) << ".\n\n";
+    << tr.dtype << ", " << format_number(tr.train_s, 3) << " s (" << format_number(tr.steps_per_s, 3) << " steps/s). Final loss "
+    << format_number(tr.final_loss, 3) << ".\n\n";
   errors_section(r, cfg, s);
   if (s.evaluate.states) states_section(r, cfg, s);
   r << "## Plots\n\n";
@@ -304,13 +299,13 @@ std::string sweep_report_md(const Experiment& ex, const json& points, const std:
     << " MC data % error |" << (any_states ? " % error at states |" : "") << " train s | run |\n|---|---|---|"
     << (safety ? "" : "---|") << (any_states ? "---|" : "") << "---|---|---|\n";
   for (const auto& p : points) {
-    r << "| " << p["label"].get<std::string>() << " | " << fmt(p["test"]["pct_err"].get<double>(), 3) << " | "
-      << fmt(p["test"]["abs_err"].get<double>(), 3) << " | ";
-    if (!safety) r << fmt(p["test"]["v_abs_err"].get<double>(), 3) << " | ";
-    r << (p["mc_test"].is_object() ? fmt(p["mc_test"]["pct_err"].get<double>(), 3) : std::string("-")) << " | ";
+    r << "| " << p["label"].get<std::string>() << " | " << format_number(p["test"]["pct_err"].get<double>(), 3) << " | "
+      << format_number(p["test"]["abs_err"].get<double>(), 3) << " | ";
+    if (!safety) r << format_number(p["test"]["v_abs_err"].get<double>(), 3) << " | ";
+    r << (p["mc_test"].is_object() ? format_number(p["mc_test"]["pct_err"].get<double>(), 3) : std::string("-")) << " | ";
     if (any_states)
-      r << (p["states"].is_object() ? fmt(p["states"]["pct_err"].get<double>(), 3) : std::string("-")) << " | ";
-    r << fmt(p["train_s"].get<double>(), 3) << " | [" << p["dir"].get<std::string>() << "]("
+      r << (p["states"].is_object() ? format_number(p["states"]["pct_err"].get<double>(), 3) : std::string("-")) << " | ";
+    r << format_number(p["train_s"].get<double>(), 3) << " | [" << p["dir"].get<std::string>() << "]("
       << p["dir"].get<std::string>() << "/report.md) |\n";
   }
   r << "\n";

@@ -12,6 +12,7 @@
 #include "control/value_model.hpp"
 #include "core/device.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/machine.hpp"
 #include "core/timer.hpp"
 #include "io/control_report.hpp"
@@ -23,12 +24,6 @@
 namespace pirl::pipeline {
 
 namespace {
-
-std::string fmt(double v, int prec = 4) {
-  std::ostringstream s;
-  s << std::setprecision(prec) << v;
-  return s.str();
-}
 
 // control.initial_states, then control.initial_features lifted with the
 // minimum-norm lift; control.refine.states index into them.
@@ -196,7 +191,7 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   s.closed_loop = control::simulate_closed_loop(problem.sde, features, problem.cost, c.used, x0, clo, ctx);
   for (const auto& set : s.closed_loop.sets)
     if (set.controller == "pinn" && set.outside_fraction > 0.01)
-      s.notes.push_back("the PINN closed loop spends " + fmt(100 * set.outside_fraction, 3) +
+      s.notes.push_back("the PINN closed loop spends " + format_number(100 * set.outside_fraction, 3) +
                         "% of its steps outside the grid box the value model was trained on");
   for (const auto& x : x0) {
     io::ControlState st;

@@ -8,6 +8,7 @@
 
 #include "core/device.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/rng.hpp"
 #include "core/rng_streams.hpp"
 #include "core/timer.hpp"
@@ -24,12 +25,6 @@ namespace pirl::pipeline {
 namespace {
 
 using json = nlohmann::json;
-
-std::string fmt(double v, int digits = 4) {
-  std::ostringstream s;
-  s << std::setprecision(digits) << v;
-  return s.str();
-}
 
 // The training states: the box's grid, or uniform draws.
 Eigen::MatrixXd box_states(const features::FeaturesOptions& o, int n, uint64_t seed) {
@@ -140,8 +135,8 @@ class RestartEvaluator {
   // Assumption-1 spread, by which the restarts are ranked.
   void refit(io::FeaturesRestart& c) const {
     c.refit = features::refit_decoder(c.res.model, o_, data_, ctx_);
-    *ctx_.log << "features: decoder refit, " << c.refit.steps << " steps: L_RC " << fmt(c.refit.rc_before, 3)
-              << " -> " << fmt(c.refit.rc_after, 3) << " (" << fmt(c.refit.train_s, 3) << " s)\n";
+    *ctx_.log << "features: decoder refit, " << c.refit.steps << " steps: L_RC " << format_number(c.refit.rc_before, 3)
+              << " -> " << format_number(c.refit.rc_after, 3) << " (" << format_number(c.refit.train_s, 3) << " s)\n";
     reconstruct(c);
     export_encoder(c);
   }
@@ -231,8 +226,8 @@ void run_restarts(const io::ExperimentConfig& cfg, const systems::Sde& sde, cons
     s.train_s += c.res.train_s;
     s.restarts.push_back({c.seed, c.spread, c.rec, c.rep.pct, c.res.train_s, c.reduce_error, std::nullopt});
     if (o.restarts > 1)
-      log << "features: restart " << r + 1 << ": Assumption-1 spread " << fmt(c.spread, 3) << ", reconstruction "
-          << fmt(c.rec, 3) << "%" << (o.refit_steps > 0 ? " (before the refit)" : "") << "\n";
+      log << "features: restart " << r + 1 << ": Assumption-1 spread " << format_number(c.spread, 3) << ", reconstruction "
+          << format_number(c.rec, 3) << "%" << (o.refit_steps > 0 ? " (before the refit)" : "") << "\n";
     if (kept < 0 || c.spread < s.best.spread) {
       s.best = std::move(c);
       kept = r;

@@ -5,6 +5,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/rng.hpp"
 #include "core/rng_streams.hpp"
 #include "core/timer.hpp"
@@ -16,12 +17,6 @@ namespace pirl::pipeline {
 namespace {
 
 using json = nlohmann::json;
-
-std::string fmt(double v, int digits = 4) {
-  std::ostringstream s;
-  s << std::setprecision(digits) << v;
-  return s.str();
-}
 
 // The run configs of the two pipelines, from the features config with every
 // default filled in.
@@ -82,9 +77,9 @@ void decoder_range(const LoopInputs& in, io::FeaturesRestart& best, const Eigen:
   l.train_cost_max = cmax;
   l.leaves_cost_range = l.decoder_min < cmin - width || l.decoder_max > cmax + width;
   if (l.leaves_cost_range)
-    l.warning = "the decoder, the learned pipeline's cost, ranges over [" + fmt(l.decoder_min, 3) + ", " +
-                fmt(l.decoder_max, 3) + "] on the box of the learned features, against [" + fmt(cmin, 3) + ", " +
-                fmt(cmax, 3) +
+    l.warning = "the decoder, the learned pipeline's cost, ranges over [" + format_number(l.decoder_min, 3) + ", " +
+                format_number(l.decoder_max, 3) + "] on the box of the learned features, against [" + format_number(cmin, 3) + ", " +
+                format_number(cmax, 3) +
                 "] for the training costs: off the features' support it extrapolates, and the "
                 "learned pipeline may fail there (metrics.json: pipeline.decoder_on_grid_box)\n";
 }

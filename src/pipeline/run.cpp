@@ -8,6 +8,7 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/progress.hpp"
 #include "core/timer.hpp"
 #include "io/dataset_csv.hpp"
@@ -21,12 +22,6 @@
 namespace pirl::pipeline {
 
 namespace {
-
-std::string fmt(double v, int prec = 4) {
-  std::ostringstream s;
-  s << std::setprecision(prec) << v;
-  return s.str();
-}
 
 void log_reduction(std::ostream& log, const io::Problem& problem) {
   const auto& model = problem.model();
@@ -100,7 +95,7 @@ io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const
   s.evaluate = evaluate(cfg, problem, res, data, *truth, ctx);
   if (s.evaluate.states)
     log << "  at " << s.evaluate.states->states << " states: " << (s.safety ? "F" : "phi") << " pct_err "
-        << fmt(s.evaluate.states->all.pct_err, 3) << "% against " << s.evaluate.states->truth_method
+        << format_number(s.evaluate.states->all.pct_err, 3) << "% against " << s.evaluate.states->truth_method
         << (cfg.evaluate.has_truth ? " of the truth's features" : "") << "\n";
 
   log << "[6/6 plots + report]\n";
