@@ -6,16 +6,11 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 
 namespace pirl::training {
 
 namespace {
-
-std::string sci(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.3e", v);
-  return b;
-}
 
 bool value_problem(const Domain& dom) { return dom.model.problem == reduction::ProblemKind::value; }
 
@@ -59,16 +54,16 @@ void check_data_rows(const sampling::Dataset& data, const DataSelection& sel, co
   if ((data_loss == "relative" || output == "value_exp") && data_loss != "log_weighted")
     for (size_t r : sel.rows)
       if (!(data.rows[r].value > 0))
-        throw InputError(data.where(r) + ": value phi = " + sci(data.rows[r].value) +
+        throw InputError(data.where(r) + ": value phi = " + format_sci(data.rows[r].value) +
                          " must be > 0 for train.data_loss = relative / train.output = value_exp" +
                          (data.rows[r].log_value < -700
-                              ? " (phi = exp(-V) underflows for V = " + sci(-data.rows[r].log_value) +
+                              ? " (phi = exp(-V) underflows for V = " + format_sci(-data.rows[r].log_value) +
                                     "; train.data_loss = \"log_weighted\" fits V instead)"
                               : std::string()));
   if (data_loss == "log_weighted")
     for (size_t r : sel.rows)
       if (!std::isfinite(data.rows[r].log_value) || !std::isfinite(data.rows[r].stderr_log))
-        throw InputError(data.where(r) + ": V = -log phi is not finite (phi = " + sci(data.rows[r].value) +
+        throw InputError(data.where(r) + ": V = -log phi is not finite (phi = " + format_sci(data.rows[r].value) +
                          "), which train.data_loss = \"log_weighted\" fits");
 }
 

@@ -6,20 +6,11 @@
 
 #include "core/device.hpp"
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "core/interrupt.hpp"
 #include "core/lbfgs.hpp"
 
 namespace pirl::training {
-
-namespace {
-
-std::string sci(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.3e", v);
-  return b;
-}
-
-}  // namespace
 
 PinnTrainer::PinnTrainer(const Domain& dom, const sampling::Dataset& data, const TrainOptions& o,
                          const RunContext& ctx, const TrainControl& control)
@@ -184,7 +175,7 @@ void PinnTrainer::finish() {
   sum_.train_s = clock_.seconds();
   sum_.steps_per_s = sum_.train_s > 0 ? double(step_ - start_step_) / sum_.train_s : 0.0;
   save_checkpoint();
-  progress_->finish("loss " + sci(t.loss) + " pde " + sci(t.pde) + " data " + sci(t.data));
+  progress_->finish("loss " + format_sci(t.loss) + " pde " + format_sci(t.pde) + " data " + format_sci(t.data));
 }
 
 void PinnTrainer::record(int phase, double lr) {
@@ -194,7 +185,7 @@ void PinnTrainer::record(int phase, double lr) {
 
 void PinnTrainer::show(double lr) {
   const LossTerms& t = loss_->terms();
-  progress_->update(step_, "loss " + sci(t.loss) + " pde " + sci(t.pde) + " data " + sci(t.data) + " lr " + sci(lr));
+  progress_->update(step_, "loss " + format_sci(t.loss) + " pde " + format_sci(t.pde) + " data " + format_sci(t.data) + " lr " + format_sci(lr));
 }
 
 void PinnTrainer::save_checkpoint() {

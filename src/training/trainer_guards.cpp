@@ -4,17 +4,12 @@
 #include <sstream>
 
 #include "core/error.hpp"
+#include "core/format.hpp"
 #include "training/trainer.hpp"
 
 namespace pirl::training {
 
 namespace {
-
-std::string sci(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.3e", v);
-  return b;
-}
 
 int64_t first_bad(const torch::Tensor& t) {
   auto bad = torch::logical_not(torch::isfinite(t.to(torch::kFloat64))).reshape({-1}).nonzero();
@@ -39,8 +34,8 @@ void PinnTrainer::check_gradients(const char* phase) const {
     const auto& g = np.value().grad();
     if (g.defined() && !std::isfinite(g.sum().item<double>()) && first_bad(g) >= 0)
       throw RuntimeFailure("train: non-finite gradient at " + std::string(phase) + " step " + std::to_string(step_) +
-                           " for parameter " + np.key() + " (loss " + sci(t.loss) + ", pde " + sci(t.pde) +
-                           ", data " + sci(t.data) + ")" + last_good());
+                           " for parameter " + np.key() + " (loss " + format_sci(t.loss) + ", pde " + format_sci(t.pde) +
+                           ", data " + format_sci(t.data) + ")" + last_good());
   }
 }
 
@@ -71,8 +66,8 @@ std::string PinnTrainer::diagnose(const char* phase) const {
   const auto& sel = res_.selection;
   const int64_t nc = p.collocation, d_lo = tensors_.shard.lo;
   std::ostringstream m;
-  m << "train: non-finite loss at " << phase << " step " << step_ << " (loss " << sci(last.loss) << " = " << o_.w_pde
-    << " * pde " << sci(last.pde) << " + " << o_.w_data << " * data " << sci(last.data) << ")";
+  m << "train: non-finite loss at " << phase << " step " << step_ << " (loss " << format_sci(last.loss) << " = " << o_.w_pde
+    << " * pde " << format_sci(last.pde) << " + " << o_.w_data << " * data " << format_sci(last.data) << ")";
   for (const auto& np : res_.field->named_parameters())
     if (first_bad(np.value()) >= 0) {
       m << ": parameter " << np.key() << " is not finite: the previous update diverged (train.lr too large?)";
@@ -81,16 +76,16 @@ std::string PinnTrainer::diagnose(const char* phase) const {
   if (!std::isfinite(last.pde) && last.R.defined()) {
     const int64_t i = first_bad(last.R);
     if (i >= 0) {
-      m << ": the PDE residual is " << sci(last.R.reshape({-1})[i].item<double>()) << " at "
+      m << ": the PDE residual is " << format_sci(last.R.reshape({-1})[i].item<double>()) << " at "
         << (i < nc ? "collocation point " + std::to_string(p.first + i)
                    : data_.where(sel.rows[size_t(d_lo + i - nc)]) + " (anchor)")
         << " " << point_of(i);
       const double u = last.u.reshape({-1})[i].item<double>();
-      if (!std::isfinite(u)) m << "; the network's value there is " << sci(u);
+      if (!std::isfinite(u)) m << "; the network's value there is " << format_sci(u);
       for (auto [name, c] : {std::pair<const char*, torch::Tensor>{"alpha", p.c.alpha}, {"alpha*beta", p.c.drift},
                              {"r", p.c.r}})
         if (c.defined() && c.numel() > i && !std::isfinite(c.reshape({-1})[i].item<double>()))
-          m << "; the coefficient " << name << "(xi) there is " << sci(c.reshape({-1})[i].item<double>());
+          m << "; the coefficient " << name << "(xi) there is " << format_sci(c.reshape({-1})[i].item<double>());
     } else {
       m << ": every PDE residual is finite but the mean of their squares overflows (the residual is too large for "
         << o_.dtype << ")";
@@ -99,7 +94,7 @@ std::string PinnTrainer::diagnose(const char* phase) const {
     const int64_t i = first_bad(last.ud - tensors_.y);
     if (i >= 0)
       m << ": the data term is not finite at " << data_.where(sel.rows[size_t(i)]) << " (prediction "
-        << sci(last.ud.reshape({-1})[i].item<double>()) << ", data " << sci(rows_.y[size_t(d_lo + i)]) << ")";
+        << format_sci(last.ud.reshape({-1})[i].item<double>()) << ", data " << format_sci(rows_.y[size_t(d_lo + i)]) << ")";
     else
       m << ": every data error is finite but their mean overflows";
   } else {
