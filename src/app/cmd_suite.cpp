@@ -32,6 +32,7 @@ CommandArgs child_args(const CommandArgs& a, const pipeline::SuiteChild& child) 
   c.out_given = true;
   c.parsed = nullptr;
   c.sets = child.sets;
+  c.seed = child.seed;
   return c;
 }
 

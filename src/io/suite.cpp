@@ -1,6 +1,13 @@
 #include "io/suite.hpp"
 
+#include <cctype>
+#include <cstdio>
+#include <fstream>
+#include <memory>
+#include <thread>
+
 #include "core/error.hpp"
+#include "core/machine.hpp"
 #include "io/json_reader.hpp"
 
 namespace fs = std::filesystem;
@@ -81,6 +88,21 @@ std::vector<SuiteRow> parse_rows(ObjectReader& e) {
   return out;
 }
 
+std::vector<uint64_t> parse_seeds(ObjectReader& e) {
+  std::vector<uint64_t> out;
+  if (!e.has("seeds")) return out;
+  const json& v = e.raw("seeds");
+  if (!v.is_array() || v.empty()) throw_input(e.path_of("seeds"), "expected a non-empty array of seeds, got " + show(v));
+  for (const auto& s : v) {
+    if (!s.is_number_unsigned() || s.get<uint64_t>() == 0)
+      throw_input(e.path_of("seeds"), "seeds must be integers >= 1, got " + show(s));
+    for (uint64_t o : out)
+      if (o == s.get<uint64_t>()) throw_input(e.path_of("seeds"), "duplicate seed " + show(s));
+    out.push_back(s.get<uint64_t>());
+  }
+  return out;
+}
+
 SuiteEntry parse_entry(const json& item, const std::string& p, const SuiteSpec& s) {
   if (!item.is_object()) throw_input(p, "expected an object, got " + show(item));
   ObjectReader e(item, p, nullptr);
@@ -100,6 +122,7 @@ SuiteEntry parse_entry(const json& item, const std::string& p, const SuiteSpec& 
   en.variants = parse_variants(e);
   en.mc = parse_mc(e, en.command);
   en.rows = parse_rows(e);
+  en.seeds = parse_seeds(e);
   e.finish();
   return en;
 }
@@ -120,6 +143,50 @@ SuiteSpec parse_suite(const std::string& path) {
   r.finish();
   return s;
 }
+
+namespace {
+
+// The command's standard output, trailing whitespace removed; "" on failure.
+std::string command_output(const std::string& cmd) {
+  std::unique_ptr<FILE, int (*)(FILE*)> p(popen(cmd.c_str(), "r"), pclose);
+  if (!p) return "";
+  std::string out;
+  char buf[256];
+  while (size_t n = std::fread(buf, 1, sizeof buf, p.get())) out.append(buf, n);
+  while (!out.empty() && std::isspace(static_cast<unsigned char>(out.back()))) out.pop_back();
+  return out;
+}
+
+std::string quoted(const fs::path& p) {
+  std::string q = "'";
+  for (char c : p.string()) q += c == '\'' ? std::string("'\\''") : std::string(1, c);
+  return q + "'";
+}
+
+}  // namespace
+
+std::string source_commit(const fs::path& dir) {
+  const std::string git = "git -C " + quoted(dir.empty() ? fs::path(".") : dir);
+  const std::string sha = command_output(git + " rev-parse --short=12 HEAD 2>/dev/null");
+  if (sha.empty()) return "unknown";
+  const bool changed = !command_output(git + " status --porcelain --untracked-files=no 2>/dev/null").empty();
+  return changed ? sha + "+changes" : sha;
+}
+
+std::string machine_description() {
+  std::ifstream in("/proc/cpuinfo");
+  std::string line;
+  bool avx512 = false;
+  while (std::getline(in, line))
+    if (line.rfind("flags", 0) == 0) {
+      avx512 = line.find(" avx512f") != std::string::npos;
+      break;
+    }
+  return cpu_model_name() + ", " + std::to_string(std::thread::hardware_concurrency()) + " cores, " +
+         (avx512 ? "AVX-512" : "no AVX-512");
+}
+
+fs::path seed_dir(const fs::path& entry_dir, uint64_t seed) { return entry_dir / ("seed_" + std::to_string(seed)); }
 
 std::string suite_scale(const std::vector<std::string>& sets) {
   std::string scale = "full";

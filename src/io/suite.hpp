@@ -9,7 +9,10 @@
 // the paper's number. A path with "[*]" expands into one row per element
 // (sweep points, time slices, path counts), with the paper's numbers given as
 // a table keyed by each element's label (or as a list in the same order).
+// An entry with "seeds" runs its command once per seed, in <id>/seed_<s>/,
+// and the report gives each row's median over the seeds with its range.
 #pragma once
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <utility>
@@ -38,8 +41,12 @@ struct SuiteEntry {
   std::vector<SuiteVariant> variants;
   std::vector<SuiteRow> rows;
   std::vector<std::pair<std::string, std::vector<long long>>> mc;  // sample_complexity: mode -> path counts
+  std::vector<uint64_t> seeds;  // empty: one run at the suite's --seed; else one per seed (variants: the first)
   std::string note;
 };
+
+// Where the run of one seed of a seeded entry lives: <dir>/seed_<seed>.
+std::filesystem::path seed_dir(const std::filesystem::path& entry_dir, uint64_t seed);
 
 struct SuiteSpec {
   std::string title;
@@ -51,6 +58,15 @@ struct SuiteSpec {
 // Reads and validates a suite file (InputError naming the JSON path).
 SuiteSpec parse_suite(const std::string& path);
 
+// The commit checked out where the suite file lies: `git rev-parse --short=12
+// HEAD`, with "+changes" when tracked files differ from it; "unknown" outside
+// a git checkout. Reports name it, so that their numbers can be traced.
+std::string source_commit(const std::filesystem::path& dir);
+
+// The machine, for reports: the CPU model, the core count and whether the CPU
+// has AVX-512 (the jet kernels differ, README's Determinism).
+std::string machine_description();
+
 // The scale of a suite run: the value of a "scale=..." among the --set
 // assignments (JSON or a bare string), else "full".
 std::string suite_scale(const std::vector<std::string>& sets);
@@ -58,12 +74,15 @@ std::string suite_scale(const std::vector<std::string>& sets);
 // What one experiment of a suite run left.
 struct SuiteOutcome {
   const SuiteEntry* entry = nullptr;
-  nlohmann::json metrics;  // of the main run
+  nlohmann::json metrics;  // of the main run (of a seeded entry: its first seed's)
+  std::vector<nlohmann::json> seed_metrics;  // a seeded entry's main runs, in entry->seeds order
   std::vector<nlohmann::json> variants;
   std::string error;       // non-empty: the run failed
   bool reused = false;     // from an earlier suite run (not selected by --only)
   double wall_s = 0;
   std::filesystem::path dir;
+  std::string commit;      // source_commit() when it ran (suite_entry.json)
+  std::string machine;     // machine_description() when it ran
 };
 
 struct SuiteSummary {

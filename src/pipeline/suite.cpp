@@ -47,26 +47,34 @@ std::vector<const io::SuiteEntry*> validate(const io::SuiteSpec& suite, const Su
 class SuiteRunner {
  public:
   SuiteRunner(const io::SuiteSpec& suite, const RunContext& ctx, const SuiteOptions& opt, bool full_scale)
-      : suite_(suite), ctx_(ctx), opt_(opt), full_scale_(full_scale) {}
+      : suite_(suite), ctx_(ctx), opt_(opt), full_scale_(full_scale), commit_(io::source_commit(suite.dir)),
+        machine_(io::machine_description()) {}
 
   io::SuiteOutcome run_entry(const io::SuiteEntry& e) const {
     io::SuiteOutcome o;
     o.entry = &e;
     o.dir = opt_.out / e.id;
+    o.commit = commit_;
+    o.machine = machine_;
     Stopwatch clock;
     const fs::path cfg = suite_.dir / e.config;
+    const std::vector<std::string> sets = concat(opt_.sets, e.sets);
     // Variants rerun the entry's command; those of sample_complexity, the pipeline.
     const std::string variant_command = e.command == "features" ? "features" : "run";
+    const uint64_t first_seed = e.seeds.empty() ? ctx_.seed : e.seeds.front();
     try {
-      if (e.command == "sample_complexity") {
-        o.metrics = run_sample_complexity_entry(e, cfg, o.dir);
+      if (e.seeds.empty()) {
+        o.metrics = run_main(e, cfg, o.dir, ctx_.seed);
       } else {
-        run_child({e.command, cfg, concat(opt_.sets, e.sets), o.dir});
-        o.metrics = read_metrics(o.dir);
+        for (const uint64_t seed : e.seeds) {
+          *opt_.log << "suite: " << e.id << ", seed " << seed << "\n";
+          o.seed_metrics.push_back(run_main(e, cfg, io::seed_dir(o.dir, seed), seed));
+        }
+        o.metrics = o.seed_metrics.front();
       }
       for (size_t j = 0; j < e.variants.size(); ++j) {
         const fs::path vdir = o.dir / ("variant_" + std::to_string(j + 1));
-        run_child({variant_command, cfg, concat(concat(opt_.sets, e.sets), e.variants[j].sets), vdir});
+        run_child({variant_command, cfg, concat(sets, e.variants[j].sets), vdir, first_seed});
         o.variants.push_back(read_metrics(vdir));
       }
     } catch (const std::exception& err) {
@@ -74,7 +82,12 @@ class SuiteRunner {
       *opt_.log << "suite: " << e.id << " FAILED: " << o.error << "\n";
     }
     o.wall_s = clock.seconds();
-    if (o.error.empty()) io::RunDir(o.dir).write_json("suite_entry.json", {{"id", e.id}, {"wall_s", o.wall_s}});
+    if (o.error.empty())
+      io::RunDir(o.dir).write_json("suite_entry.json", {{"id", e.id},
+                                                        {"wall_s", o.wall_s},
+                                                        {"seeds", e.seeds},
+                                                        {"commit", o.commit},
+                                                        {"machine", o.machine}});
     return o;
   }
 
@@ -103,12 +116,25 @@ class SuiteRunner {
     return ex;
   }
 
+  // The entry's command at one seed, into `dir`; its metrics.
+  json run_main(const io::SuiteEntry& e, const fs::path& cfg, const fs::path& dir, uint64_t seed) const {
+    if (e.command == "sample_complexity") return run_sample_complexity_entry(e, cfg, dir, seed);
+    run_child({e.command, cfg, concat(opt_.sets, e.sets), dir, seed});
+    return read_metrics(dir);
+  }
+
+  RunContext child_context(const SuiteChild& c, const std::string& device) const {
+    RunContext ctx = ctx_;
+    ctx.device = device;
+    ctx.seed = c.seed;
+    return ctx;
+  }
+
   void run_child(const SuiteChild& c) const {
     if (c.command == "features") return learn(c);
     const io::Experiment ex = load_checked(c);
     const io::RunDir dir(c.out);
-    RunContext ctx = ctx_;
-    ctx.device = ex.base.device;
+    const RunContext ctx = child_context(c, ex.base.device);
     RunOptions ro;
     if (opt_.run_options) {
       ro = opt_.run_options(c, dir);
@@ -125,8 +151,7 @@ class SuiteRunner {
   void learn(const SuiteChild& c) const {
     const io::Experiment ex = load_checked(c);
     const io::RunDir dir(c.out);
-    RunContext ctx = ctx_;
-    ctx.device = ex.base.device;
+    const RunContext ctx = child_context(c, ex.base.device);
     FeaturesRunOptions fo;
     if (opt_.features_options) fo = opt_.features_options(c);
     if (ex.is_sweep()) {
@@ -143,8 +168,7 @@ class SuiteRunner {
     const io::Experiment ex = load(c);
     const io::ExperimentConfig& cfg = io::single_config(ex, c.command, opt_.quiet, *ctx_.log);
     const io::RunDir dir(c.out);
-    RunContext ctx = ctx_;
-    ctx.device = cfg.device;
+    const RunContext ctx = child_context(c, cfg.device);
     const io::Problem problem = reduce(cfg, ctx);
     const auto s = sample_complexity(cfg, problem, ctx);
     dir.write_resolved_config(cfg.resolved, c.command, ctx.seed, ctx.threads);
@@ -155,17 +179,18 @@ class SuiteRunner {
 
   // MC without and with reduction, and the PINN trained on reduced MC data at
   // each path count (the config's sweep); one plot with the three curves.
-  json run_sample_complexity_entry(const io::SuiteEntry& e, const fs::path& cfg, const fs::path& out) const {
+  json run_sample_complexity_entry(const io::SuiteEntry& e, const fs::path& cfg, const fs::path& out,
+                                   uint64_t seed) const {
     std::vector<std::pair<std::string, json>> mc;
     for (const auto& [mode, paths] : e.mc) {
       std::vector<std::string> sets = e.sets;
       sets.push_back("simulate.sample_complexity.modes=[\"" + mode + "\"]");
       if (full_scale_) sets.push_back("simulate.sample_complexity.paths=" + json(paths).dump());
       const fs::path dir = out / ("mc_" + mode);
-      run_monte_carlo({"simulate", cfg, concat(opt_.sets, sets), dir});
+      run_monte_carlo({"simulate", cfg, concat(opt_.sets, sets), dir, seed});
       mc.emplace_back(mode, read_metrics(dir));
     }
-    run_child({"run", cfg, concat(opt_.sets, e.sets), out / "pinn"});
+    run_child({"run", cfg, concat(opt_.sets, e.sets), out / "pinn", seed});
     return io::write_sample_complexity_entry(out, e.title, mc, read_metrics(out / "pinn"));
   }
 
@@ -173,21 +198,26 @@ class SuiteRunner {
   const RunContext& ctx_;
   const SuiteOptions& opt_;
   bool full_scale_;
+  std::string commit_, machine_;
 };
 
 // An experiment not run now, from its earlier run in `out`; false when there
 // is none, or an incomplete one.
 bool earlier_outcome(const io::SuiteEntry& e, const fs::path& out, io::SuiteOutcome* o) {
   const fs::path dir = out / e.id;
-  if (!fs::exists(dir / "metrics.json")) return false;
   try {
     o->entry = &e;
     o->dir = dir;
     o->reused = true;
-    o->metrics = read_metrics(dir);
+    for (const uint64_t seed : e.seeds) o->seed_metrics.push_back(read_metrics(io::seed_dir(dir, seed)));
+    o->metrics = e.seeds.empty() ? read_metrics(dir) : o->seed_metrics.front();
     o->wall_s = -1;
     if (fs::exists(dir / "suite_entry.json")) {
-      o->wall_s = io::read_json_file((dir / "suite_entry.json").string())["wall_s"].get<double>();
+      const json rec = io::read_json_file((dir / "suite_entry.json").string());
+      if (rec.value("seeds", json::array()) != json(e.seeds)) return false;  // run with other seeds
+      o->wall_s = rec["wall_s"].get<double>();
+      o->commit = rec.value("commit", "");
+      o->machine = rec.value("machine", "");
     } else if (fs::exists(out / "metrics.json")) {  // written by the earlier suite run
       const json earlier = read_metrics(out);
       for (const auto& x : earlier["experiments"])
@@ -198,7 +228,7 @@ bool earlier_outcome(const io::SuiteEntry& e, const fs::path& out, io::SuiteOutc
       o->variants.push_back(read_metrics(dir / ("variant_" + std::to_string(j + 1))));
     return true;
   } catch (const std::exception&) {
-    return false;  // an incomplete earlier run: leave it out of the report
+    return false;  // no earlier run, or an incomplete one: leave it out of the report
   }
 }
 

@@ -8,8 +8,9 @@
 // paths, without and with reduction, in <id>/mc_<mode>/, beside the PINN
 // trained on reduced data at each path count, the config's sweep, in
 // <id>/pinn/). Variants rerun the experiment's command (those of
-// sample_complexity, the pipeline) in <id>/variant_<j>/. A run that fails is
-// recorded as failed and the suite goes on.
+// sample_complexity, the pipeline) in <id>/variant_<j>/. An entry with seeds
+// runs its command once per seed in <id>/seed_<s>/ (its variants at the first
+// seed only). A run that fails is recorded as failed and the suite goes on.
 #pragma once
 #include <filesystem>
 #include <functional>
@@ -35,6 +36,7 @@ struct SuiteChild {
   std::filesystem::path config;   // the suite's folder / the entry's config
   std::vector<std::string> sets;  // the suite's --set, then the entry's, then the variant's
   std::filesystem::path out;      // its run directory
+  uint64_t seed = 1;              // its --seed: the suite's, or one of a seeded entry's
 };
 
 struct SuiteOptions {

@@ -4,6 +4,7 @@
 // Also `pirl run` on a sweep config, and fast failure on a bad suite.
 #include <algorithm>
 #include <cmath>
+#include <regex>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -30,33 +31,59 @@ TEST(CliSuite, SmokeScaleRunsEveryExperiment) {
     const auto& e = m["experiments"][i];
     SCOPED_TRACE(e["id"].get<std::string>());
     EXPECT_TRUE(e["ok"].get<bool>()) << e["error"];
-    auto em = test::read_json(dir / e["id"].get<std::string>() / "metrics.json");
-    if (suite["experiments"][i].value("command", "run") == "features") {  // feature learning, one run or a sweep
-      const auto runs = em.contains("points") ? em["points"] : nlohmann::json::array({em});
-      EXPECT_GE(runs.size(), 1u);
-      for (const auto& p : runs)
-        for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread"})
-          EXPECT_TRUE(finite_number(p[key])) << key;
-    } else if (em.contains("points")) {  // a sweep
-      EXPECT_GE(em["points"].size(), 2u);
-      for (const auto& p : em["points"]) EXPECT_TRUE(finite_number(p["test"]["pct_err"]));
-      EXPECT_TRUE(std::filesystem::exists(dir / e["id"].get<std::string>() / "sweep.csv"));
-    } else if (em.contains("pinn")) {  // sample complexity: three curves
-      for (const char* c : {"full", "reduced", "pinn"}) {
-        ASSERT_GE(em[c].size(), 2u) << c;
-        for (const auto& row : em[c]) EXPECT_TRUE(finite_number(row["pct_err"])) << c;
+    // A seeded experiment has one run per seed, in seed_<s>/.
+    const auto entry_dir = dir / e["id"].get<std::string>();
+    std::vector<std::filesystem::path> runs_of_entry;
+    for (const auto& seed : suite["experiments"][i].value("seeds", nlohmann::json::array()))
+      runs_of_entry.push_back(entry_dir / ("seed_" + std::to_string(seed.get<int>())));
+    if (runs_of_entry.empty()) runs_of_entry.push_back(entry_dir);
+    EXPECT_EQ(e["seeds"], suite["experiments"][i].value("seeds", nlohmann::json::array()));
+    std::vector<double> error_of_run;  // one seed-dependent error per run
+    for (const auto& run : runs_of_entry) {
+      auto em = test::read_json(run / "metrics.json");
+      if (suite["experiments"][i].value("command", "run") == "features") {  // feature learning, one run or a sweep
+        const auto runs = em.contains("points") ? em["points"] : nlohmann::json::array({em});
+        EXPECT_GE(runs.size(), 1u);
+        for (const auto& p : runs)
+          for (const char* key : {"representation_err_pct", "reconstruction_err_pct", "assumption1_spread"})
+            EXPECT_TRUE(finite_number(p[key])) << key;
+        error_of_run.push_back(runs[0]["representation_err_pct"].get<double>());
+      } else if (em.contains("points")) {  // a sweep
+        EXPECT_GE(em["points"].size(), 2u);
+        for (const auto& p : em["points"]) EXPECT_TRUE(finite_number(p["test"]["pct_err"]));
+        EXPECT_TRUE(std::filesystem::exists(run / "sweep.csv"));
+        error_of_run.push_back(em["points"][0]["test"]["pct_err"].get<double>());
+      } else if (em.contains("pinn")) {  // sample complexity: three curves
+        for (const char* c : {"full", "reduced", "pinn"}) {
+          ASSERT_GE(em[c].size(), 2u) << c;
+          for (const auto& row : em[c]) EXPECT_TRUE(finite_number(row["pct_err"])) << c;
+        }
+        error_of_run.push_back(em["reduced"][0]["pct_err"].get<double>());
+      } else {
+        EXPECT_TRUE(finite_number(em["test"]["abs_err"]));
+        EXPECT_TRUE(finite_number(em["test"]["pct_err"]));
+        EXPECT_TRUE(finite_number(em["mc"]["test"]["abs_err"]));
+        error_of_run.push_back(em["test"]["pct_err"].get<double>());
       }
-    } else {
-      EXPECT_TRUE(finite_number(em["test"]["abs_err"]));
-      EXPECT_TRUE(finite_number(em["test"]["pct_err"]));
-      EXPECT_TRUE(finite_number(em["mc"]["test"]["abs_err"]));
+    }
+    // Each seed is its own run: the seeds give other errors.
+    if (error_of_run.size() > 1) {
+      EXPECT_NE(error_of_run[0], error_of_run[1]);
     }
   }
   std::string report = test::read_text(dir / "REPORT.md");
-  EXPECT_NE(report.find("scale `smoke`"), std::string::npos);
+  EXPECT_NE(report.find("--set scale=smoke` at commit "), std::string::npos);
   EXPECT_NE(report.find("| MC with reduction (10) | 73.9 |"), std::string::npos) << "paper's numbers beside ours";
   EXPECT_EQ(report.find("FAILED"), std::string::npos);
   EXPECT_EQ(report.find("| - | - |"), std::string::npos) << "a row with neither the paper's number nor ours";
+  // A seeded experiment's rows: the median over its seeds and their range.
+  const std::regex seeded(R"(\| PINN % error of phi at t = 0\.5 \| 5 \| ([0-9.e+-]+) \[([0-9.e+-]+), ([0-9.e+-]+)\] \|)");
+  std::smatch m6;
+  ASSERT_TRUE(std::regex_search(report, m6, seeded)) << report.substr(0, 3000);
+  EXPECT_LE(std::stod(m6[2]), std::stod(m6[1]));
+  EXPECT_LE(std::stod(m6[1]), std::stod(m6[3]));
+  EXPECT_LT(std::stod(m6[2]), std::stod(m6[3])) << "three seeds, one number";
+  EXPECT_NE(report.find("| quantity | paper | ours, median [range] of 3 seeds |"), std::string::npos);
 }
 
 TEST(CliSuite, SweepRunWritesOneRunPerPointAndAComparison) {
@@ -134,6 +161,28 @@ TEST(CliSuite, BadSuiteFailsBeforeRunningAnything) {
       << r.err;
   EXPECT_NE(r.err.find("train.adam_steps"), std::string::npos) << r.err;
   EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+}
+
+// "seeds" must be a non-empty list of distinct integers >= 1: exit 2, the
+// JSON path named, nothing written.
+TEST(CliSuite, BadSeedsAreLocatedInputErrors) {
+  auto dir = test::fresh_dir("suite_bad_seeds");
+  for (const auto& f : std::filesystem::directory_iterator(test::source_path("experiments")))
+    if (f.path().extension() == ".json") std::filesystem::copy_file(f.path(), dir / f.path().filename());
+  const std::vector<std::pair<nlohmann::json, std::string>> cases = {
+      {nlohmann::json::array(), "experiments[2].seeds: expected a non-empty array of seeds, got []"},
+      {{1, 0}, "experiments[2].seeds: seeds must be integers >= 1, got 0"},
+      {{1, -2}, "experiments[2].seeds: seeds must be integers >= 1, got -2"},
+      {{2, 2}, "experiments[2].seeds: duplicate seed 2"}};
+  for (const auto& [seeds, message] : cases) {
+    auto suite = test::read_json(test::source_path("experiments/suite.json"));
+    suite["experiments"][2]["seeds"] = seeds;
+    auto path = test::write_config(dir, "suite.json", suite);
+    auto r = test::run_pirl({"suite", path, "--out", (dir / "out").string(), "-q"});
+    EXPECT_EQ(r.exit_code, 2) << seeds;
+    EXPECT_NE(r.err.find(message), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir / "out"));
+  }
 }
 
 }  // namespace
