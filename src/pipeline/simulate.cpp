@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "core/checked_file.hpp"
+#include "core/checkpoint.hpp"
 #include "core/error.hpp"
 #include "core/interrupt.hpp"
 #include "core/timer.hpp"
@@ -32,11 +33,16 @@ uint64_t fingerprint(const io::ExperimentConfig& cfg, const RunContext& ctx) {
   return fnv1a64(id.data(), id.size());
 }
 
-// An interrupted run saves its finished work units (simulate.checkpoint) and
-// the statistics so far (dataset.partial.csv), then stops.
+CheckpointFile checkpoint_file(const SimulateRunOptions& opt) {
+  return CheckpointFile(opt.checkpoint, {sampling::kSimulateCheckpointKind, sampling::kSimulateCheckpointVersion});
+}
+
+// An interrupted run saves its finished work units (simulate.checkpoint, the
+// one before it kept as simulate.prev.checkpoint) and the statistics so far
+// (dataset.partial.csv), then stops.
 [[noreturn]] void save_interrupted(const io::RunDir& dir, const SimulateRunOptions& opt, const sampling::SamplerState& state,
                                    uint64_t fp, const sampling::SamplerSummary& s, sampling::Dataset& d, int sig) {
-  write_checked_file(opt.checkpoint, sampling::sampler_state_bytes(state, fp));
+  checkpoint_file(opt).save(sampling::sampler_state_bytes(state), fp);
   d.meta["partial"] = {{"units_done", s.units_done}, {"units", s.units}};
   io::write_dataset_csv(dir.file("dataset.partial.csv"), d);
   throw Interrupted(sig, "simulate: interrupted by " + signal_name(sig) + " after " + std::to_string(s.units_done) +
@@ -76,11 +82,16 @@ io::SimulateRunSummary simulate_run(const io::ExperimentConfig& cfg, const RunCo
   sampling::SamplerControl control;
   control.state = &state;
   if (opt.resume) {
-    std::string why;
-    auto payload = read_checked_file(opt.checkpoint, &why);
-    if (!payload)
-      throw InputError("--resume: " + opt.checkpoint.string() + ": " + why + " (nothing to resume; run without --resume)");
-    resume_state = sampling::sampler_state_from_bytes(*payload, fp, opt.checkpoint.string());
+    auto accept = [&](const std::string& payload) {
+      std::string why;
+      auto st = sampling::sampler_state_from_bytes(payload, &why);
+      if (st) resume_state = std::move(*st);
+      return why;
+    };
+    auto explain = [](uint64_t) { return std::string("config, --set or --seed changed"); };
+    const LoadedCheckpoint c = checkpoint_file(opt).load(fp, accept, explain);
+    if (!c.passed_over.empty() && ctx.writes())
+      *ctx.log << "simulate: note: " << c.passed_over << "; resuming from " << c.path.filename().string() << "\n";
     control.resume = &resume_state;
   }
   auto& s = out.sampler;
@@ -97,8 +108,9 @@ io::SimulateRunSummary simulate_run(const io::ExperimentConfig& cfg, const RunCo
   if (s.interrupted) save_interrupted(dir, opt, state, fp, s, d, ctx.interrupted());
   {  // A completed run supersedes what an interrupted one left.
     std::error_code ec;
-    for (const char* f : {"simulate.checkpoint", "dataset.partial.csv", "dataset.partial.meta.json"})
-      std::filesystem::remove(dir.file(f), ec);
+    for (const auto& f : {opt.checkpoint, previous_checkpoint_path(opt.checkpoint), dir.file("dataset.partial.csv"),
+                          dir.file("dataset.partial.meta.json")})
+      std::filesystem::remove(f, ec);
   }
   check_finite(d);
   d.meta["config"] = cfg.name;

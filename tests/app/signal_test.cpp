@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <csignal>
 
+#include <fstream>
+
 #include <gtest/gtest.h>
 
 #include "app/signal_support.hpp"
@@ -77,10 +79,23 @@ TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical)
     EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 1) << text;
   }
 
-  auto resumed = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "-q", "--resume"});
+  // The checkpoint is core/checkpoint's: with the latest damaged, a resume
+  // falls back to the previous file (here a copy of it) and says so.
+  std::filesystem::copy_file(out / "simulate.checkpoint", out / "simulate.prev.checkpoint");
+  {
+    std::fstream f(out / "simulate.checkpoint", std::ios::in | std::ios::out | std::ios::binary);
+    f.seekg(40);
+    const char byte = char(f.get() ^ 0x5a);
+    f.seekp(40);
+    f.put(byte);
+  }
+  auto resumed = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "--resume"});
   ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  EXPECT_NE(resumed.err.find("simulate: note: simulate.checkpoint: "), std::string::npos) << resumed.err;
+  EXPECT_NE(resumed.err.find("; resuming from simulate.prev.checkpoint"), std::string::npos) << resumed.err;
   EXPECT_EQ(test::read_text(out / "dataset.csv"), test::read_text(dir / "full" / "dataset.csv"));
   EXPECT_FALSE(std::filesystem::exists(out / "simulate.checkpoint"));
+  EXPECT_FALSE(std::filesystem::exists(out / "simulate.prev.checkpoint"));
   EXPECT_FALSE(std::filesystem::exists(out / "dataset.partial.csv"));
   // A resume of another run is refused.
   auto other = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "-q", "--resume", "--seed", "9"});

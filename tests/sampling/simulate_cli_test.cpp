@@ -4,8 +4,10 @@
 
 #include <fstream>
 
+#include "core/checkpoint.hpp"
 #include "core/error.hpp"
 #include "io/dataset_csv.hpp"
+#include "sampling/sampler_state.hpp"
 #include "support/test_support.hpp"
 
 namespace pirl {
@@ -54,6 +56,61 @@ TEST(SimulateCli, WritesDatasetMetaMetricsAndIsThreadCountInvariant) {
       EXPECT_GT(m[key].get<double>(), 0.0) << key;
     EXPECT_TRUE(std::filesystem::exists(dir / "t1" / "config.resolved.json"));
   }
+}
+
+// The sampler's checkpoint payload: the state round-trips exactly, and bytes
+// that are not a state are named as such.
+TEST(SamplerState, PayloadRoundTripsAndRejectsInconsistentBytes) {
+  sampling::SamplerState st;
+  st.units = 3;
+  st.horizons = 2;
+  st.done = {1, 0, 1};
+  for (int i = 0; i < 3 * 2 * 4; ++i) st.moments.push_back(0.1 * i - 1.0 / 3.0);
+  const std::string bytes = sampling::sampler_state_bytes(st);
+  std::string why;
+  auto back = sampling::sampler_state_from_bytes(bytes, &why);
+  ASSERT_TRUE(back) << why;
+  EXPECT_EQ(back->units, 3);
+  EXPECT_EQ(back->horizons, 2);
+  EXPECT_EQ(back->done, st.done);
+  EXPECT_EQ(back->moments, st.moments);  // bit for bit
+  EXPECT_FALSE(sampling::sampler_state_from_bytes(bytes.substr(0, bytes.size() - 1), &why));
+  EXPECT_EQ(why, "inconsistent sizes in the sampler state");
+  EXPECT_FALSE(sampling::sampler_state_from_bytes("short", &why));
+  EXPECT_EQ(why, "truncated sampler state (5 bytes)");
+}
+
+// `simulate --resume` reads core/checkpoint's files: one of another kind,
+// format version or run is refused with exit 2, naming the file.
+TEST(SimulateCli, ResumeRefusesCheckpointsOfAnotherKindVersionOrRun) {
+  auto dir = test::fresh_dir("resume_refusals");
+  auto cfg = test::write_config(dir, "c.json", small_value_3d());
+  const auto out = dir / "out";
+  std::filesystem::create_directories(out);
+  const auto file = out / "simulate.checkpoint";
+  sampling::SamplerState st;
+  st.units = 1;
+  st.horizons = 1;
+  st.done = {0};
+  st.moments.assign(4, 0.0);
+  const std::string payload = sampling::sampler_state_bytes(st);
+  const std::vector<std::pair<CheckpointFormat, std::string>> cases = {
+      {{"train", 1}, file.string() + " is a train checkpoint, not a simulate one"},
+      {{"simulate", 2}, file.string() + " is a simulate checkpoint of format version 2, this pirl reads version 1"},
+      {{"simulate", 1}, file.string() + " belongs to a different run (config, --set or --seed changed)"}};
+  for (const auto& [format, message] : cases) {
+    std::filesystem::remove(file);
+    std::filesystem::remove(previous_checkpoint_path(file));
+    CheckpointFile(file, format).save(payload, 12345);
+    auto r = test::run_pirl({"simulate", cfg, "--out", out.string(), "--resume", "-q"});
+    EXPECT_EQ(r.exit_code, 2) << r.err;
+    EXPECT_NE(r.err.find("--resume: " + message), std::string::npos) << r.err;
+    EXPECT_FALSE(std::filesystem::exists(out / "dataset.csv"));
+  }
+  std::filesystem::remove(file);
+  auto none = test::run_pirl({"simulate", cfg, "--out", out.string(), "--resume", "-q"});
+  EXPECT_EQ(none.exit_code, 2);
+  EXPECT_NE(none.err.find("--resume: no checkpoint in " + out.string()), std::string::npos) << none.err;
 }
 
 TEST(SimulateCli, SafetyAndVOutput) {
