@@ -45,8 +45,8 @@ run_case() {
 # then resumed.
 tmp_config() {
   case $1 in
-    train) printf '%s' '{"base": "'"$PWD"'/tests/data/bad_configs/train_ok.json", "train": {"hidden": [16, 16], "collocation": 100, "adam_steps": 1500, "lbfgs_steps": 50, "lbfgs_chunk": 10, "checkpoint_every": 50, "log_every": 50, "resample_every": 250}}' ;;
-    simulate) printf '%s' '{"base": "'"$PWD"'/tests/data/bad_configs/train_ok.json", "simulate": {"paths": 60000, "dt_sim": 0.01, "block": 64}}' ;;
+    train) printf '%s' '{"base": "'"$PWD"'/tests/data/configs/train_ok.json", "train": {"hidden": [16, 16], "collocation": 100, "adam_steps": 1500, "lbfgs_steps": 50, "lbfgs_chunk": 10, "checkpoint_every": 50, "log_every": 50, "resample_every": 250}}' ;;
+    simulate) printf '%s' '{"base": "'"$PWD"'/tests/data/configs/train_ok.json", "simulate": {"paths": 60000, "dt_sim": 0.01, "block": 64}}' ;;
   esac
 }
 resumed() {

@@ -33,7 +33,7 @@ TEST(BadInputCorpus, EveryCaseInProcess) {
   corpus::expect_manifest_covers("bad_models", models);
   // The configs' common bases are valid: each bad config differs from a
   // working one by its defect only.
-  for (const char* base : {"tests/data/bad_configs/train_ok.json", "tests/data/bad_datasets/base.json"}) {
+  for (const char* base : {"tests/data/configs/train_ok.json", "tests/data/bad_datasets/base.json"}) {
     auto out = test::fresh_dir("base");
     auto r = test::run_pirl_in_process({"reduce", test::source_path(base), "--out", out.string(), "-q"});
     EXPECT_EQ(r.exit_code, 0) << base << "\n" << r.err;

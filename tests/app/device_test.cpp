@@ -19,7 +19,7 @@ namespace {
 namespace fs = std::filesystem;
 
 nlohmann::json tiny_config() {
-  auto j = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  auto j = test::read_json(test::source_path("tests/data/configs/train_ok.json"));
   return j;
 }
 

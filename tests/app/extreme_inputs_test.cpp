@@ -13,7 +13,7 @@
 namespace pirl {
 namespace {
 
-nlohmann::json base() { return test::read_json(test::source_path("tests/data/bad_configs/train_ok.json")); }
+nlohmann::json base() { return test::read_json(test::source_path("tests/data/configs/train_ok.json")); }
 
 test::CliResult pirl(const std::vector<std::string>& args) { return test::run_pirl_in_process(args); }
 

@@ -16,7 +16,7 @@ namespace pirl::test::signals {
 // A small value-3d training run on exact data: `adam` Adam steps and `lbfgs`
 // L-BFGS iterations, checkpoints every `every` steps.
 inline nlohmann::json train_config(int adam, int lbfgs, int every) {
-  auto j = read_json(source_path("tests/data/bad_configs/train_ok.json"));
+  auto j = read_json(source_path("tests/data/configs/train_ok.json"));
   j["train"] = {{"hidden", {16, 16}}, {"collocation", 100}, {"adam_steps", adam},   {"lbfgs_steps", lbfgs},
                 {"lbfgs_chunk", 10},  {"checkpoint_every", every}, {"log_every", 50}, {"resample_every", 250}};
   return j;

@@ -46,7 +46,7 @@ TEST(Signals, SigintDuringTrainCheckpointsAndResumesBitIdentical) {
 
 TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical) {
   auto dir = test::fresh_dir("simulate");
-  auto j = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  auto j = test::read_json(test::source_path("tests/data/configs/train_ok.json"));
   j["simulate"] = {{"paths", 60000}, {"dt_sim", 0.01}, {"block", 64}};
   auto cfg = test::write_config(dir, "sim.json", j);
   auto full = test::run_pirl_in_process({"simulate", cfg, "--out", (dir / "full").string(), "-q"});

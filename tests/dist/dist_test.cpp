@@ -185,7 +185,7 @@ TEST(DistributedSimulate, SigtermIsForwardedAndTheRunResumesBitIdentical) {
   // bytes. (A 1-process resume works the same way: the saved state does not
   // depend on the ranks; covered once by hand, left out here for time.)
   auto dir = test::fresh_dir("resume");
-  auto j = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  auto j = test::read_json(test::source_path("tests/data/configs/train_ok.json"));
   j["simulate"] = {{"paths", 60000}, {"dt_sim", 0.01}, {"block", 64}};
   auto cfg = test::write_config(dir, "sim.json", j);
   auto full = test::run_pirl({"simulate", cfg, "--out", (dir / "full").string(), "-q"});

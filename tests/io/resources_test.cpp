@@ -16,7 +16,7 @@ namespace pirl {
 namespace {
 
 io::ExperimentConfig config(const std::vector<std::string>& sets = {}) {
-  return io::load_config(test::source_path("tests/data/bad_configs/train_ok.json"), sets);
+  return io::load_config(test::source_path("tests/data/configs/train_ok.json"), sets);
 }
 
 const io::ResourceItem* item(const io::ResourceEstimate& e, const std::string& prefix) {
@@ -301,7 +301,7 @@ TEST(Resources, EstimatorAndRefusal) {
 // content; through the binary it takes no longer than start-up.
 TEST(Resources, CliRefusesQuicklyAndForceOverrides) {
   auto dir = test::fresh_dir("cli");
-  auto cfg = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  auto cfg = test::read_json(test::source_path("tests/data/configs/train_ok.json"));
   cfg["simulate"]["paths"] = 1000000000000LL;
   auto path = test::write_config(dir, "absurd.json", cfg);
   auto out = dir / "out";
@@ -320,7 +320,7 @@ TEST(Resources, CliRefusesQuicklyAndForceOverrides) {
 
   // Memory: a tiny run refused against a budget of 1 kB, then forced.
   ASSERT_EQ(::setenv("PIRL_MEM_AVAILABLE", "1000", 1), 0);
-  auto small = test::source_path("tests/data/bad_configs/train_ok.json");
+  auto small = test::source_path("tests/data/configs/train_ok.json");
   auto refused = test::run_pirl_in_process({"reduce", small, "--out", (dir / "refused").string(), "-q"});
   auto forced = test::run_pirl_in_process({"reduce", small, "--out", (dir / "forced").string(), "-q", "--force"});
   ::unsetenv("PIRL_MEM_AVAILABLE");

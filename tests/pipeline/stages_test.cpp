@@ -17,7 +17,7 @@ namespace pirl {
 namespace {
 
 io::ExperimentConfig tiny(nlohmann::json patch = nlohmann::json::object()) {
-  auto j = test::read_json(test::source_path("tests/data/bad_configs/train_ok.json"));
+  auto j = test::read_json(test::source_path("tests/data/configs/train_ok.json"));
   j.merge_patch(patch);
   return io::parse_config(j, "tiny.json");
 }
