@@ -1,7 +1,5 @@
-// pirl suite SUITE.json: every experiment of the paper (pipeline/suite.hpp),
-// then REPORT.md with the paper's numbers beside ours (io/suite_report.hpp).
-// A run that fails is reported as failed and the suite goes on; the exit
-// code is then 1.
+// pirl suite SUITE.json: every experiment of the paper (pipeline/suite.hpp), then REPORT.md with the
+// paper's numbers beside ours (io/suite_report.hpp). A failed run is reported and the suite goes on; exit 1.
 #include <cstdio>
 #include <iostream>
 #include <sstream>

@@ -30,14 +30,12 @@ inline std::string today_utc() {
 }
 
 // Keeps freed tensor memory in the heap instead of returning it to the kernel.
-// LibTorch's CPU tensors of more than 128 KiB (a 1100 x 32 float32 stream is
-// 140 KiB) come from glibc malloc; by default those are mmap'ed and unmapped
-// one by one, so every autograd step pays page faults and zeroing for each
-// intermediate. That churn made autograd steps 1-6x slower from run to run
-// (pirl bench: 5.0-29 ms for the same step, sys time up to 70 %). With
-// allocations up to 256 MiB served from the heap and up to 512 MiB of free
-// heap kept, steps are stable. A user who sets glibc's own MALLOC_*_ variables
-// keeps them. Linux/glibc only; elsewhere a no-op.
+// LibTorch's CPU tensors above 128 KiB come from glibc malloc, which by
+// default maps and unmaps each one, so every autograd step would pay page
+// faults and zeroing for its intermediates, and its time would vary from run
+// to run (docs/performance.md). Allocations up to 256 MiB come from the heap,
+// and up to 512 MiB of it stays free. A user's own MALLOC_*_ variables win.
+// Linux/glibc only; elsewhere a no-op.
 inline void tune_heap_for_tensors() {
 #if defined(__GLIBC__)
   for (const char* v : {"MALLOC_MMAP_THRESHOLD_", "MALLOC_TRIM_THRESHOLD_", "MALLOC_TOP_PAD_"})

@@ -3,12 +3,10 @@
 //
 // at::set_num_threads sets LibTorch's intra-op pool only. Debian's LibTorch
 // calls the system BLAS, which with libopenblas0-pthread keeps a pool of its
-// own, sized to the machine (2 threads here), whatever LibTorch was told. Every
-// sgemm of an autograd step then wakes a second thread that spins in
-// sched_yield between calls: on this 2-core machine that took ~19 % of the
-// process's CPU time in a `pirl bench` profile, made the "1 thread" autograd
-// step 5.0-6.4 ms instead of 4.2-4.5 ms, and took the second core from
-// sampler workers. set_compute_threads sets both pools. OpenBLAS's setter is
+// own, sized to the machine whatever LibTorch was told; its threads then spin
+// between the small sgemms of a training step, slowing the "1 thread" step and
+// taking cores from sampler workers (docs/performance.md). set_compute_threads
+// sets both pools. OpenBLAS's setter is
 // looked up at run time, so a netlib (or other) BLAS needs nothing.
 //
 // Header-only and LibTorch-dependent: include it only from libraries that

@@ -19,7 +19,7 @@
 // (and so, with the drift's own term, of its curvature part ½Tr(σᵀ∇²p_iσ)).
 // Assumption 1 needs only their sum constant on level sets; a network can
 // meet that with a curvature that cancels the advection's variation inside
-// the box (README, Feature learning). Features h(w·x) of linear systems
+// the box (docs/feature-learning.md). Features h(w·x) of linear systems
 // satisfy both parts separately, but not every valid feature of every
 // system does, so this is a choice of the config, off by default.
 //

@@ -12,7 +12,7 @@
 
 namespace pirl::io {
 
-// metrics.json of a control run, under the keys the README documents.
+// metrics.json of a control run, under the keys docs/metrics.md documents.
 nlohmann::json to_json(const ControlSummary& s);
 
 // control_costs.csv: state, rollout, then one column per controller.

@@ -15,7 +15,7 @@
 
 namespace pirl::io {
 
-// metrics.json of a feature-learning run, under the keys the README documents.
+// metrics.json of a feature-learning run, under the keys docs/metrics.md documents.
 nlohmann::json to_json(const FeaturesSummary& s);
 
 // loss_history.csv: step, total loss, L_RC, L_CT.

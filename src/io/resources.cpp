@@ -15,7 +15,7 @@ namespace pirl::io {
 
 namespace {
 
-// Throughputs on one core of the project's machines (README, "Performance"):
+// Throughputs on one core of the project's machines (docs/performance.md):
 // the full-dimensional sampler draws ~1.4e8 normals/s per core; the reduced
 // sampler's per-lane work per step is of the same order per feature.
 constexpr double kNormalsPerS = 1.4e8;

@@ -6,8 +6,8 @@
 // of the system, the level-set samples of the reduction, the dataset and the
 // samplers' per-thread state, the finite-difference grids, the training
 // tensors) and the dominant loop of each (normals drawn, grid updates, PINN
-// point-steps), with throughputs measured on the project's machines (see the
-// README). It is an order of magnitude, not a promise: good enough to catch a
+// point-steps), with throughputs measured on the project's machines
+// (docs/performance.md). It is an order of magnitude, not a promise: good enough to catch a
 // run that cannot fit, not to schedule one.
 #pragma once
 #include <cstdint>

@@ -15,7 +15,7 @@
 
 namespace pirl::io {
 
-// metrics.json of one run, under the keys the README documents.
+// metrics.json of one run, under the keys docs/metrics.md documents.
 nlohmann::json to_json(const RunSummary& s);
 nlohmann::json to_json(const McSliceError& e);
 

@@ -64,7 +64,7 @@ SuiteSpec parse_suite(const std::string& path);
 std::string source_commit(const std::filesystem::path& dir);
 
 // The machine, for reports: the CPU model, the core count and whether the CPU
-// has AVX-512 (the jet kernels differ, README's Determinism).
+// has AVX-512 (the jet kernels differ, docs/determinism.md).
 std::string machine_description();
 
 // The scale of a suite run: the value of a "scale=..." among the --set

@@ -4,7 +4,7 @@
 
 // Hot loops are compiled for AVX-512, AVX2+FMA and the baseline; the loader
 // picks one (ifunc). The build cannot assume -march=native, and auto-
-// vectorised baseline SSE2 code is 2-4x slower on these loops.
+// vectorised baseline SSE2 code is several times slower on these loops.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
 #define PIRL_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #else

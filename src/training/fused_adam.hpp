@@ -3,8 +3,8 @@
 // torch::optim::Adam updates each parameter with about ten separate tensor
 // ops (moments, bias corrections, square root, divide, update), each a full
 // dispatch through ATen. For the PINN's small networks (eight tensors, ~2,300
-// numbers) those dispatches, not the arithmetic, are the optimiser's cost:
-// ~0.1 ms of a ~1 ms fused-jet training step. FusedAdam does the same update
+// numbers) those dispatches, not the arithmetic, are the optimiser's cost
+// (docs/performance.md breaks a step down). FusedAdam does the same update
 // in one loop per tensor over raw memory.
 //
 // It is a drop-in torch::optim::Adam: the same options, the same per-parameter
