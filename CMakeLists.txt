@@ -29,7 +29,9 @@ endif()
 # targets, which requires identical flags, so everything goes through here.
 add_library(pirl_flags INTERFACE)
 target_include_directories(pirl_flags INTERFACE ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR})
-target_compile_definitions(pirl_flags INTERFACE PIRL_VERSION="${PROJECT_VERSION}")
+# Choice enums reach JSON by their names (core/enum_names.hpp), never as
+# integers: nlohmann's implicit enum conversion is switched off.
+target_compile_definitions(pirl_flags INTERFACE PIRL_VERSION="${PROJECT_VERSION}" JSON_DISABLE_ENUM_SERIALIZATION=1)
 target_compile_options(pirl_flags INTERFACE -Wall -Wextra -Wno-unused-parameter)
 # LibTorch's ABI define reaches every target through the libraries' link
 # interface; give it to all targets so the light PCH stays valid too.

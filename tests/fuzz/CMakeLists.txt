@@ -23,7 +23,7 @@ set(pirl_fuzz_sources
 add_library(pirl_fuzz_lib STATIC ${pirl_fuzz_sources})
 target_include_directories(pirl_fuzz_lib PUBLIC ${CMAKE_SOURCE_DIR}/src ${CMAKE_SOURCE_DIR} ${CMAKE_SOURCE_DIR}/tests
                            ${TORCH_INCLUDE_DIRS})
-target_compile_definitions(pirl_fuzz_lib PUBLIC PIRL_VERSION="${PROJECT_VERSION}")
+target_compile_definitions(pirl_fuzz_lib PUBLIC PIRL_VERSION="${PROJECT_VERSION}" JSON_DISABLE_ENUM_SERIALIZATION=1)
 target_compile_options(pirl_fuzz_lib PUBLIC -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined
                        -fno-omit-frame-pointer -g -O1 ${pirl_torch_cxx_flags})
 target_link_libraries(pirl_fuzz_lib PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json)
