@@ -75,7 +75,7 @@ void export_encoder_torchscript(FeatureAutoencoder& ae, const std::string& path,
   m.register_buffer("inv_half", buffers["inv_half"].detach().to(torch::kCPU).clone());
   m.register_attribute("n", c10::IntType::get(), o.n);
   m.register_attribute("k", c10::IntType::get(), o.k);
-  m.register_attribute("activation", c10::StringType::get(), o.activation);
+  m.register_attribute("activation", c10::StringType::get(), std::string(enum_name(o.activation)));
   if (!xi_lower.empty()) {
     m.register_buffer("xi_lower", torch::tensor(xi_lower, torch::kFloat64));
     m.register_buffer("xi_upper", torch::tensor(xi_upper, torch::kFloat64));

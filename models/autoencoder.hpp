@@ -22,7 +22,7 @@ struct AutoencoderOptions {
   int64_t k = 2;                               // feature dimension
   std::vector<int64_t> encoder = {100, 10};    // hidden widths of p_θ
   std::vector<int64_t> decoder = {10, 100};    // hidden widths of g_θ
-  std::string activation = "tanh";             // "tanh" | "sin" | "softplus" | "gelu"
+  Activation activation = Activation::tanh;
   std::vector<double> lower, upper;            // the training box (n entries each)
   // The initial weights' seed: a generator of its own, the encoder's draws
   // then the decoder's (the weights the global generator gives right after

@@ -37,10 +37,11 @@ ExportedPinn load_exported_pinn(const std::string& path, const c10::Device& devi
   if (!mod.hasattr("k") || !mod.hasattr("output") || !mod.attr("k").isInt() || !mod.attr("output").isString())
     throw InputError(path + ": not a pirl PINN export (no int 'k' / string 'output' attributes)");
   m.k = mod.attr("k").toInt();
-  m.output = mod.attr("output").toStringRef();
+  const std::string output = mod.attr("output").toStringRef();
   if (m.k < 1 || m.k > 4096) throw InputError(path + ": attribute k = " + std::to_string(m.k) + " is not a feature count");
-  if (m.output != "value_exp" && m.output != "safety_linear" && m.output != "identity")
-    throw InputError(path + ": attribute output = \"" + m.output + "\" is not a pirl output transform");
+  const auto transform = parse_enum<OutputTransform>(output);
+  if (!transform) throw InputError(path + ": attribute output = \"" + output + "\" is not a pirl output transform");
+  m.output = *transform;
   return m;
 }
 
@@ -52,7 +53,7 @@ Prediction predict(ExportedPinn& m, const torch::Tensor& X, const c10::Device& d
   Prediction p;
   try {
     p.value = m.module.forward({xi, t}).toTensor().to(torch::kCPU, torch::kFloat64).contiguous();
-    if (m.output == "value_exp")
+    if (m.output == OutputTransform::value_exp)
       p.V = m.module.get_method("neg_log")({xi, t}).toTensor().to(torch::kCPU, torch::kFloat64).contiguous();
   } catch (const c10::Error& e) {
     throw InputError(m.path + ": the model does not evaluate forward(xi, t): " +

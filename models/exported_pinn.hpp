@@ -8,13 +8,15 @@
 
 #include <torch/script.h>
 
+#include "models/choices.hpp"
+
 namespace pirl::models {
 
 struct ExportedPinn {
   torch::jit::Module module;
   std::string path;    // for messages
   int64_t k = 0;
-  std::string output;  // "value_exp" | "safety_linear" | "identity"
+  OutputTransform output = OutputTransform::identity;
 };
 
 // The file opens and is not empty (checked before anything is loaded).

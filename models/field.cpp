@@ -20,38 +20,20 @@
 
 namespace pirl::models {
 
-const char* to_string(OutputTransform o) {
-  switch (o) {
-    case OutputTransform::identity: return "identity";
-    case OutputTransform::value_exp: return "value_exp";
-    case OutputTransform::safety_linear: return "safety_linear";
-  }
-  return "?";
-}
-
-OutputTransform output_transform_from_string(const std::string& s) {
-  if (s == "identity") return OutputTransform::identity;
-  if (s == "value_exp") return OutputTransform::value_exp;
-  if (s == "safety_linear") return OutputTransform::safety_linear;
-  throw std::invalid_argument("unknown output transform '" + s + "'");
-}
-
 bool fused_jet_available() { return PIRL_HAVE_FUSED_JET != 0; }
 
-JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log,
+JetFunction jet_function(Derivatives derivatives, const PinnOptions& net, int64_t q, std::ostream* log,
                          c10::Device device) {
 #if PIRL_HAVE_FUSED_JET
-  if (resolve_derivatives(net, q, name, log, device) == DerivativePath::jet)
+  if (resolve_derivatives(net, q, derivatives, log, device) == DerivativePath::jet)
     return [](PinnMlp& m, const torch::Tensor& z, int64_t qq, const torch::Tensor& w, const torch::Tensor& b) {
       return mlp_jet_fused(m, z, qq, JetIsa::automatic, w, b);
     };
   return mlp_jet_autograd;
 #else
   (void)net, (void)q, (void)log, (void)device;
-  if (name == "autograd" || name == "auto") return mlp_jet_autograd;
-  if (name == "jet")
-    throw pirl::InputError("train.derivatives: \"jet\" needs the fused jet (models/jet.hpp), not built in this version");
-  throw pirl::InputError("train.derivatives: expected \"autograd\", \"jet\" or \"auto\", got \"" + name + "\"");
+  if (derivatives != Derivatives::jet) return mlp_jet_autograd;
+  throw pirl::InputError("train.derivatives: \"jet\" needs the fused jet (models/jet.hpp), not built in this version");
 #endif
 }
 
@@ -68,7 +50,7 @@ PinnFieldImpl::PinnFieldImpl(FieldOptions options) : options_(std::move(options)
       const double fan_out = double(w.size(0)), fan_in = double(w.size(1));
       RandomStream rs(options_.seed, streams::kPinnInit + l);
       std::vector<double> v(size_t(w.numel()));
-      if (options_.net.init == "glorot_normal") {
+      if (options_.net.init == Init::glorot_normal) {
         const double sd = std::sqrt(2.0 / (fan_in + fan_out));
         for (auto& x : v) x = sd * rs.normal();
       } else {
@@ -117,26 +99,31 @@ PinnFieldImpl::PinnFieldImpl(FieldOptions options) : options_(std::move(options)
 namespace {
 
 // An activation's value and first two derivatives at z.
-void activation_jet(const std::string& act, const torch::Tensor& z, torch::Tensor& a, torch::Tensor& a1,
-                    torch::Tensor& a2) {
-  if (act == "tanh") {
-    a = torch::tanh(z);
-    a1 = 1.0 - a * a;
-    a2 = -2.0 * a * a1;
-  } else if (act == "sin") {
-    a = torch::sin(z);
-    a1 = torch::cos(z);
-    a2 = -a;
-  } else if (act == "softplus") {
-    a = torch::softplus(z);
-    a1 = torch::sigmoid(z);
-    a2 = a1 * (1.0 - a1);
-  } else {  // gelu (exact): z Φ(z)
-    auto phi = torch::exp(-0.5 * z * z) / std::sqrt(2.0 * M_PI);
-    auto Phi = 0.5 * (1.0 + torch::erf(z / std::sqrt(2.0)));
-    a = z * Phi;
-    a1 = Phi + z * phi;
-    a2 = phi * (2.0 - z * z);
+void activation_jet(Activation act, const torch::Tensor& z, torch::Tensor& a, torch::Tensor& a1, torch::Tensor& a2) {
+  switch (act) {
+    case Activation::tanh:
+      a = torch::tanh(z);
+      a1 = 1.0 - a * a;
+      a2 = -2.0 * a * a1;
+      return;
+    case Activation::sin:
+      a = torch::sin(z);
+      a1 = torch::cos(z);
+      a2 = -a;
+      return;
+    case Activation::softplus:
+      a = torch::softplus(z);
+      a1 = torch::sigmoid(z);
+      a2 = a1 * (1.0 - a1);
+      return;
+    case Activation::gelu: {  // exact: z Φ(z)
+      auto phi = torch::exp(-0.5 * z * z) / std::sqrt(2.0 * M_PI);
+      auto Phi = 0.5 * (1.0 + torch::erf(z / std::sqrt(2.0)));
+      a = z * Phi;
+      a1 = Phi + z * phi;
+      a2 = phi * (2.0 - z * z);
+      return;
+    }
   }
 }
 
@@ -334,7 +321,7 @@ void export_torchscript(PinnField& field, const std::string& path) {
   m.register_buffer("scale", field->named_buffers()["scale"].detach().to(torch::kCPU, dtype).clone());
   m.register_attribute("T", c10::FloatType::get(), o.T);
   m.register_attribute("k", c10::IntType::get(), int64_t(o.k));
-  m.register_attribute("output", c10::StringType::get(), std::string(to_string(o.output)));
+  m.register_attribute("output", c10::StringType::get(), std::string(enum_name(o.output)));
 
   std::ostringstream src;
   const std::string act = activation_torchscript(o.net.activation);

@@ -26,20 +26,11 @@ struct TerminalCost {
   // mlp: r_T = g(clamp(ξ, lower, upper)), a learned decoder (systems/cost.hpp):
   // layer l maps h to act(h W_lᵀ + b_l), the last without act; W_l is (out×in).
   std::vector<torch::Tensor> mlp_weights, mlp_biases;
-  std::string mlp_activation = "tanh";
+  Activation mlp_activation = Activation::tanh;
   std::vector<double> mlp_lower, mlp_upper;  // clamping box, k entries each
 };
 
-// How the MLP output n(z) becomes the field u(ξ, t).
-//   identity      u = n
-//   value_exp     φ = exp(−g), g = r_T(ξ) + (T − t)·n: φ(·, T) = exp(−r_T) holds
-//                 exactly and g = V = −log φ is learned on an O(1) scale, so a
-//                 φ of 1e-3 keeps the relative accuracy of a φ of 1.
-//   safety_linear F = 1 − t·n: F(·, 0) = 1 holds exactly (F is then
-//                 unconstrained in sign; the data and PDE keep it in [0, 1]).
-enum class OutputTransform { identity, value_exp, safety_linear };
-const char* to_string(OutputTransform o);
-OutputTransform output_transform_from_string(const std::string& s);
+// OutputTransform: models/choices.hpp.
 
 struct FieldOptions {
   int k = 2;                     // number of features; the MLP has k + 1 inputs
@@ -81,10 +72,10 @@ struct FieldJet {
 // coefficients (undefined: the diagonal; see MlpJet).
 using JetFunction =
     std::function<MlpJet(PinnMlp&, const torch::Tensor&, int64_t, const torch::Tensor&, const torch::Tensor&)>;
-// `name` is train.derivatives: "autograd" | "jet" | "auto" (jet where it
-// supports `net`, else autograd). Throws pirl::InputError naming
-// train.derivatives for an unknown or unsupported choice.
-JetFunction jet_function(const std::string& name, const PinnOptions& net, int64_t q, std::ostream* log,
+// `derivatives` is train.derivatives (automatic: the jet where it supports
+// `net`, else autograd). Throws pirl::InputError naming train.derivatives
+// for an unsupported choice.
+JetFunction jet_function(Derivatives derivatives, const PinnOptions& net, int64_t q, std::ostream* log,
                          c10::Device device = c10::kCPU);
 bool fused_jet_available();
 

@@ -176,10 +176,13 @@ namespace isa_avx512 {
 #pragma GCC pop_options
 
 
-int activation_code(const std::string& a) {
-  if (a == "tanh") return isa_generic::kTanh;
-  if (a == "sin") return isa_generic::kSin;
-  if (a == "softplus") return isa_generic::kSoftplus;
+int activation_code(Activation a) {
+  switch (a) {
+    case Activation::tanh: return isa_generic::kTanh;
+    case Activation::sin: return isa_generic::kSin;
+    case Activation::softplus: return isa_generic::kSoftplus;
+    case Activation::gelu: break;
+  }
   return -1;
 }
 
@@ -444,10 +447,10 @@ std::vector<torch::Tensor> checked_jet_params(PinnMlp& net, const torch::Tensor&
 
 }  // namespace
 
-bool jet3_supports(const std::string& activation, int64_t inputs, std::string* why) {
+bool jet3_supports(Activation activation, int64_t inputs, std::string* why) {
   std::ostringstream reason;
   if (activation_code(activation) < 0)
-    reason << "activation \"" << activation << "\" is not one of tanh, sin, softplus";
+    reason << "activation \"" << enum_name(activation) << "\" is not one of tanh, sin, softplus";
   else if (inputs < 1 || inputs > kJet3MaxInputs)
     reason << inputs << " inputs (the third-order jet carries d(d+3)/2 + 1 streams; at most " << kJet3MaxInputs
            << " inputs)";
@@ -561,7 +564,7 @@ std::string to_string(JetIsa isa) {
 bool jet_supports(const PinnOptions& options, int64_t q, std::string* why) {
   std::ostringstream reason;
   if (activation_code(options.activation) < 0)
-    reason << "activation \"" << options.activation << "\" is not one of tanh, sin, softplus";
+    reason << "activation \"" << enum_name(options.activation) << "\" is not one of tanh, sin, softplus";
   else if (q < 0 || q > options.inputs)
     reason << q << " second-order inputs requested for a network with " << options.inputs << " inputs";
   if (why) *why = reason.str();
@@ -587,22 +590,15 @@ MlpJet mlp_jet_fused(PinnMlp& net, const torch::Tensor& z, int64_t q, JetIsa isa
   return j;
 }
 
-const std::vector<std::string>& derivative_choices() {
-  static const std::vector<std::string> choices = {"autograd", "jet", "auto"};
-  return choices;
-}
-
-DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
-                                   std::ostream* log, c10::Device device) {
-  if (requested == "autograd") return DerivativePath::autograd;
-  if (requested != "jet" && requested != "auto")
-    throw_input("train.derivatives", "expected one of \"autograd\", \"jet\", \"auto\", got \"" + requested + "\"");
+DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, Derivatives requested, std::ostream* log,
+                                   c10::Device device) {
+  if (requested == Derivatives::autograd) return DerivativePath::autograd;
   std::string why;
   if (!device.is_cpu())
     why = "the fused jet runs on the CPU only, the device is " + device.str();
   else if (jet_supports(options, q, &why))
     return DerivativePath::jet;
-  if (requested == "jet")
+  if (requested == Derivatives::jet)
     throw_input("train.derivatives",
                 "\"jet\" does not support this network (" + why + "); use \"autograd\" or \"auto\"");
   if (log) *log << "note: train.derivatives: the fused jet does not support this network (" << why
@@ -616,8 +612,7 @@ MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath p
                                      : mlp_jet_autograd(net, z, q, weights, first_order);
 }
 
-MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
-               std::ostream* log) {
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, Derivatives derivatives, std::ostream* log) {
   return mlp_jet(net, z, q, resolve_derivatives(net->options(), q, derivatives, log));
 }
 

@@ -63,26 +63,21 @@ bool jet_supports(const PinnOptions& options, int64_t q, std::string* why = null
 
 enum class DerivativePath { autograd, jet };
 
-// Valid values of train.derivatives. "auto" takes the jet where supported and
-// falls back to autograd otherwise.
-const std::vector<std::string>& derivative_choices();
-
-// Resolves the requested path once, where the config is validated:
-//  - "autograd": autograd;
-//  - "jet": jet, or pirl::InputError naming train.derivatives when the model
+// Resolves the requested path (train.derivatives) once, where the config is
+// validated:
+//  - autograd: autograd;
+//  - jet: jet, or pirl::InputError naming train.derivatives when the model
 //    is unsupported (the CLI exits with 2);
-//  - "auto": jet when supported, else autograd with a notice on `log`.
-// Unknown values are an InputError too. The fused jet is a CPU kernel: on
-// any other `device` the network is unsupported.
-DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, const std::string& requested,
+//  - automatic: jet when supported, else autograd with a notice on `log`.
+// The fused jet is a CPU kernel: on any other `device` the network is
+// unsupported.
+DerivativePath resolve_derivatives(const PinnOptions& options, int64_t q, Derivatives requested,
                                    std::ostream* log, c10::Device device = c10::kCPU);
-
 // The jet by the chosen path (weights, first_order: as for mlp_jet_autograd).
 MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, DerivativePath path,
                const torch::Tensor& weights = {}, const torch::Tensor& first_order = {});
 // Convenience for one-off calls: resolves `derivatives` and evaluates.
-MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, const std::string& derivatives,
-               std::ostream* log);
+MlpJet mlp_jet(PinnMlp& net, const torch::Tensor& z, int64_t q, Derivatives derivatives, std::ostream* log);
 
 // ---------------------------------------------------------------------------
 // Third-order jet of a multi-output MLP (a feature encoder, d inputs, K
@@ -108,8 +103,7 @@ EncoderJet mlp_jet3_fused(PinnMlp& net, const torch::Tensor& z, const torch::Ten
                           JetIsa isa = JetIsa::automatic);
 bool jet3_supports(const PinnOptions& options, std::string* why = nullptr);
 
-// The fused jet's modes (see mlp_jet_autograd): they differ in their streams.
-enum class JetMode { diagonal, weighted, generator };
+// JetMode: models/choices.hpp.
 
 // Floating-point operations of one fused jet forward plus its backward on
 // n_points points, counted analytically from the layer shapes (multiply-adds

@@ -5,6 +5,8 @@
 #include <cstdint>
 #include <string>
 
+#include "core/choices.hpp"
+
 namespace pirl::models {
 
 // The most inputs the third-order jet takes: it carries 1 + d + d(d+1)/2 + d
@@ -13,6 +15,6 @@ constexpr int64_t kJet3MaxInputs = 8;
 
 // Whether an MLP with this activation and number of inputs is supported; if
 // not, `why` (when given) says what is not.
-bool jet3_supports(const std::string& activation, int64_t inputs, std::string* why = nullptr);
+bool jet3_supports(Activation activation, int64_t inputs, std::string* why = nullptr);
 
 }  // namespace pirl::models

@@ -25,7 +25,7 @@ PinnMlpImpl::PinnMlpImpl(const PinnOptions& options, c10::optional<at::Generator
       lin->weight.uniform_(-bound, bound, generator);
       lin->bias.uniform_(-bound, bound, generator);
     }
-    if (options_.init == "glorot_normal") {
+    if (options_.init == Init::glorot_normal) {
       lin->weight.normal_(0.0, std::sqrt(2.0 / (fan_in + fan_out)), generator);
     } else {
       double a = std::sqrt(6.0 / (fan_in + fan_out));
@@ -38,21 +38,16 @@ PinnMlpImpl::PinnMlpImpl(const PinnOptions& options, c10::optional<at::Generator
 }
 
 torch::Tensor PinnMlpImpl::activate(const torch::Tensor& x) const {
-  const auto& a = options_.activation;
-  if (a == "tanh") return torch::tanh(x);
-  if (a == "sin") return torch::sin(x);
-  if (a == "softplus") return torch::softplus(x);
-  if (a == "gelu") return torch::gelu(x);
-  TORCH_CHECK(false, "PinnMlp: unknown activation ", a);
+  switch (options_.activation) {
+    case Activation::tanh: return torch::tanh(x);
+    case Activation::sin: return torch::sin(x);
+    case Activation::softplus: return torch::softplus(x);
+    case Activation::gelu: return torch::gelu(x);
+  }
+  TORCH_CHECK(false, "PinnMlp: unknown activation ", int(options_.activation));
 }
 
-std::string activation_torchscript(const std::string& a) {
-  if (a == "tanh") return "torch.tanh";
-  if (a == "sin") return "torch.sin";
-  if (a == "softplus") return "torch.softplus";
-  if (a == "gelu") return "torch.gelu";
-  throw std::invalid_argument("export: unknown activation " + a);
-}
+std::string activation_torchscript(Activation a) { return std::string("torch.") + enum_name(a); }
 
 torch::Tensor PinnMlpImpl::hidden(const torch::Tensor& z) {
   torch::Tensor h = z;

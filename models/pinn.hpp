@@ -9,14 +9,16 @@
 
 #include <torch/torch.h>
 
+#include "models/choices.hpp"
+
 namespace pirl::models {
 
 struct PinnOptions {
   int64_t inputs = 3;                          // d = k features + time
   int64_t outputs = 1;                         // 1 for the PINN; k for a feature encoder
   std::vector<int64_t> hidden = {32, 32, 32};  // hidden widths (default: the paper's 3 x 32)
-  std::string activation = "tanh";             // "tanh" | "sin" | "softplus" | "gelu"
-  std::string init = "glorot_uniform";         // "glorot_uniform" | "glorot_normal"
+  Activation activation = Activation::tanh;
+  Init init = Init::glorot_uniform;
 };
 
 class PinnMlpImpl : public torch::nn::Module {
@@ -43,8 +45,8 @@ class PinnMlpImpl : public torch::nn::Module {
 TORCH_MODULE(PinnMlp);
 
 // The TorchScript expression of an activation ("torch.tanh", ...), for
-// exported modules; throws std::invalid_argument for an unknown name.
-std::string activation_torchscript(const std::string& activation);
+// exported modules.
+std::string activation_torchscript(Activation activation);
 
 // Value of the network and its input derivatives at z (N×d), in one of three
 // modes:

@@ -140,7 +140,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
       flag("rendezvous", flags.rendezvous);
       const parallel::ParallelOptions po = parallel::resolve(parallel::merge_settings(flags));
       if (po.distributed()) {
-        if (name != "simulate" && name != "train")
+        if (!cmd->distributed)
           throw pirl::InputError("WORLD_SIZE = " + std::to_string(po.world_size) + ": `pirl " + name +
                                  "` runs in one process; distributed runs support simulate and train");
         a.comm = parallel::connect(po);

@@ -27,7 +27,7 @@ void print_case(const training::BenchSummary& s) {
   std::string hidden;
   for (size_t l = 0; l < b.hidden.size(); ++l) hidden += (l ? "x" : "") + std::to_string(b.hidden[l]);
   std::printf("%-14s %6lld %2lld %-10s %-8s %7.1f | %11.3f %11.3f | %6.2fx | %8.2f %8.2f\n", b.name.c_str(),
-              (long long)b.points, (long long)b.k, hidden.c_str(), b.dtype.c_str(), r.flops_per_step * 1e-6,
+              (long long)b.points, (long long)b.k, hidden.c_str(), enum_name(b.dtype), r.flops_per_step * 1e-6,
               r.autograd_ms, r.jet_ms, r.speedup(), r.autograd_gflops(), r.jet_gflops());
   std::fflush(stdout);
 }

@@ -54,17 +54,17 @@ int run_control(const CommandArgs& a) {
   pipeline::check_control_config(cfg);
   const bool model_flag = a.parsed && a.parsed->count("model");
   pipeline::ControlRunOptions opt;
-  opt.model = model_flag ? (*a.parsed)["model"].as<std::string>() : cfg.control.model;
+  opt.model_file = model_flag ? io::value_model_file((*a.parsed)["model"].as<std::string>()) : cfg.control.model_file;
   opt.model_key = model_flag ? "--model" : "control.model";
   opt.command = a.command;
   {
     io::ExperimentConfig est = cfg;  // a --model file replaces the training
-    est.control.model = opt.model == "train" ? "train" : "file";
+    est.control.model_file = opt.model_file;
     a.check_resources(est);
   }
   opt.open_dir = [&] { return a.run_dir(cfg); };
   const io::ControlSummary s = pipeline::control(cfg, a.context(cfg), opt);
-  print_control(s, cfg, io::to_json(s), a.run_dir_path(cfg).string(), s.model.source == "train");
+  print_control(s, cfg, io::to_json(s), a.run_dir_path(cfg).string(), s.model.source == io::ModelSource::train);
   return 0;
 }
 

@@ -57,7 +57,7 @@ int run_predict(const CommandArgs& a) {
     out_path = std::filesystem::path(points).parent_path() / "predictions.csv";
   if (out_path.has_parent_path()) std::filesystem::create_directories(out_path.parent_path());
   write_file_atomic(out_path, io::predictions_csv_text(X, u.value, u.V));
-  std::cout << "predicted " << X.size(0) << " points with " << model_path << " (" << m.output << ") -> "
+  std::cout << "predicted " << X.size(0) << " points with " << model_path << " (" << enum_name(m.output) << ") -> "
             << out_path.string() << "\n";
   return 0;
 }

@@ -39,14 +39,14 @@ int run_reference(const CommandArgs& a) {
   const std::string csv = io::reference_csv_text(*sol, cfg, &points);
 
   nlohmann::json metrics;
-  metrics["method"] = s.method;
+  metrics["method"] = enum_name(s.method);
   metrics["reason"] = s.reason;
   metrics["problem"] = reduction::to_string(model.problem);
   metrics["T"] = T;
   metrics["k"] = k;
   metrics["points"] = points;
   metrics["exact_reduction"] = model.exact;
-  if (s.method == "riccati") {
+  if (s.method == reference::ReferenceSolver::riccati) {
     metrics["ode_check"] = s.ode_check;
   } else {
     metrics["fd_points"] = s.fd_points;
@@ -64,8 +64,8 @@ int run_reference(const CommandArgs& a) {
   dir.write_json("metrics.json", metrics);
 
   std::cout << "problem  " << reduction::to_string(model.problem) << ", T = " << T << ", k = " << k
-            << (model.exact ? "" : " (reduction NOT exact)") << "\nmethod   " << s.method << ": " << s.reason << "\n";
-  if (s.method == "riccati") {
+            << (model.exact ? "" : " (reduction NOT exact)") << "\nmethod   " << enum_name(s.method) << ": " << s.reason << "\n";
+  if (s.method == reference::ReferenceSolver::riccati) {
     std::printf("         closed form vs RK45: max |diff| %.2e\n", s.ode_check);
   } else {
     for (size_t i = 0; i < s.fd_points.size(); ++i)

@@ -26,7 +26,7 @@ namespace {
 // into its folder, with its assignments after ours.
 CommandArgs child_args(const CommandArgs& a, const pipeline::SuiteChild& child) {
   CommandArgs c = a;
-  c.command = child.command;
+  c.command = enum_name(child.command);
   c.config_path = child.config.string();
   c.out = child.out;
   c.out_given = true;
@@ -87,7 +87,7 @@ void add_suite_options(cxxopts::Options& o) {
 int run_suite(const CommandArgs& a) {
   Stopwatch total;
   const io::SuiteSpec suite = io::parse_suite(a.config_path);
-  const bool full_scale = io::suite_scale(a.sets) == "full";
+  const bool full_scale = io::suite_full_scale(a.sets);
   pipeline::SuiteOptions opt;
   if (a.parsed && a.parsed->count("only")) {
     std::stringstream ss((*a.parsed)["only"].as<std::string>());

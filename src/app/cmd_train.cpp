@@ -32,18 +32,20 @@ int run_train(const CommandArgs& a) {
   Stopwatch clock;
   io::ExperimentConfig cfg = a.load();
   const std::string data_arg = (*a.parsed)["data"].as<std::string>();
+  const io::TrainData source = io::parse_train_data(data_arg);
+  using Source = io::TrainData::Source;
   const bool resume = a.parsed->count("resume") > 0;
   // A dataset file is input: validate it before any work, and before the run
   // directory exists.
   sampling::Dataset data;
-  const bool from_file = data_arg != "mc" && data_arg != "exact";
+  const bool from_file = source.source == Source::file;
   if (from_file) {
     io::DatasetExpectation expect;
     expect.k = cfg.k();
     expect.check_problem = true;
     expect.problem = cfg.problem.kind;
     expect.T = cfg.problem.T;
-    data = io::read_dataset_csv(data_arg, expect);
+    data = io::read_dataset_csv(source.path, expect);
   }
   {
     io::ResourceOptions ro;
@@ -66,12 +68,12 @@ int run_train(const CommandArgs& a) {
   for (double t : cfg.evaluate.test_t) times.push_back(t);
   std::sort(times.begin(), times.end());
   const auto exact = pipeline::reference(cfg, problem.model(), times);
-  if (data_arg == "mc") {
+  if (source.source == Source::mc) {
     sampling::SimulateOptions so = cfg.simulate;
     so.mode = sampling::SimulateOptions::Mode::reduced;  // --data mc is reduced Monte Carlo on the grid
     so.states.clear();
     data = pipeline::simulate(cfg, problem, so, ctx);
-  } else if (data_arg == "exact") {
+  } else if (source.source == Source::exact) {
     data = pipeline::exact_dataset(cfg, *exact);
   }
 
@@ -80,7 +82,7 @@ int run_train(const CommandArgs& a) {
     res = pipeline::train(cfg, problem.model(), data, ctx, {out_path, resume, -1});
   } catch (const Interrupted& e) {
     std::vector<std::string> extra;
-    if (data_arg != "mc") extra = {"--data", data_arg};
+    if (source.source != Source::mc) extra = {"--data", data_arg};
     extra.push_back("--resume");
     throw Interrupted(e.signal(), std::string(e.what()) + "\nresume with: " + a.command_line(extra));
   }
@@ -98,8 +100,8 @@ int run_train(const CommandArgs& a) {
 
   const auto& s = res.summary;
   std::printf("trained %lld steps (%s) in %.1f s, %.0f steps/s; data %lld rows (%lld interior, %lld lateral, %s)\n",
-              (long long)s.steps_done, s.termination.c_str(), s.train_s, s.steps_per_s, (long long)s.n_data,
-              (long long)s.n_data_interior, (long long)s.n_data_lateral, s.protocol.c_str());
+              (long long)s.steps_done, enum_name(s.termination), s.train_s, s.steps_per_s, (long long)s.n_data,
+              (long long)s.n_data_interior, (long long)s.n_data_lateral, enum_name(s.protocol));
   std::printf("test t = %g: abs err %.5f, pct err %.3f %%", ev.test.t, ev.test.abs_err, ev.test.pct_err);
   if (cfg.problem.kind == reduction::ProblemKind::value) std::printf(", V abs err %.5f", ev.test.v_abs_err);
   std::printf(" (reference %s)\nwrote %s/{model.pt,loss_history.csv,checkpoint.pt,metrics.json}\n",

@@ -85,11 +85,11 @@ const std::vector<Command>& all_commands() {
          o.add_options()("sample-complexity", "error vs number of paths against the exact reference")(
              "resume", "continue an interrupted run from <out>/simulate.checkpoint (ends bit-identical)");
        },
-       run_simulate},
+       run_simulate, true},
       {"reference", "exact values: Riccati (linear-quadratic) or finite differences on the config's grid", true, {},
        run_reference},
       {"train", "PINN: fit data + feature-space PDE residual, evaluate vs the exact reference, export model.pt",
-       true, add_train_options, run_train},
+       true, add_train_options, run_train, true},
       {"suite", "every experiment of the paper (suite JSON), then REPORT.md: the paper's numbers beside ours", true,
        add_suite_options, run_suite},
       {"control", "closed loop: PINN controller vs exact LQ and zero control (common noise), IS refinement of u*",

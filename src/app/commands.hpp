@@ -66,6 +66,7 @@ struct Command {
   bool needs_config = true;
   std::function<void(cxxopts::Options&)> add_options;  // may be empty
   std::function<int(const CommandArgs&)> run;
+  bool distributed = false;  // runs on the ranks of a process group (WORLD_SIZE > 1)
 };
 
 const std::vector<Command>& all_commands();

@@ -1,12 +1,22 @@
 // Options of closed-loop control (`control` section of a config).
 #pragma once
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
 
 #include <Eigen/Dense>
 
+#include "core/enum_names.hpp"
+
 namespace pirl::control {
+
+// The closed-loop controllers (ControlOptions::controllers): u = −σᵀ∇V of
+// the PINN, the exact LQ controller, and u = 0.
+enum class ControllerKind { pinn, optimal, zero };
+constexpr std::array<EnumName<ControllerKind>, 3> enum_names(ControllerKind) {
+  return {{{ControllerKind::pinn, "pinn"}, {ControllerKind::optimal, "optimal"}, {ControllerKind::zero, "zero"}}};
+}
 
 // Importance-sampling refinement of u* at a state (paper, remark after the
 // physics-informed learning section): rollouts under the PINN control û
@@ -32,11 +42,11 @@ struct ControlOptions {
   double dt = 0.01;          // Euler–Maruyama step of the controlled SDE (must divide the horizon)
   double horizon = 0.0;      // simulated span [T − horizon, T]; ≤ 0: the whole [0, T]
   int64_t block = 64;        // rollouts per work unit (one Philox stream each)
-  // The value model: "train" (reduced MC data on the grid + PINN training with
-  // the `simulate` and `train` sections; model.pt lands in the run directory)
-  // or the path of a TorchScript value model (model.pt); `--model` overrides.
-  std::string model = "train";
-  std::vector<std::string> controllers = {"pinn", "optimal", "zero"};  // any of these
+  // The path of a TorchScript value model (model.pt), or empty: "train"
+  // (reduced MC data on the grid + PINN training with the `simulate` and
+  // `train` sections; model.pt lands in the run directory); `--model` overrides.
+  std::string model_file;
+  std::vector<ControllerKind> controllers = {ControllerKind::pinn, ControllerKind::optimal, ControllerKind::zero};
   int64_t keep_paths = 6;    // feature trajectories kept per controller (first initial state), for the plot
   int64_t histogram_bins = 50;
   RefineOptions refine;

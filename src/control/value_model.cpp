@@ -8,6 +8,7 @@
 #include <torch/script.h>
 
 #include "core/error.hpp"
+#include "models/choices.hpp"
 
 namespace pirl::control {
 
@@ -116,9 +117,11 @@ std::shared_ptr<ValueModel> load_value_model(const std::string& path, int expect
   bool neg_log = m.find_method("neg_log").has_value();
   if (m.hasattr("output")) {
     const std::string out = m.attr("output").toStringRef();
-    if (out != "value_exp" && out != "identity")
+    using models::OutputTransform;
+    const auto transform = parse_enum<OutputTransform>(out);
+    if (!transform || *transform == OutputTransform::safety_linear)
       throw_input(where, "\"" + path + "\" is a " + out + " model; control needs a value model (phi = exp(-V))");
-    neg_log = neg_log && out == "value_exp";
+    neg_log = neg_log && *transform == OutputTransform::value_exp;
   }
   torch::ScalarType dtype = torch::kFloat64;
   for (const auto& p : m.parameters()) {

@@ -362,7 +362,7 @@ struct PolishRecord {
 const CheckpointFormat kCheckpointFormat{"features", 1};
 
 // PolishRecord::sampling of autoencoder.polish_sampling.
-int64_t sampling_code(const FeaturesOptions& o) { return o.polish_sampling == "sobol" ? 1 : 0; }
+int64_t sampling_code(const FeaturesOptions& o) { return o.polish_sampling == PolishSampling::sobol ? 1 : 0; }
 
 // adam_seconds: the Adam phase's seconds up to the checkpoint, over every
 // invocation (a resumed run's train_s adds them).
@@ -597,14 +597,14 @@ DecoderFit fit_decoder_starts(models::PinnMlp& dec, const at::Tensor& P, const a
 }  // namespace
 
 bool tangential_by_jet(const FeaturesOptions& o, int64_t n, c10::Device device, std::ostream* log) {
-  if (o.derivatives == "autograd") return false;
-  const bool used = o.loss == "tangential" || (o.loss != "none" && o.polish_steps > 0);
+  if (o.derivatives == models::Derivatives::autograd) return false;
+  const bool used = o.loss == FeatureLoss::tangential || (o.loss != FeatureLoss::none && o.polish_steps > 0);
   std::string why;
   if (!device.is_cpu())
     why = "the fused jet runs on the CPU only, the device is " + device.str();
   else if (models::jet3_supports(o.activation, n, &why))
     return true;
-  if (o.derivatives == "jet")
+  if (o.derivatives == models::Derivatives::jet)
     throw InputError("autoencoder.derivatives: \"jet\" does not support this encoder (" + why +
                      "); use \"autograd\" or \"auto\"");
   if (used && log) *log << "note: autoencoder.derivatives: the fused jet does not support this encoder (" << why
@@ -629,7 +629,7 @@ void check_same_polish(const PolishRecord& p, const FeaturesOptions& o, const st
        "with a decoder fit every " + std::to_string(p.decoder_every) + " iterations",
        std::to_string(o.polish_decoder_every), "polish_decoder_every; 0: none");
   same(p.sampling == sampling_code(o), std::string("on ") + (p.sampling ? "Sobol" : "subset") + " states",
-       "\"" + o.polish_sampling + "\"", "polish_sampling");
+       std::string("\"") + enum_name(o.polish_sampling) + "\"", "polish_sampling");
 }
 
 // Algorithm 1 as a type: the autoencoder and its Adam state, the loss, the
@@ -646,7 +646,7 @@ class FeatureTrainer {
   };
   // The loss of states X (which require grad) with costs c; the preimage
   // groups are recomputed from these states' features when refresh is set.
-  LossTerms loss_of(const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, const std::string& kind,
+  LossTerms loss_of(const at::Tensor& X, const at::Tensor& c, bool refresh, double ramp, FeatureLoss kind,
                     double w_rc);
   void resume();
   void adam_phase();
@@ -689,8 +689,8 @@ class FeatureTrainer {
 FeatureTrainer::FeatureTrainer(const systems::Sde& sde, const FeaturesOptions& o, const FeaturesData& data,
                                const RunContext& ctx, const FeaturesTrainControl& control)
     : sde_(sde), o_(o), data_(data), ctx_(ctx), control_(control), n_(sde.dim()),
-      dtype_(o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32),
-      terms_{o.w_cross, o.w_unit, o.w_split, o.drift_norm == "variation"} {
+      dtype_(o.dtype == FloatType::float64 ? torch::kFloat64 : torch::kFloat32),
+      terms_{o.w_cross, o.w_unit, o.w_split, o.drift_norm == DriftNorm::variation} {
   models::AutoencoderOptions ao;
   ao.n = n_;
   ao.k = o.k;
@@ -784,20 +784,20 @@ void FeatureTrainer::checkpoint(int64_t step, const PolishRecord* polish) {
 }
 
 FeatureTrainer::LossTerms FeatureTrainer::loss_of(const at::Tensor& X, const at::Tensor& c, bool refresh,
-                                                  double ramp, const std::string& kind, double w_rc) {
+                                                  double ramp, FeatureLoss kind, double w_rc) {
   at::Tensor P;
   TangentialTerms tangential;
-  const bool by_jet = kind == "tangential" && jet3_;
+  const bool by_jet = kind == FeatureLoss::tangential && jet3_;
   if (by_jet)
     tangential = tangential_terms_jet(sde_, sigma_, X, res_.model, &P);
   else
     P = res_.model->encode(X);
   at::Tensor rc = projection_ ? projection_->rc(P, c) : (res_.model->decode(P) - c).pow(2).mean();
   at::Tensor ct = torch::zeros({}, X.options());
-  if (kind == "preimage") {
+  if (kind == FeatureLoss::preimage) {
     if (refresh) bins_ = preimage_bins(P, o_.eps_fraction);
     ct = ct_loss_preimage(sde_, sigma_, X, P, bins_, terms_);
-  } else if (kind == "tangential") {
+  } else if (kind == FeatureLoss::tangential) {
     ct = by_jet ? ct_loss_tangential(tangential, sigma_, length_, terms_)
                 : ct_loss_tangential(sde_, sigma_, X, P, length_, terms_);
   }
@@ -882,7 +882,7 @@ void FeatureTrainer::restore_polish(const PolishRecord& p) {
 // (FeaturesData::polish, polish_sampling "sobol") or a seeded subset of the
 // training states.
 void FeatureTrainer::polish_states(c10::ScalarType dt, at::Tensor& X, at::Tensor& c) const {
-  if (o_.polish_sampling == "sobol") {
+  if (o_.polish_sampling == PolishSampling::sobol) {
     if (data_.polish.rows() == 0 || data_.polish.rows() != data_.c_polish.size())
       throw std::logic_error("train_features: polish_sampling \"sobol\" needs FeaturesData::polish and c_polish");
     X = matrix_to_tensor(data_.polish, opts_).to(dt).requires_grad_(true);
@@ -923,7 +923,7 @@ void FeatureTrainer::fit_decoder(const at::Tensor& X, const at::Tensor& c, int64
 void FeatureTrainer::polish() {
   // polish_dtype "float64" on a float32 run: the model, the states and σ
   // are widened for the polish and return to the run's dtype after it.
-  const auto pdtype = polish_dtype(o_) == "float64" ? torch::kFloat64 : torch::kFloat32;
+  const auto pdtype = polish_dtype(o_) == FloatType::float64 ? torch::kFloat64 : torch::kFloat32;
   const bool widened = pdtype != dtype_;
   if (widened) {
     retype(res_.model, pdtype);
@@ -932,7 +932,7 @@ void FeatureTrainer::polish() {
   at::Tensor X, c;
   polish_states(pdtype, X, c);
   res_.polish_states = X.size(0);
-  const std::string kind = o_.loss == "none" ? "none" : "tangential";
+  const FeatureLoss kind = o_.loss == FeatureLoss::none ? FeatureLoss::none : FeatureLoss::tangential;
   const double w_rc = polish_w_rc(o_);
   bool first = true;
   double rv = 0.0, cv = 0.0, lv = 0.0;
@@ -1039,7 +1039,7 @@ RefitSummary refit_decoder(models::FeatureAutoencoder& model, const FeaturesOpti
           if (o.refit_starts > 1) extra << "  start " << st + 1 << "/" << o.refit_starts;
           progress.update(st * o.refit_steps + step, extra.str());
         },
-        o.refit_optimizer == "varpro");
+        o.refit_optimizer == RefitOptimizer::varpro);
     s.lbfgs_restarts = fit.lbfgs_restarts;
     s.steps = fit.steps;
     s.start_rc = fit.start_rc;

@@ -3,23 +3,52 @@
 // states and the schedule (paper, appendix "Representation Learning with
 // Autoencoder-like Neural Networks", Algorithm 1).
 #pragma once
+#include <array>
 #include <cmath>
 #include <cstdint>
-#include <string>
+#include <optional>
 #include <vector>
 
+#include "core/choices.hpp"
+#include "core/enum_names.hpp"
+#include "models/choices.hpp"
+
 namespace pirl::features {
+
+// The comparison-theorem loss (FeaturesOptions::loss).
+enum class FeatureLoss { preimage, tangential, none };
+constexpr std::array<EnumName<FeatureLoss>, 3> enum_names(FeatureLoss) {
+  return {{{FeatureLoss::preimage, "preimage"}, {FeatureLoss::tangential, "tangential"}, {FeatureLoss::none, "none"}}};
+}
+
+// Normaliser of the drift terms of L_CT (FeaturesOptions::drift_norm).
+enum class DriftNorm { mean_square, variation };
+constexpr std::array<EnumName<DriftNorm>, 2> enum_names(DriftNorm) {
+  return {{{DriftNorm::mean_square, "mean_square"}, {DriftNorm::variation, "variation"}}};
+}
+
+// Which states the polish runs on (FeaturesOptions::polish_sampling).
+enum class PolishSampling { subset, sobol };
+constexpr std::array<EnumName<PolishSampling>, 2> enum_names(PolishSampling) {
+  return {{{PolishSampling::subset, "subset"}, {PolishSampling::sobol, "sobol"}}};
+}
+
+// The decoder refit's optimiser (FeaturesOptions::refit_optimizer).
+enum class RefitOptimizer { adam, lbfgs, varpro };
+constexpr std::array<EnumName<RefitOptimizer>, 3> enum_names(RefitOptimizer) {
+  return {{{RefitOptimizer::adam, "adam"}, {RefitOptimizer::lbfgs, "lbfgs"}, {RefitOptimizer::varpro, "varpro"}}};
+}
 
 struct FeaturesOptions {
   int64_t k = 2;                               // features to learn
   std::vector<int64_t> encoder = {100, 10};    // hidden widths of p_θ (paper's feature-learning run)
   std::vector<int64_t> decoder = {10, 100};    // hidden widths of g_θ
-  std::string activation = "tanh";
+  Activation activation = Activation::tanh;
   // Comparison-theorem loss: "preimage" (paper: group states by feature value
   // with threshold ε, penalise the variation of a_i and a_i b_i in each
   // group), "tangential" (penalise the parts of ∇a_i and ∇(a_i b_i)
   // orthogonal to ∇p_i; no preimage search) or "none".
-  std::string loss = "preimage";
+  FeatureLoss loss = FeatureLoss::preimage;
   double w_rc = 10.0;  // appendix: w_RC = 10, w_CT = 1 for the 3-d test case
   double w_ct = 1.0;
   // Fraction of the steps over which w_CT ramps up linearly from 0: the
@@ -42,7 +71,7 @@ struct FeaturesOptions {
   // variation (variance for the preimage loss, mean |∇v|²ℓ² for the
   // tangential one). On a box away from the origin the drift's mean dominates
   // its mean square and shrinks every violation by the same large factor.
-  std::string drift_norm = "mean_square";
+  DriftNorm drift_norm = DriftNorm::mean_square;
   // Training states: the box [lower, upper] (n entries each, or one for all),
   // as a grid of spacing grid_step (> 0; paper: 0.01) or `samples` uniform draws.
   std::vector<double> lower, upper;
@@ -58,12 +87,12 @@ struct FeaturesOptions {
   double lr_final = 1e-3;    // geometric decay from lr to lr_final over the run
   int64_t refresh = 1;       // d: preimage groups are recomputed every d batches
   double eps_fraction = 0.2; // ε = eps_fraction × mean |ξ_{b+1} − ξ_b| over the batch (appendix: 1/5)
-  std::string dtype = "float32";
+  FloatType dtype = FloatType::float32;
   // Derivatives of the tangential loss (Adam phase or polish): "jet" (the
   // encoder's fused third-order jet, models/jet.hpp; CPU, tanh/sin/softplus,
   // n <= 8), "autograd" (nested autograd, any encoder) or "auto" (the jet
   // where it applies).
-  std::string derivatives = "auto";
+  models::Derivatives derivatives = models::Derivatives::automatic;
   // Independent trainings, restart i with seed + i - 1 (the first is the
   // run's seed itself). The one kept has the smallest Assumption-1
   // spread on held-out states (the reduce machinery's check, which needs no
@@ -87,7 +116,7 @@ struct FeaturesOptions {
   // 16] the x3-like feature took up an (x1 - x2) component that the polish
   // subset's L_RC favours and the whole grid's removes. A Sobol set's error
   // in the mean of a smooth function is far smaller (8x in that gradient).
-  std::string polish_sampling = "subset";
+  PolishSampling polish_sampling = PolishSampling::subset;
   // w_RC of the polish (> 0; unset: w_rc). The Adam phase needs the
   // reconstruction to find the cost's features; at the end of it the loss's
   // minimum trades a small violation of Assumption 1 (a warp, a mixture of
@@ -97,7 +126,7 @@ struct FeaturesOptions {
   // the polish stalls where the loss reaches its rounding floor (L-BFGS finds
   // no decrease along any line); a float32 run can polish in float64, the
   // model returning to float32 afterwards.
-  std::string polish_dtype;
+  std::optional<FloatType> polish_dtype;
   // Every this many polish iterations (at the first 20-iteration chunk end
   // at or past each multiple, and so also at the polish's end when it is
   // one), the decoder alone is fitted to the polish states' cost for
@@ -129,8 +158,8 @@ struct FeaturesOptions {
   // refit_states training states, refit_steps iterations. The decoder's
   // input is only k-dimensional, so the full-batch fit converges to the
   // features' information limit where Adam's noise floor stops short.
-  std::string refit_optimizer = "adam";
-  bool refit_by_lbfgs() const { return refit_optimizer != "adam"; }  // "lbfgs" or "varpro"
+  RefitOptimizer refit_optimizer = RefitOptimizer::adam;
+  bool refit_by_lbfgs() const { return refit_optimizer != RefitOptimizer::adam; }  // lbfgs or varpro
   int64_t refit_states = 20000;
   // L-BFGS refit: starts of the fit, the first from the trained decoder, the
   // others from it with each parameter tensor jittered by refit_jitter times
@@ -146,9 +175,7 @@ struct FeaturesOptions {
 };
 
 inline double polish_w_rc(const FeaturesOptions& o) { return o.polish_w_rc > 0 ? o.polish_w_rc : o.w_rc; }
-inline const std::string& polish_dtype(const FeaturesOptions& o) {
-  return o.polish_dtype.empty() ? o.dtype : o.polish_dtype;
-}
+inline FloatType polish_dtype(const FeaturesOptions& o) { return o.polish_dtype.value_or(o.dtype); }
 
 // Grid points along coordinate j of the box (grid_step > 0), and their
 // product over all coordinates (a double: it may exceed any integer type).

@@ -29,10 +29,10 @@ training::BenchCase read_case(const json& item, size_t i, json* resolved) {
                   "expected a width in 1..4096, got " + std::to_string(hidden[l]));
     b.hidden.push_back(hidden[l]);
   }
-  b.activation = c.choice("activation", b.activation, {"tanh", "sin", "softplus"});
-  b.dtype = c.choice("dtype", b.dtype, {"float32", "float64"});
+  b.activation = c.choice("activation", b.activation, {Activation::tanh, Activation::sin, Activation::softplus});
+  b.dtype = c.choice("dtype", b.dtype);
   b.steps = c.integer_in("steps", b.steps, 1, 1000000);
-  b.second_order = c.choice("second_order", b.second_order, {"generator", "weighted", "diagonal"});
+  b.second_order = c.choice("second_order", b.second_order);
   c.finish();
   return b;
 }
@@ -84,10 +84,10 @@ json to_json(const training::BenchSummary& s) {
     c["data_points"] = b.data_points;
     c["k"] = b.k;
     c["hidden"] = b.hidden;
-    c["activation"] = b.activation;
-    c["dtype"] = b.dtype;
+    c["activation"] = enum_name(b.activation);
+    c["dtype"] = enum_name(b.dtype);
     c["steps"] = b.steps;
-    c["second_order"] = b.second_order;
+    c["second_order"] = enum_name(b.second_order);
     c["autograd_ms"] = r.autograd_ms;
     c["jet_ms"] = r.jet_ms;
     c["speedup"] = r.speedup();

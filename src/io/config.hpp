@@ -77,6 +77,10 @@ struct ExperimentConfig {
 ExperimentConfig load_config(const std::string& path, const std::vector<std::string>& overrides = {});
 ExperimentConfig parse_config(const nlohmann::json& root, const std::string& source);
 
+// control.model or --model as ControlOptions::model_file: "train" is the
+// empty path (train the value model in the run), anything else a file.
+std::string value_model_file(const std::string& spelling);
+
 // Section parsers (one file each); they fill their part of `cfg` and may use
 // the sections parsed before them (problem, system, features, cost, grid).
 void parse_system(ObjectReader& r, ExperimentConfig& cfg);

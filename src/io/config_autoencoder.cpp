@@ -42,14 +42,14 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.k = r.integer_in("k", cfg.k(), 1, 64);
   o.encoder = widths(r, "encoder", o.encoder);
   o.decoder = widths(r, "decoder", o.decoder);
-  o.activation = r.choice("activation", o.activation, {"tanh", "sin", "softplus", "gelu"});
-  o.loss = r.choice("loss", o.loss, {"preimage", "tangential", "none"});
+  o.activation = r.choice("activation", o.activation);
+  o.loss = r.choice("loss", o.loss);
   o.w_rc = r.nonnegative("w_rc", o.w_rc);
   o.w_ct = r.nonnegative("w_ct", o.w_ct);
   o.w_cross = r.nonnegative("w_cross", o.w_cross);
   o.w_unit = r.nonnegative("w_unit", o.w_unit);
   o.w_split = r.nonnegative("w_split", o.w_split);
-  o.drift_norm = r.choice("drift_norm", o.drift_norm, {"mean_square", "variation"});
+  o.drift_norm = r.choice("drift_norm", o.drift_norm);
   o.ct_warmup = r.nonnegative("ct_warmup", o.ct_warmup);
   if (o.ct_warmup > 1) throw_input(r.path_of("ct_warmup"), "expected a fraction of the steps in [0, 1], got " + show(o.ct_warmup));
   if (o.w_rc == 0) throw_input(r.path_of("w_rc"), "w_rc = 0 leaves nothing to identify the features with");
@@ -77,9 +77,9 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.lr_final = r.positive("lr_final", o.lr);
   o.refresh = r.integer_in("refresh", o.refresh, 1, 1LL << 24);
   o.eps_fraction = r.positive("eps_fraction", o.eps_fraction);
-  o.dtype = r.choice("dtype", o.dtype, {"float32", "float64"});
-  o.derivatives = r.choice("derivatives", o.derivatives, {"auto", "autograd", "jet"});
-  if (o.derivatives == "jet") {
+  o.dtype = r.choice("dtype", o.dtype);
+  o.derivatives = r.choice("derivatives", o.derivatives);
+  if (o.derivatives == models::Derivatives::jet) {
     std::string why;
     if (!models::jet3_supports(o.activation, n, &why))
       throw_input(r.path_of("derivatives"), "\"jet\" does not support this encoder (" + why +
@@ -90,13 +90,13 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.reduce_scale = r.positive("reduce_scale", o.reduce_scale);
   o.polish_steps = r.integer_in("polish_steps", o.polish_steps, 0, 1LL << 24);
   o.polish_states = r.integer_in("polish_states", o.polish_states, 16, 1LL << 26);
-  o.polish_sampling = r.choice("polish_sampling", o.polish_sampling, {"subset", "sobol"});
+  o.polish_sampling = r.choice("polish_sampling", o.polish_sampling);
   if (r.has("polish_w_rc")) {
     o.polish_w_rc = r.nonnegative("polish_w_rc", o.polish_w_rc);
     if (o.polish_w_rc == 0)
       throw_input(r.path_of("polish_w_rc"), "polish_w_rc = 0 leaves nothing to keep the features on the cost");
   }
-  if (r.has("polish_dtype")) o.polish_dtype = r.choice("polish_dtype", o.dtype, {"float32", "float64"});
+  if (r.has("polish_dtype")) o.polish_dtype = r.choice("polish_dtype", o.dtype);
   o.polish_decoder_every = r.integer_in("polish_decoder_every", o.polish_decoder_every, 0, 1LL << 24);
   o.polish_project = r.boolean("polish_project", o.polish_project);
   if (o.polish_project && o.polish_decoder_every > 0)
@@ -107,7 +107,7 @@ void parse_autoencoder(ObjectReader& r, ExperimentConfig& cfg) {
   o.polish_decoder_starts = r.integer_in("polish_decoder_starts", o.polish_decoder_starts, 1, 1000);
   o.refit_steps = r.integer_in("refit_steps", o.refit_steps, 0, 1LL << 24);
   o.refit_lr = r.positive("refit_lr", o.refit_lr);
-  o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer, {"adam", "lbfgs", "varpro"});
+  o.refit_optimizer = r.choice("refit_optimizer", o.refit_optimizer);
   o.refit_states = r.integer_in("refit_states", o.refit_states, 16, 1LL << 26);
   o.refit_starts = r.integer_in("refit_starts", o.refit_starts, 1, 1000);
   o.refit_jitter = r.nonnegative("refit_jitter", o.refit_jitter);

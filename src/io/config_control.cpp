@@ -50,6 +50,8 @@ bool whole_multiple(double span, double dt) {
 
 }  // namespace
 
+std::string value_model_file(const std::string& spelling) { return spelling == "train" ? std::string() : spelling; }
+
 void parse_control(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.control;
   const double T = cfg.problem.T;
@@ -65,10 +67,11 @@ void parse_control(ObjectReader& r, ExperimentConfig& cfg) {
   o.block = r.integer_in("block", o.block, 1, 1 << 20);
   if ((o.rollouts + o.block - 1) / o.block > 0xFFFF)
     throw_input(r.path_of("block"), "more than 65535 blocks of rollouts per state; raise the block size");
-  o.model = r.string("model", o.model);
-  if (o.model.empty()) throw_input(r.path_of("model"), "expected \"train\" or the path of a model.pt, got \"\"");
+  const std::string model = r.string("model", o.model_file.empty() ? std::string("train") : o.model_file);
+  if (model.empty()) throw_input(r.path_of("model"), "expected \"train\" or the path of a model.pt, got \"\"");
+  o.model_file = value_model_file(model);
   {
-    std::vector<std::string> names;
+    std::vector<control::ControllerKind> kinds;
     if (r.has("controllers")) {
       const json& v = r.raw("controllers");
       if (!v.is_array() || v.empty())
@@ -76,16 +79,16 @@ void parse_control(ObjectReader& r, ExperimentConfig& cfg) {
       std::set<std::string> seen;
       for (size_t i = 0; i < v.size(); ++i) {
         const std::string p = r.path_of("controllers") + "[" + std::to_string(i) + "]";
-        if (!v[i].is_string() || (v[i] != "pinn" && v[i] != "optimal" && v[i] != "zero"))
-          throw_input(p, "expected \"pinn\", \"optimal\" or \"zero\", got " + show(v[i]));
+        const auto kind = v[i].is_string() ? parse_enum<control::ControllerKind>(v[i].get<std::string>()) : std::nullopt;
+        if (!kind) throw_input(p, "expected \"pinn\", \"optimal\" or \"zero\", got " + show(v[i]));
         if (!seen.insert(v[i].get<std::string>()).second) throw_input(p, "listed twice: " + show(v[i]));
-        names.push_back(v[i].get<std::string>());
+        kinds.push_back(*kind);
       }
     } else {
-      names = o.controllers;
+      kinds = o.controllers;
     }
-    r.record("controllers", json(names));
-    o.controllers = names;
+    r.record("controllers", json(enum_name_list(kinds)));
+    o.controllers = kinds;
   }
   o.keep_paths = r.integer_in("keep_paths", o.keep_paths, 0, 1000);
   o.histogram_bins = r.integer_in("histogram_bins", o.histogram_bins, 5, 10000);

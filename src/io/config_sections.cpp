@@ -6,8 +6,7 @@ namespace pirl::io {
 
 void parse_simulate(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.simulate;
-  std::string mode = r.choice("mode", "reduced", {"reduced", "full"});
-  o.mode = mode == "reduced" ? sampling::SimulateOptions::Mode::reduced : sampling::SimulateOptions::Mode::full;
+  o.mode = r.choice("mode", sampling::SimulateMode::reduced);
   // Two paths at least: every estimate carries a standard error.
   o.paths = r.integer_in("paths", o.paths, 2, 1LL << 40);
   o.dt_sim = r.positive("dt_sim", std::min(o.dt_sim, cfg.grid.dt));
@@ -29,16 +28,16 @@ void parse_simulate(ObjectReader& r, ExperimentConfig& cfg) {
   }
   o.bridge = r.boolean("bridge", o.bridge);
   o.block = r.integer_in("block", o.block, 1, 1 << 20);
-  o.lift = r.choice("lift", o.lift, {"min_norm", "state"});
-  if (o.lift == "state") o.lift_state = r.vector("lift_state", cfg.system.dim);
-  o.quadrature = r.choice("quadrature", o.quadrature, {"trapezoid", "left"});
-  o.output = r.choice("output", o.output, {"phi", "V"});
-  if (!value && o.output == "V")
+  o.lift = r.choice("lift", o.lift);
+  if (o.lift == sampling::Lift::state) o.lift_state = r.vector("lift_state", cfg.system.dim);
+  o.quadrature = r.choice("quadrature", o.quadrature);
+  o.output = r.choice("output", o.output);
+  if (!value && o.output == sampling::ValueColumn::V)
     throw_input(r.path_of("output"), "\"V\" applies to value problems only, got a safety problem");
   o.states.clear();
   if (r.has("states")) {
     if (o.mode != sampling::SimulateOptions::Mode::full)
-      throw_input(r.path_of("states"), "explicit start states need mode \"full\", got \"" + mode + "\"");
+      throw_input(r.path_of("states"), std::string("explicit start states need mode \"full\", got \"") + enum_name(o.mode) + "\"");
     Eigen::MatrixXd S = r.matrix("states", std::nullopt, cfg.system.dim);
     for (int i = 0; i < S.rows(); ++i) o.states.push_back(S.row(i).transpose());
   }
@@ -59,21 +58,22 @@ void parse_simulate(ObjectReader& r, ExperimentConfig& cfg) {
         throw_input(sc.path_of("paths") + "[" + std::to_string(i) + "]",
                     "expected at least 2 paths, got " + std::to_string(paths[i]));
     c.paths.assign(paths.begin(), paths.end());
-    std::vector<std::string> modes;
+    std::vector<sampling::SimulateMode> modes;
     if (sc.has("modes")) {
       const json& m = sc.raw("modes");
       if (!m.is_array() || m.empty())
         throw_input(sc.path_of("modes"), "expected a non-empty array of \"full\" / \"reduced\", got " + show(m));
       for (size_t i = 0; i < m.size(); ++i) {
-        if (!m[i].is_string() || (m[i] != "full" && m[i] != "reduced"))
+        const auto mode = m[i].is_string() ? parse_enum<sampling::SimulateMode>(m[i].get<std::string>()) : std::nullopt;
+        if (!mode)
           throw_input(sc.path_of("modes") + "[" + std::to_string(i) + "]",
                       "expected \"full\" or \"reduced\", got " + show(m[i]));
-        modes.push_back(m[i].get<std::string>());
+        modes.push_back(*mode);
       }
     } else {
       modes = c.modes;
     }
-    sc.record("modes", json(modes));
+    sc.record("modes", json(enum_name_list(modes)));
     c.modes = modes;
     // evaluate.test_t is parsed after this section: a negative t means
     // "the first test slice", resolved by the command.
@@ -90,7 +90,7 @@ void parse_simulate(ObjectReader& r, ExperimentConfig& cfg) {
 
 void parse_reference(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.reference;
-  o.method = r.choice("method", o.method, {"auto", "riccati", "fd"});
+  o.method = r.choice("method", o.method);
   o.fd_points = int(r.integer_in("fd_points", o.fd_points, 11, 100000));
   o.fd_dt = r.positive("fd_dt", o.fd_dt);
   o.far_field_sd = r.positive("far_field_sd", o.far_field_sd);
@@ -110,17 +110,19 @@ void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
       throw_input(r.path_of("hidden") + "[" + std::to_string(i) + "]",
                   "layer width must be in 1..65536, got " + std::to_string(hidden[i]));
   o.hidden.assign(hidden.begin(), hidden.end());
-  o.activation = r.choice("activation", o.activation, {"tanh", "sin", "softplus", "gelu"});
-  o.init = r.choice("init", o.init, {"glorot_uniform", "glorot_normal"});
+  o.activation = r.choice("activation", o.activation);
+  o.init = r.choice("init", o.init);
   o.normalize = r.boolean("normalize", o.normalize);
-  o.output = r.choice("output", o.output, {"auto", "identity", "value_exp", "safety_linear"});
-  if ((o.output == "value_exp" && !value) || (o.output == "safety_linear" && value))
-    throw_input(r.path_of("output"), "\"" + o.output + "\" does not fit a " +
+  o.output = r.choice_or_auto("output", o.output);
+  using models::OutputTransform;
+  if ((o.output == OutputTransform::value_exp && !value) || (o.output == OutputTransform::safety_linear && value))
+    throw_input(r.path_of("output"), std::string("\"") + enum_name(*o.output) + "\" does not fit a " +
                                          reduction::to_string(cfg.problem.kind) + " problem");
-  o.dtype = r.choice("dtype", o.dtype, {"float32", "float64"});
-  o.derivatives = r.choice("derivatives", o.derivatives, {"autograd", "jet", "auto"});
+  o.dtype = r.choice("dtype", o.dtype);
+  using models::Derivatives;
+  o.derivatives = r.choice("derivatives", o.derivatives, {Derivatives::autograd, Derivatives::jet, Derivatives::automatic});
 
-  o.protocol = r.choice("protocol", o.protocol, {"well_posed", "paper"});
+  o.protocol = r.choice("protocol", o.protocol);
   // A [lo, hi] time interval inside [0, T].
   auto interval = [&](const char* key, std::vector<double> def) {
     auto v = r.numbers(key, def);
@@ -138,13 +140,13 @@ void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
 
   o.w_pde = r.nonnegative("w_pde", o.w_pde);
   o.w_data = r.nonnegative("w_data", o.w_data);
-  o.residual = r.choice("residual", o.residual, {"auto", "plain", "log"});
-  if (o.residual == "log" && !value)
+  o.residual = r.choice_or_auto("residual", o.residual);
+  if (o.residual == pde::ResidualScale::log && !value)
     throw_input(r.path_of("residual"), "\"log\" scales the value PDE; safety residuals are plain");
-  o.data_loss = r.choice("data_loss", o.data_loss, {"auto", "mse", "relative", "weighted", "log_weighted"});
+  o.data_loss = r.choice_or_auto("data_loss", o.data_loss);
 
   o.collocation = r.integer_in("collocation", o.collocation, 0, 10'000'000);
-  o.sampler = r.choice("sampler", o.sampler, {"halton", "random"});
+  o.sampler = r.choice("sampler", o.sampler);
   o.resample_every = r.integer_in("resample_every", o.resample_every, 0, 100'000'000);
   o.anchors = r.boolean("anchors", o.anchors);
   if (o.pde_t.empty() && !cfg.grid.t.empty()) o.pde_t = {cfg.grid.t.front(), cfg.grid.t.back()};
@@ -154,7 +156,7 @@ void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
 
   o.adam_steps = r.integer_in("adam_steps", o.adam_steps, 0, 100'000'000);
   o.lr = r.positive("lr", o.lr);
-  o.lr_schedule = r.choice("lr_schedule", o.lr_schedule, {"constant", "exponential", "cosine"});
+  o.lr_schedule = r.choice("lr_schedule", o.lr_schedule);
   o.lr_final = r.positive("lr_final", o.lr_final);
   o.lbfgs_steps = r.integer_in("lbfgs_steps", o.lbfgs_steps, 0, 100'000'000);
   o.lbfgs_history = r.integer_in("lbfgs_history", o.lbfgs_history, 1, 10'000);

@@ -234,18 +234,15 @@ void parse_cost(ObjectReader& r, ExperimentConfig& cfg) {
 
 void parse_reduction(ObjectReader& r, ExperimentConfig& cfg) {
   auto& o = cfg.reduction;
-  std::string m = r.choice("method", "auto", {"auto", "closed_form", "autograd"});
-  o.method = m == "auto" ? reduction::ReductionOptions::Method::automatic
-             : m == "closed_form" ? reduction::ReductionOptions::Method::closed_form
-                                  : reduction::ReductionOptions::Method::autograd;
-  if (m == "closed_form" && cfg.features.kind != FeatureSpec::Kind::linear &&
+  o.method = r.choice("method", reduction::ReductionOptions::Method::automatic);
+  if (o.method == reduction::ReductionOptions::Method::closed_form && cfg.features.kind != FeatureSpec::Kind::linear &&
       cfg.features.kind != FeatureSpec::Kind::sum)
     throw_input(r.path_of("method"), "\"closed_form\" needs linear features");
   o.samples_per_level = int(r.integer_in("samples_per_level", o.samples_per_level, 2, 1 << 20));
   o.sample_scale = r.positive("sample_scale", o.sample_scale);
   o.tolerance = r.positive("tolerance", o.tolerance);
   o.fit_tolerance = r.positive("fit_tolerance", o.fit_tolerance);
-  o.fit = r.choice("fit", o.fit, {"auto", "constant", "affine", "table"});
+  o.fit = r.choice("fit", o.fit);
   o.projection_iters = int(r.integer_in("projection_iters", o.projection_iters, 1, 10000));
 }
 

@@ -42,9 +42,9 @@ json fixed_error_json(const std::vector<control::FixedErrorPoint>& pts) {
 
 json model_json(const ControlModelSummary& m) {
   json out;
-  if (m.source == "none") {
+  if (m.source == ModelSource::none) {
     out = {{"source", "none"}};
-  } else if (m.source == "train") {
+  } else if (m.source == ModelSource::train) {
     const auto& ss = m.sampler;
     out = {{"source", "train"}, {"path", m.path},
            {"simulate", {{"sampler", ss.sampler}, {"paths_per_start", ss.paths_per_start}, {"starts", ss.starts},

@@ -3,6 +3,7 @@
 // io/control_report.hpp turns it into metrics.json, control_costs.csv and the
 // plots.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <optional>
 #include <string>
@@ -12,14 +13,21 @@
 
 #include "control/closed_loop.hpp"
 #include "control/refine.hpp"
+#include "core/enum_names.hpp"
 #include "sampling/sampler.hpp"
 #include "training/train.hpp"
 
 namespace pirl::io {
 
+// Where the value model came from: not needed, trained here, or a file.
+enum class ModelSource { none, train, file };
+constexpr std::array<EnumName<ModelSource>, 3> enum_names(ModelSource) {
+  return {{{ModelSource::none, "none"}, {ModelSource::train, "train"}, {ModelSource::file, "file"}}};
+}
+
 // The value function behind the PINN controller and the refinement's guide.
 struct ControlModelSummary {
-  std::string source = "none";    // "none" (not needed), "train" (trained here) or "file"
+  ModelSource source = ModelSource::none;
   std::string path;               // the model.pt the controller loaded
   std::string describe;           // "file": the model's own description
   std::optional<bool> log_space;  // whether the model predicts log φ (absent: no model)

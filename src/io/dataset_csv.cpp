@@ -252,4 +252,10 @@ sampling::Dataset read_dataset_csv(const std::filesystem::path& path, int expect
   return read_dataset_csv(path, e);
 }
 
+TrainData parse_train_data(const std::string& arg) {
+  if (arg == "mc") return {TrainData::Source::mc, ""};
+  if (arg == "exact") return {TrainData::Source::exact, ""};
+  return {TrainData::Source::file, arg};
+}
+
 }  // namespace pirl::io

@@ -52,4 +52,13 @@ sampling::Dataset read_dataset_csv(const std::filesystem::path& path, int expect
 sampling::Dataset parse_dataset_csv(std::istream& in, const std::string& source, const std::string& meta,
                                     const std::string& meta_source, const DatasetExpectation& expect);
 
+// `pirl train --data`: reduced Monte Carlo on the grid ("mc"), the exact
+// reference ("exact"), or the path of a dataset file.
+struct TrainData {
+  enum class Source { mc, exact, file };
+  Source source = Source::mc;
+  std::string path;  // Source::file
+};
+TrainData parse_train_data(const std::string& arg);
+
 }  // namespace pirl::io

@@ -74,7 +74,7 @@ void training_json(const FeaturesSummary& s, json& metrics) {
     metrics["polish"] = {{"iterations", res.polish_steps},
                          {"lbfgs_restarts", res.polish_restarts},
                          {"states", res.polish_states},
-                         {"sampling", o.polish_sampling},
+                         {"sampling", enum_name(o.polish_sampling)},
                          {"w_rc", features::polish_w_rc(o)},
                          {"project", o.polish_project},
                          {"loss_before", res.polish_before}, {"loss_after", res.history.back()[1]},
@@ -127,7 +127,7 @@ json to_json(const FeaturesSummary& s) {
   metrics["restart_kept"] = s.kept + 1;  // 1-based, as in restart_<i>/
   training_json(s, metrics);
   metrics["states"] = {{"train", s.n_train}, {"held_out", s.n_test}, {"n", s.n}};
-  metrics["loss"] = s.options.loss;
+  metrics["loss"] = enum_name(s.options.loss);
   metrics["eval_s"] = s.eval_s;
   metrics["wall_s"] = s.wall_s;
   if (s.loop) metrics["pipeline"] = loop_json(*s.loop);
@@ -248,7 +248,7 @@ std::string polish_lines(const FeaturesSummary& s) {
   std::ostringstream p;
   if (res.polish_steps > 0)
     p << "- Polish: " << res.polish_steps << " L-BFGS iterations on " << res.polish_states
-      << (o.polish_sampling == "sobol" ? " scrambled Sobol" : "") << " states (tangential L_CT, w_RC "
+      << (o.polish_sampling == features::PolishSampling::sobol ? " scrambled Sobol" : "") << " states (tangential L_CT, w_RC "
       << format_number(features::polish_w_rc(o), 3) << (o.polish_project ? ", the decoder's output layer projected" : "")
       << "): loss " << format_number(res.polish_before, 3) << " -> " << format_number(res.history.back()[1], 3) << " in "
       << format_number(res.polish_s, 3) << " s\n";
@@ -259,7 +259,7 @@ std::string polish_lines(const FeaturesSummary& s) {
       << " at the first, " << format_number(res.polish_decoder_rc.back()[1], 3) << " -> "
       << format_number(res.polish_decoder_rc.back()[2], 3) << " at the last\n";
   if (o.refit_steps > 0)
-    p << "- Decoder refit: " << s.best.refit.steps << " " << o.refit_optimizer << " steps: L_RC "
+    p << "- Decoder refit: " << s.best.refit.steps << " " << enum_name(o.refit_optimizer) << " steps: L_RC "
       << format_number(s.best.refit.rc_before, 3) << " -> " << format_number(s.best.refit.rc_after, 3) << " in "
       << format_number(s.best.refit.train_s, 3) << " s\n";
   return p.str();
@@ -300,8 +300,8 @@ std::string features_report_md(const FeaturesSummary& s) {
     << ".\n\n"
     << "- System: " << s.system << "; analytic features: " << s.analytic_features << "\n"
     << "- Autoencoder: encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
-    << json(o.decoder).dump() << ", " << o.activation << "; loss w_RC = " << o.w_rc << ", w_CT = " << o.w_ct << " ("
-    << o.loss << ")\n"
+    << json(o.decoder).dump() << ", " << enum_name(o.activation) << "; loss w_RC = " << o.w_rc << ", w_CT = " << o.w_ct << " ("
+    << enum_name(o.loss) << ")\n"
     << "- States: " << s.n_train << " training, " << s.n_test << " held-out; " << res.steps << " Adam steps of batch "
     << o.batch << " in " << format_number(res.train_s - res.polish_s, 3) << " s\n"
     << polish_lines(s) << "\n"

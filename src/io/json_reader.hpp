@@ -8,10 +8,13 @@
 #include <optional>
 #include <set>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Dense>
 #include <nlohmann/json.hpp>
+
+#include "core/enum_names.hpp"
 
 namespace pirl::io {
 
@@ -48,6 +51,19 @@ class ObjectReader {
   std::string choice(const std::string& key, const std::vector<std::string>& allowed);
   std::string choice(const std::string& key, const std::string& def,
                      const std::vector<std::string>& allowed);
+  // An enumerator, by its string form (core/enum_names.hpp): one of
+  // `allowed`, listed in that order (every enumerator when empty).
+  template <class E, class = std::enable_if_t<std::is_enum_v<E>>>
+  E choice(const std::string& key, E def, const std::vector<E>& allowed = {}) {
+    return *parse_enum<E>(choice(key, std::string(enum_name(def)), enum_name_list(allowed)));
+  }
+  // The same or "auto" (listed first): nullopt.
+  template <class E>
+  std::optional<E> choice_or_auto(const std::string& key, std::optional<E> def, const std::vector<E>& allowed = {}) {
+    std::vector<std::string> names = enum_name_list(allowed);
+    names.insert(names.begin(), "auto");
+    return parse_enum<E>(choice(key, def ? std::string(enum_name(*def)) : std::string("auto"), names));
+  }
 
   std::vector<double> numbers(const std::string& key);
   std::vector<double> numbers(const std::string& key, const std::vector<double>& def);

@@ -165,7 +165,9 @@ void add_reference(const ExperimentConfig& cfg, std::vector<ResourceItem>& items
   const auto& ro = cfg.reference;
   // "auto" picks Riccati for linear-quadratic value problems (cheap); the
   // rest is finite differences.
-  const bool riccati = ro.method == "riccati" || (ro.method == "auto" && value && quadratic);
+  using reference::ReferenceMethod;
+  const bool riccati =
+      ro.method == ReferenceMethod::riccati || (ro.method == ReferenceMethod::automatic && value && quadratic);
   if (riccati) return;
   bool coupled = !ro.fd_split || (value && !quadratic);
   if (!value)
@@ -201,7 +203,7 @@ void add_training(const ExperimentConfig& cfg, double data_rows, std::vector<Res
   }
   macs += in;
   const double q = 2 + 2 * k;  // u, u_t, u_x (k), u_xx (k)
-  const double bytes_per = o.dtype == "float64" ? 8.0 : 4.0;
+  const double bytes_per = o.dtype == FloatType::float64 ? 8.0 : 4.0;
   ResourceItem it;
   it.what = "PINN training tensors";
   it.detail = num(N) + " points (collocation + anchors) x " + num(width) + " hidden units x " + num(q) +
@@ -209,7 +211,7 @@ void add_training(const ExperimentConfig& cfg, double data_rows, std::vector<Res
   // Forward values of every layer for every derivative component, kept for
   // the backward pass (and for the second derivatives), ~10 copies.
   it.bytes = N * width * q * bytes_per * 10 + data_rows * (k + 4) * 8.0 * 3;
-  const double per_step = N * macs * q * kTrainUnitS / (o.derivatives == "autograd" ? 1.0 : kJetSpeedup);
+  const double per_step = N * macs * q * kTrainUnitS / (o.derivatives == models::Derivatives::autograd ? 1.0 : kJetSpeedup);
   it.seconds = per_step * (double(o.adam_steps) + 1.5 * double(o.lbfgs_steps));
   it.keys = {"train.collocation", "train.hidden", "train.adam_steps", "train.lbfgs_steps"};
   if (o.anchors && data_rows > o.collocation) it.keys.push_back("train.anchors");
@@ -340,20 +342,21 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
   // Measured: the [64, 64, 128, 64, 64] polish on 5,000 states (18 passes)
   // peaked 2.35 GB above the process's start; this gives 2.2 GB. (The
   // earlier per-state proxy macs/n overstated it 21x for that encoder.)
-  const double per_unit = 16.0 * (o.dtype == "float64" ? 8.0 : 4.0);
-  auto passes_of = [&](const std::string& loss) {
-    return loss == "none" ? 3.0 : loss == "tangential" ? 2.0 * (n + 6) : n + 6;
+  const double per_unit = 16.0 * (o.dtype == FloatType::float64 ? 8.0 : 4.0);
+  using features::FeatureLoss;
+  auto passes_of = [&](FeatureLoss loss) {
+    return loss == FeatureLoss::none ? 3.0 : loss == FeatureLoss::tangential ? 2.0 * (n + 6) : n + 6;
   };
   // The tangential loss on the third-order jet: its cost per state and
   // evaluation, and its workspace per state (every hidden layer's jets and
   // the activation's values, kept for the backward, and the outputs).
-  const bool jet3 = o.derivatives != "autograd" && models::jet3_supports(o.activation, int64_t(n));
+  const bool jet3 = o.derivatives != models::Derivatives::autograd && models::jet3_supports(o.activation, int64_t(n));
   const double S3 = 1.0 + 2.0 * n + n * (n + 1.0) / 2.0;
   const double jet3_state_s =
       kFeatJet3FixedS * double(o.k) * n * n + kFeatJet3UnitS * S3 * units + kFeatJet3MacS * S3 * macs;
   const double jet3_state_bytes = ((units - double(o.k)) * (2.0 * S3 + 2.0) + 2.0 * double(o.k) * S3) * per_unit / 16.0;
-  auto state_pass_s = [&](const std::string& loss) {
-    return loss == "tangential" ? kFeatTangentUnitS * units + kFeatTangentMacS * macs
+  auto state_pass_s = [&](FeatureLoss loss) {
+    return loss == FeatureLoss::tangential ? kFeatTangentUnitS * units + kFeatTangentMacS * macs
                                 : kFeatPreimageUnitS * units + kFeatPreimageMacS * macs;
   };
   // The training split; an epoch is at most one pass over it (features/learn.cpp).
@@ -368,7 +371,7 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
               " x " + num(passes) + " passes";
   it.bytes = B * units * passes * per_unit;
   it.seconds = steps * (kFeatStepS + B * passes * state_pass_s(o.loss));
-  if (o.loss == "tangential" && jet3) {
+  if (o.loss == FeatureLoss::tangential && jet3) {
     it.detail = num(double(o.restarts)) + " x " + num(double(o.epochs) * per_epoch) + " steps x batch " + num(B) +
                 " on the third-order jet";
     it.bytes = B * jet3_state_bytes;
@@ -381,8 +384,8 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     // Full-batch L-BFGS on the tangential loss (unless the loss is "none").
     // A subset of the training states, or (polish_sampling "sobol") its own.
     const double M =
-        o.polish_sampling == "sobol" ? double(o.polish_states) : std::min(train_states, double(o.polish_states));
-    const std::string kind = o.loss == "none" ? "none" : "tangential";  // the polish's L_CT
+        o.polish_sampling == features::PolishSampling::sobol ? double(o.polish_states) : std::min(train_states, double(o.polish_states));
+    const FeatureLoss kind = o.loss == FeatureLoss::none ? FeatureLoss::none : FeatureLoss::tangential;  // the polish's L_CT
     const double tpasses = passes_of(kind);
     ResourceItem pol;
     pol.what = "autoencoder polish";
@@ -390,15 +393,15 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
                  " states x " + num(tpasses) + " passes";
     pol.bytes = M * units * tpasses * per_unit;
     pol.seconds = double(o.restarts * o.polish_steps) * M * tpasses * state_pass_s(kind);
-    if (kind == "tangential" && jet3) {
+    if (kind == FeatureLoss::tangential && jet3) {
       pol.detail = num(double(o.restarts)) + " x " + num(double(o.polish_steps)) + " L-BFGS iterations x " + num(M) +
                    " states on the third-order jet";
       pol.bytes = M * jet3_state_bytes;
       pol.seconds = double(o.restarts * o.polish_steps) * M * jet3_state_s;
     }
     // Widened (or narrowed) for the polish: twice the bytes and, roughly, the time.
-    const std::string pdtype = features::polish_dtype(o);
-    const double wider = pdtype == o.dtype ? 1.0 : pdtype == "float64" ? 2.0 : 0.5;
+    const FloatType pdtype = features::polish_dtype(o);
+    const double wider = pdtype == o.dtype ? 1.0 : pdtype == FloatType::float64 ? 2.0 : 0.5;
     pol.bytes *= wider;
     pol.seconds *= wider;
     pol.keys = {"autoencoder.polish_steps", "autoencoder.polish_states", "autoencoder.encoder", "autoencoder.restarts"};
@@ -415,7 +418,7 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
       const double fits = std::min(std::floor(double(o.polish_steps) / double(o.polish_decoder_every)),
                                    std::ceil(double(o.polish_steps) / 20.0));
       if (fits > 0) {
-        const double f64 = pdtype == "float64" ? 1.0 : 0.5;  // the refit constants are float64's
+        const double f64 = pdtype == FloatType::float64 ? 1.0 : 0.5;  // the refit constants are float64's
         ResourceItem fit;
         fit.what = "decoder fits in the polish";
         fit.detail = num(double(o.restarts)) + " x " + num(fits) + " fits x " +
@@ -438,11 +441,11 @@ void add_features(const ExperimentConfig& cfg, std::vector<ResourceItem>& items)
     const double R = lbfgs ? std::min(train_states, double(o.refit_states)) : B;
     const double starts = lbfgs ? double(o.refit_starts) : 1.0;  // every start runs up to refit_steps
     const double m = o.decoder.empty() ? double(o.k) : double(o.decoder.back());
-    const double project_macs = o.refit_optimizer == "varpro" ? (m + 1.0) * (m + 1.0) : 0.0;
+    const double project_macs = o.refit_optimizer == features::RefitOptimizer::varpro ? (m + 1.0) * (m + 1.0) : 0.0;
     ResourceItem ref;
     ref.what = "decoder refit";
     ref.detail = (starts > 1 ? num(starts) + " starts x " : std::string()) + num(double(o.refit_steps)) + " " +
-                 o.refit_optimizer + " steps x " + num(R) + " states";
+                 enum_name(o.refit_optimizer) + " steps x " + num(R) + " states";
     // The encoded training states and their costs, and the decoder's graph on R states.
     ref.bytes = train_states * (double(o.k) + 1.0) * per_unit / 16.0 + R * dec.units * per_unit;
     ref.seconds = train_states * kFeatEncodeStateS +
@@ -488,8 +491,7 @@ ResourceEstimate estimate_resources(const ExperimentConfig& cfg, const ResourceO
       for (int64_t p : sc.paths) most = std::max(most, double(p));
       for (const auto& m : sc.modes)
         for (int64_t p : sc.paths)
-          add_sampling(cfg, m == "full" ? sampling::SimulateOptions::Mode::full : sampling::SimulateOptions::Mode::reduced,
-                       double(p), opt, items);
+          add_sampling(cfg, m, double(p), opt, items);
       for (auto& it : items)
         if (it.what.rfind("Monte Carlo", 0) == 0) it.keys = {"simulate.sample_complexity.paths", "simulate.dt_sim", "grid.xi"};
       (void)most;
@@ -503,7 +505,7 @@ ResourceEstimate estimate_resources(const ExperimentConfig& cfg, const ResourceO
   }
   if (c == "features") add_features(cfg, items);
   if (c == "control") {
-    if (cfg.control.model == "train") {
+    if (cfg.control.model_file.empty()) {
       add_sampling(cfg, sampling::SimulateOptions::Mode::reduced, double(cfg.simulate.paths), opt, items);
       add_training(cfg, G * H, items);
     }

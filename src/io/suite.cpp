@@ -37,10 +37,10 @@ std::vector<SuiteVariant> parse_variants(ObjectReader& e) {
   return out;
 }
 
-std::vector<std::pair<std::string, std::vector<long long>>> parse_mc(ObjectReader& e, const std::string& command) {
+std::vector<std::pair<std::string, std::vector<long long>>> parse_mc(ObjectReader& e, SuiteCommand command) {
   std::vector<std::pair<std::string, std::vector<long long>>> out;
   if (!e.has("mc")) return out;
-  if (command != "sample_complexity") throw_input(e.path_of("mc"), "only sample_complexity experiments take \"mc\"");
+  if (command != SuiteCommand::sample_complexity) throw_input(e.path_of("mc"), "only sample_complexity experiments take \"mc\"");
   const json& m = e.raw("mc");
   if (!m.is_object()) throw_input(e.path_of("mc"), "expected {\"full\": [paths...], \"reduced\": [...]}");
   for (auto it = m.begin(); it != m.end(); ++it) {
@@ -92,7 +92,7 @@ SuiteEntry parse_entry(const json& item, const std::string& p, const SuiteSpec& 
     if (other.id == en.id) throw_input(e.path_of("id"), "duplicate id " + show(json(en.id)));
   en.figure = e.string("figure", "");
   en.title = e.string("title", en.id);
-  en.command = e.choice("command", "run", {"run", "sample_complexity", "features"});
+  en.command = e.choice("command", SuiteCommand::run, {SuiteCommand::run, SuiteCommand::sample_complexity, SuiteCommand::features});
   en.config = e.string("config");
   if (!fs::exists(s.dir / en.config)) throw_input(e.path_of("config"), "no such file: " + (s.dir / en.config).string());
   en.sets = assignments(e, "set");
@@ -128,5 +128,7 @@ std::string suite_scale(const std::vector<std::string>& sets) {
       scale = json::accept(s.substr(6)) ? json::parse(s.substr(6)).get<std::string>() : s.substr(6);
   return scale;
 }
+
+bool suite_full_scale(const std::vector<std::string>& sets) { return suite_scale(sets) == "full"; }
 
 }  // namespace pirl::io

@@ -10,12 +10,15 @@
 // (sweep points, time slices, path counts), with the paper's numbers given as
 // a table keyed by each element's label (or as a list in the same order).
 #pragma once
+#include <array>
 #include <filesystem>
 #include <string>
 #include <utility>
 #include <vector>
 
 #include <nlohmann/json.hpp>
+
+#include "core/enum_names.hpp"
 
 namespace pirl::io {
 
@@ -32,8 +35,18 @@ struct SuiteVariant {
   std::vector<std::string> sets;
 };
 
+// What runs a suite entry: `pirl run` (which expands sweeps), the
+// sample-complexity study, or `pirl features`.
+enum class SuiteCommand { run, sample_complexity, features };
+constexpr std::array<EnumName<SuiteCommand>, 3> enum_names(SuiteCommand) {
+  return {{{SuiteCommand::run, "run"}, {SuiteCommand::sample_complexity, "sample_complexity"},
+           {SuiteCommand::features, "features"}}};
+}
+
 struct SuiteEntry {
-  std::string id, figure, title, command, config;
+  std::string id, figure, title;
+  SuiteCommand command = SuiteCommand::run;
+  std::string config;
   std::vector<std::string> sets;  // "key.path=<JSON>"
   std::vector<SuiteVariant> variants;
   std::vector<SuiteRow> rows;
@@ -54,6 +67,8 @@ SuiteSpec parse_suite(const std::string& path);
 // The scale of a suite run: the value of a "scale=..." among the --set
 // assignments (JSON or a bare string), else "full".
 std::string suite_scale(const std::vector<std::string>& sets);
+// Whether that scale is "full" (the paper's sizes).
+bool suite_full_scale(const std::vector<std::string>& sets);
 
 // What one experiment of a suite run left.
 struct SuiteOutcome {

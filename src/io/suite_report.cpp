@@ -139,8 +139,8 @@ void write_section(std::ostream& r, const SuiteSpec& suite, const SuiteOutcome& 
                    const fs::path& assets) {
   const SuiteEntry& e = *o.entry;
   r << "\n<a id=\"" << e.id << "\"></a>\n## " << e.figure << (e.figure.empty() ? "" : ": ") << e.title << "\n\n";
-  if (e.command != "sample_complexity") {
-    r << "`pirl " << e.command << " " << (suite.dir / e.config).string();
+  if (e.command != SuiteCommand::sample_complexity) {
+    r << "`pirl " << enum_name(e.command) << " " << (suite.dir / e.config).string();
     for (const auto& s : e.sets) r << " --set " << plain_assignment(s);
     r << "`";
   } else {

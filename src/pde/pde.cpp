@@ -4,14 +4,6 @@
 
 namespace pirl::pde {
 
-ResidualScale residual_scale_from_string(const std::string& s) {
-  if (s == "plain") return ResidualScale::plain;
-  if (s == "log") return ResidualScale::log;
-  throw std::invalid_argument("unknown residual scale '" + s + "'");
-}
-
-const char* to_string(ResidualScale s) { return s == ResidualScale::plain ? "plain" : "log"; }
-
 torch::Tensor fit_torch(const reduction::Fit1D& f, const torch::Tensor& x) {
   using K = reduction::Fit1D::Kind;
   switch (f.kind) {

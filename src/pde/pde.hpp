@@ -11,6 +11,7 @@
 #include <torch/torch.h>
 
 #include "models/field.hpp"
+#include "pde/residual_scale.hpp"
 #include "reduction/reduced_model.hpp"
 
 namespace pirl::pde {
@@ -19,18 +20,7 @@ namespace pirl::pde {
 // interpolation with linear extrapolation beyond its ends (as Fit1D does).
 torch::Tensor fit_torch(const reduction::Fit1D& f, const torch::Tensor& x);
 
-// How the value residual is scaled.
-//   plain  r φ − φ_t − G_t φ, as the paper writes it.
-//   log    the same divided by φ, i.e. the HJB residual of g = −log φ:
-//          r + g_t + Σ αβ_i g_i − ½ Σ α_i (g_i² − g_ii).
-//          With the paper's text costs φ is 1e-3..3e-2 at early times, so the
-//          plain residual there is ~φ times smaller than near t = T and the
-//          loss ignores exactly the region we test on; dividing by φ weights
-//          every point by its relative error.
-// Safety residuals are always plain (F reaches 0 at the barrier).
-enum class ResidualScale { plain, log };
-ResidualScale residual_scale_from_string(const std::string& s);
-const char* to_string(ResidualScale s);
+// ResidualScale: pde/residual_scale.hpp.
 
 // Network-independent coefficients at a fixed set of points.
 struct Coefficients {

@@ -32,7 +32,7 @@ std::vector<Eigen::VectorXd> initial_states(const io::ExperimentConfig& cfg, con
   std::vector<Eigen::VectorXd> x0 = co.initial_states;
   if (!co.initial_features.empty()) {
     sampling::check_feature_range(features, co.initial_features, "control.initial_features");
-    auto lifted = sampling::lift_starts(features, co.initial_features, "min_norm", Eigen::VectorXd());
+    auto lifted = sampling::lift_starts(features, co.initial_features, sampling::Lift::min_norm, Eigen::VectorXd());
     x0.insert(x0.end(), lifted.begin(), lifted.end());
   }
   for (size_t i = 0; i < co.refine.states.size(); ++i)
@@ -60,7 +60,7 @@ std::shared_ptr<control::ValueModel> train_value_model(const io::ExperimentConfi
   training::TrainControl tc;
   tc.dir = dir.path();
   auto res = train(cfg, model, data, ctx, tc);
-  out.source = "train";
+  out.source = io::ModelSource::train;
   out.path = dir.file("model.pt").string();
   models::export_torchscript(res.field, out.path);
   out.train = res.summary;
@@ -97,14 +97,16 @@ Controllers make_controllers(const io::ExperimentConfig& cfg, const io::Problem&
   }
   if (value) c.pinn = std::make_unique<control::ValueGradientController>("pinn", value, features, problem.sde.sigma());
   c.zero = std::make_unique<control::ZeroController>(problem.sde.noise_dim());
-  for (const auto& name : cfg.control.controllers) {
-    if (name == "pinn") c.used.push_back(c.pinn.get());
-    if (name == "zero") c.used.push_back(c.zero.get());
-    if (name == "optimal") {
-      if (c.optimal)
-        c.used.push_back(c.optimal.get());
-      else
-        notes.push_back("no exact optimal controller: " + why);
+  for (const control::ControllerKind kind : cfg.control.controllers) {
+    switch (kind) {
+      case control::ControllerKind::pinn: c.used.push_back(c.pinn.get()); break;
+      case control::ControllerKind::zero: c.used.push_back(c.zero.get()); break;
+      case control::ControllerKind::optimal:
+        if (c.optimal)
+          c.used.push_back(c.optimal.get());
+        else
+          notes.push_back("no exact optimal controller: " + why);
+        break;
     }
   }
   return c;
@@ -134,11 +136,11 @@ std::shared_ptr<control::ValueModel> value_model(const io::ExperimentConfig& cfg
                                                  const std::shared_ptr<control::ValueModel>& loaded,
                                                  const io::RunDir& dir, io::ControlModelSummary& m) {
   std::shared_ptr<control::ValueModel> value = loaded;
-  if (!loaded && opt.model == "train") {
+  if (!loaded && opt.model_file.empty()) {
     value = train_value_model(cfg, problem, dir, ctx, m);
   } else if (loaded) {
-    m.source = "file";
-    m.path = opt.model;
+    m.source = io::ModelSource::file;
+    m.path = opt.model_file;
     m.describe = loaded->describe();
   }
   if (value) m.log_space = value->log_space();
@@ -167,10 +169,10 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   const std::vector<Eigen::VectorXd> x0 = initial_states(cfg, features);
   // The value model is needed by the PINN controller and as the refinement's guide.
   const bool need_model =
-      std::find(co.controllers.begin(), co.controllers.end(), "pinn") != co.controllers.end() || co.refine.enabled;
+      std::find(co.controllers.begin(), co.controllers.end(), control::ControllerKind::pinn) != co.controllers.end() || co.refine.enabled;
   std::shared_ptr<control::ValueModel> loaded;
-  if (need_model && opt.model != "train")
-    loaded = control::load_value_model(opt.model, cfg.k(), opt.model_key, run_device(ctx));
+  if (need_model && !opt.model_file.empty())
+    loaded = control::load_value_model(opt.model_file, cfg.k(), opt.model_key, run_device(ctx));
 
   const io::RunDir dir = opt.open_dir();
   dir.write_resolved_config(cfg.resolved, opt.command, ctx.seed, ctx.threads);
@@ -189,9 +191,9 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   for (const auto* u : c.used) log << " " << u->name();
   log << "\n";
   s.closed_loop = control::simulate_closed_loop(problem.sde, features, problem.cost, c.used, x0, clo, ctx);
-  for (const auto& set : s.closed_loop.sets)
-    if (set.controller == "pinn" && set.outside_fraction > 0.01)
-      s.notes.push_back("the PINN closed loop spends " + format_number(100 * set.outside_fraction, 3) +
+  for (size_t i = 0; i < c.used.size(); ++i)  // the sets are in c.used's order
+    if (c.used[i] == c.pinn.get() && s.closed_loop.sets[i].outside_fraction > 0.01)
+      s.notes.push_back("the PINN closed loop spends " + format_number(100 * s.closed_loop.sets[i].outside_fraction, 3) +
                         "% of its steps outside the grid box the value model was trained on");
   for (const auto& x : x0) {
     io::ControlState st;

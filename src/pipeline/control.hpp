@@ -15,10 +15,10 @@
 namespace pirl::pipeline {
 
 struct ControlRunOptions {
-  // The value model: "train" runs the Monte Carlo and PINN stages on the
-  // config's grid (model.pt lands in the run directory and the controller
-  // uses that exported file), else the path of a TorchScript model.pt.
-  std::string model = "train";
+  // The value model: the path of a TorchScript model.pt, or empty ("train"):
+  // run the Monte Carlo and PINN stages on the config's grid (model.pt lands
+  // in the run directory and the controller uses that exported file).
+  std::string model_file;
   std::string model_key = "control.model";  // what to name in a message about `model` (e.g. "--model")
   // Creates the run directory; called once the inputs (the model file
   // included) are known to be usable, so that a bad input leaves none.

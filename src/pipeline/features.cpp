@@ -92,7 +92,7 @@ features::FeaturesData feature_data(const io::ExperimentConfig& cfg, const syste
     data.xi_test.row(r) = xi.transpose();
   }
   X.resize(0, 0);
-  if (o.polish_steps > 0 && o.polish_sampling == "sobol") {  // one set for every restart, from --seed
+  if (o.polish_steps > 0 && o.polish_sampling == features::PolishSampling::sobol) {  // one set for every restart, from --seed
     data.polish = features::sobol_box_states(o, n, o.polish_states, seed);
     data.c_polish.resize(data.polish.rows());
     for (int64_t r = 0; r < data.polish.rows(); ++r) data.c_polish[r] = c_of(data.polish.row(r).transpose()).first;
@@ -280,7 +280,7 @@ io::FeaturesSummary learn_features(const io::ExperimentConfig& cfg, const io::Ru
   const features::FeaturesData data = feature_data(cfg, *truth, cost, ctx.seed, s);
   log << "features: " << s.n_train << " training and " << s.n_test << " held-out states in " << n
       << " dimensions; encoder " << json(o.encoder).dump() << " -> k = " << o.k << ", decoder "
-      << json(o.decoder).dump() << ", loss " << o.loss << "\n";
+      << json(o.decoder).dump() << ", loss " << enum_name(o.loss) << "\n";
   const RestartEvaluator ev(cfg, sde, data, dir.file("encoder.pt"), ctx);
   dir.write_resolved_config(cfg.resolved, opt.command, ctx.seed, ctx.threads);
   run_restarts(cfg, sde, data, ev, dir, ctx, opt, s);

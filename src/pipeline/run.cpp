@@ -75,7 +75,7 @@ io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const
   s.simulate.wall_s = clock.seconds();
 
   clock.reset();
-  log << "[4/6 train] protocol " << cfg.train.protocol << ", " << cfg.train.adam_steps << " Adam + "
+  log << "[4/6 train] protocol " << enum_name(cfg.train.protocol) << ", " << cfg.train.adam_steps << " Adam + "
       << cfg.train.lbfgs_steps << " L-BFGS steps\n";
   training::TrainControl control;
   if (dir) control.dir = dir->path();

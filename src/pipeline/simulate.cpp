@@ -128,7 +128,7 @@ io::SampleComplexitySummary sample_complexity(const io::ExperimentConfig& cfg, c
   }
   const double t = out.t;
   out.horizon = cfg.problem.kind == reduction::ProblemKind::value ? cfg.problem.T - t : t;
-  out.modes = sc.modes;
+  out.modes = enum_name_list(sc.modes);
   out.seed = ctx.seed;
   auto truth = reference(cfg, problem.model(), {t});
   out.reference = truth->method();
@@ -137,11 +137,11 @@ io::SampleComplexitySummary sample_complexity(const io::ExperimentConfig& cfg, c
   for (const auto& mode : sc.modes) {
     for (int64_t n : sc.paths) {
       sampling::SimulateOptions opt = cfg.simulate;
-      opt.mode = mode == "full" ? sampling::SimulateOptions::Mode::full : sampling::SimulateOptions::Mode::reduced;
+      opt.mode = mode;
       opt.paths = n;
       sampling::SamplerSummary s;
       sampling::Dataset d = simulate(one, problem, opt, ctx, &s);
-      io::SampleComplexityPoint p{mode, n, 0.0, 0.0, s.wall_s};
+      io::SampleComplexityPoint p{enum_name(mode), n, 0.0, 0.0, s.wall_s};
       for (const auto& r : d.rows) {
         const double ex = truth->value(Eigen::Map<const Eigen::VectorXd>(r.xi.data(), Eigen::Index(r.xi.size())), t);
         p.abs_err += std::abs(r.value - ex);

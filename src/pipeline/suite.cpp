@@ -56,12 +56,13 @@ class SuiteRunner {
     Stopwatch clock;
     const fs::path cfg = suite_.dir / e.config;
     // Variants rerun the entry's command; those of sample_complexity, the pipeline.
-    const std::string variant_command = e.command == "features" ? "features" : "run";
+    const bool features = e.command == io::SuiteCommand::features;
+    const ChildCommand variant_command = features ? ChildCommand::features : ChildCommand::run;
     try {
-      if (e.command == "sample_complexity") {
+      if (e.command == io::SuiteCommand::sample_complexity) {
         o.metrics = run_sample_complexity_entry(e, cfg, o.dir);
       } else {
-        run_child({e.command, cfg, concat(opt_.sets, e.sets), o.dir});
+        run_child({variant_command, cfg, concat(opt_.sets, e.sets), o.dir});
         o.metrics = read_metrics(o.dir);
       }
       for (size_t j = 0; j < e.variants.size(); ++j) {
@@ -87,7 +88,7 @@ class SuiteRunner {
 
   void check_resources(const SuiteChild& c, const io::ExperimentConfig& cfg) const {
     io::ResourceOptions ro;
-    ro.command = c.command;
+    ro.command = enum_name(c.command);
     ro.threads = ctx_.threads;
     io::check_resources_or_throw(cfg, ro, opt_.force, opt_.quiet, *ctx_.log);
   }
@@ -104,7 +105,7 @@ class SuiteRunner {
   }
 
   void run_child(const SuiteChild& c) const {
-    if (c.command == "features") return learn(c);
+    if (c.command == ChildCommand::features) return learn(c);
     const io::Experiment ex = load_checked(c);
     const io::RunDir dir(c.out);
     RunContext ctx = ctx_;
@@ -114,7 +115,7 @@ class SuiteRunner {
       ro = opt_.run_options(c, dir);
     } else {
       ro.dir = &dir;
-      ro.command = c.command;
+      ro.command = enum_name(c.command);
     }
     const json m = run(ex, ctx, ro);
     if (opt_.run_done) opt_.run_done(c, ex, m, dir);
@@ -141,13 +142,13 @@ class SuiteRunner {
   // simulate --sample-complexity of one mode.
   void run_monte_carlo(const SuiteChild& c) const {
     const io::Experiment ex = load(c);
-    const io::ExperimentConfig& cfg = io::single_config(ex, c.command, opt_.quiet, *ctx_.log);
+    const io::ExperimentConfig& cfg = io::single_config(ex, enum_name(c.command), opt_.quiet, *ctx_.log);
     const io::RunDir dir(c.out);
     RunContext ctx = ctx_;
     ctx.device = cfg.device;
     const io::Problem problem = reduce(cfg, ctx);
     const auto s = sample_complexity(cfg, problem, ctx);
-    dir.write_resolved_config(cfg.resolved, c.command, ctx.seed, ctx.threads);
+    dir.write_resolved_config(cfg.resolved, enum_name(c.command), ctx.seed, ctx.threads);
     std::string why;
     const bool plotted = io::write_sample_complexity(dir, cfg, s, &why);
     if (opt_.sample_complexity_done) opt_.sample_complexity_done(c, s, plotted, why, dir);
@@ -162,10 +163,10 @@ class SuiteRunner {
       sets.push_back("simulate.sample_complexity.modes=[\"" + mode + "\"]");
       if (full_scale_) sets.push_back("simulate.sample_complexity.paths=" + json(paths).dump());
       const fs::path dir = out / ("mc_" + mode);
-      run_monte_carlo({"simulate", cfg, concat(opt_.sets, sets), dir});
+      run_monte_carlo({ChildCommand::simulate, cfg, concat(opt_.sets, sets), dir});
       mc.emplace_back(mode, read_metrics(dir));
     }
-    run_child({"run", cfg, concat(opt_.sets, e.sets), out / "pinn"});
+    run_child({ChildCommand::run, cfg, concat(opt_.sets, e.sets), out / "pinn"});
     return io::write_sample_complexity_entry(out, e.title, mc, read_metrics(out / "pinn"));
   }
 
@@ -213,7 +214,7 @@ io::SuiteSummary run_suite(const io::SuiteSpec& suite, const RunContext& ctx, co
   std::ostream& log = *opt.log;
   log << "suite: " << todo.size() << " experiments, scale " << s.scale << ", output " << opt.out.string() << "\n";
 
-  const SuiteRunner runner(suite, ctx, opt, s.scale == "full");
+  const SuiteRunner runner(suite, ctx, opt, io::suite_full_scale(opt.sets));
   std::vector<io::SuiteOutcome> outcomes;
   for (size_t i = 0; i < todo.size(); ++i) {
     const io::SuiteEntry& e = *todo[i];

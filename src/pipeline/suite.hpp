@@ -11,6 +11,7 @@
 // sample_complexity, the pipeline) in <id>/variant_<j>/. A run that fails is
 // recorded as failed and the suite goes on.
 #pragma once
+#include <array>
 #include <filesystem>
 #include <functional>
 #include <optional>
@@ -30,8 +31,15 @@
 namespace pirl::pipeline {
 
 // One child run of the suite: a command on a config with assignments.
+// The command a suite child runs: `pirl run`, `pirl features`, or
+// `pirl simulate` (a sample_complexity's Monte Carlo).
+enum class ChildCommand { run, features, simulate };
+constexpr std::array<EnumName<ChildCommand>, 3> enum_names(ChildCommand) {
+  return {{{ChildCommand::run, "run"}, {ChildCommand::features, "features"}, {ChildCommand::simulate, "simulate"}}};
+}
+
 struct SuiteChild {
-  std::string command;            // "run", "features", or "simulate" (a sample_complexity's Monte Carlo)
+  ChildCommand command = ChildCommand::run;
   std::filesystem::path config;   // the suite's folder / the entry's config
   std::vector<std::string> sets;  // the suite's --set, then the entry's, then the variant's
   std::filesystem::path out;      // its run directory

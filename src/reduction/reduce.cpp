@@ -35,8 +35,8 @@ struct StateCoefficients {
 
 }  // namespace
 
-Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y,
-                   const std::string& kind, double tolerance) {
+Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y, ReductionOptions::Fit kind,
+                   double tolerance) {
   const size_t n = xi.size();
   TORCH_CHECK(n == y.size() && n > 0, "fit_function: bad sizes");
   double mean = 0.0;
@@ -45,9 +45,10 @@ Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y,
   Fit1D c = Fit1D::constant_fit(mean);
   c.residual = 0.0;
   for (double v : y) c.residual = std::max(c.residual, std::abs(v - mean));
-  if (kind == "constant") return c;
+  using Fit = ReductionOptions::Fit;
+  if (kind == Fit::constant) return c;
   std::vector<double> fc(n, mean);
-  if (kind == "auto" && relative_residual(y, fc) <= tolerance) return c;
+  if (kind == Fit::automatic && relative_residual(y, fc) <= tolerance) return c;
 
   // Least-squares line.
   double mx = 0.0;
@@ -65,8 +66,8 @@ Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y,
     fa[i] = a(xi[i]);
     a.residual = std::max(a.residual, std::abs(y[i] - fa[i]));
   }
-  if (kind == "affine") return a;
-  if (kind == "auto" && (relative_residual(y, fa) <= tolerance || n < 3)) return a;
+  if (kind == Fit::affine) return a;
+  if (kind == Fit::automatic && (relative_residual(y, fa) <= tolerance || n < 3)) return a;
 
   Fit1D t;
   t.kind = Fit1D::Kind::table;

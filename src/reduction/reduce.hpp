@@ -5,11 +5,13 @@
 // sampled on level sets {x : p_i(x) = ξ}. Assumption 1 holds when a_i and
 // a_i b_i do not vary on each level set; then α_i(ξ) = a_i, α_iβ_i(ξ) = a_i b_i.
 #pragma once
+#include <array>
 #include <cstdint>
 #include <string>
 #include <vector>
 
 #include "core/context.hpp"
+#include "core/enum_names.hpp"
 #include "reduction/reduced_model.hpp"
 #include "systems/cost.hpp"
 #include "systems/features.hpp"
@@ -24,9 +26,20 @@ struct ReductionOptions {
   double sample_scale = 1.0;     // std. dev. of the random offset before projecting onto the level set
   double tolerance = 1e-6;       // relative spread (and cross-diffusion) below which Assumption 1 holds
   double fit_tolerance = 1e-6;   // relative residual below which a constant / affine fit is accepted
-  std::string fit = "auto";      // "auto" | "constant" | "affine" | "table"
+  // How α_i and α_iβ_i are fitted: automatic, the simplest of constant /
+  // affine / table within fit_tolerance, or the kind named.
+  enum class Fit { automatic, constant, affine, table };
+  Fit fit = Fit::automatic;
   int projection_iters = 50;     // Newton steps onto a nonlinear level set
 };
+constexpr std::array<EnumName<ReductionOptions::Method>, 3> enum_names(ReductionOptions::Method) {
+  using M = ReductionOptions::Method;
+  return {{{M::automatic, "auto"}, {M::closed_form, "closed_form"}, {M::autograd, "autograd"}}};
+}
+constexpr std::array<EnumName<ReductionOptions::Fit>, 4> enum_names(ReductionOptions::Fit) {
+  using F = ReductionOptions::Fit;
+  return {{{F::automatic, "auto"}, {F::constant, "constant"}, {F::affine, "affine"}, {F::table, "table"}}};
+}
 
 // a_i and a_i b_i on one level set.
 struct LevelStats {
@@ -64,8 +77,8 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
                         const ReductionOptions& options, const RunContext& ctx);
 
 // Fits y(ξ) by the simplest of constant / affine / table whose relative
-// residual is within tolerance ("auto"), or by the requested kind.
-Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y,
-                   const std::string& kind, double tolerance);
+// residual is within tolerance (automatic), or by the requested kind.
+Fit1D fit_function(const std::vector<double>& xi, const std::vector<double>& y, ReductionOptions::Fit kind,
+                   double tolerance);
 
 }  // namespace pirl::reduction

@@ -39,14 +39,13 @@ std::unique_ptr<ExactSolution> make_exact_solution(const reduction::ReducedModel
                                                    const std::vector<double>& times,
                                                    const ReferenceOptions& opt) {
   Stopwatch clock;
-  if (opt.method != "auto" && opt.method != "riccati" && opt.method != "fd")
-    throw InputError("reference.method: expected one of auto, riccati, fd, got \"" + opt.method + "\"");
   if (!(T > 0.0) || !std::isfinite(T)) throw InputError("problem.T: expected a positive number, got " + std::to_string(T));
   std::string why;
   const bool lq = riccati_applies(model, &why);
-  if (opt.method == "riccati" && !lq) throw InputError("reference.method: \"riccati\" does not apply: " + why);
+  using M = ReferenceMethod;
+  if (opt.method == M::riccati && !lq) throw InputError("reference.method: \"riccati\" does not apply: " + why);
   std::unique_ptr<ExactSolution> sol;
-  if (opt.method == "riccati" || (opt.method == "auto" && lq)) {
+  if (opt.method == M::riccati || (opt.method == M::automatic && lq)) {
     auto r = std::make_unique<ReducedRiccati>(model, T, times, opt);
     sol = std::move(r);
   } else {
@@ -54,8 +53,9 @@ std::unique_ptr<ExactSolution> make_exact_solution(const reduction::ReducedModel
   }
   ReferenceSummary& s = sol->summary_;
   if (s.reason.empty())
-    s.reason = opt.method == "auto" ? "linear-quadratic value problem" : "reference.method = " + opt.method;
-  else if (opt.method == "auto" && !lq)
+    s.reason = opt.method == M::automatic ? "linear-quadratic value problem"
+                                          : std::string("reference.method = ") + enum_name(opt.method);
+  else if (opt.method == M::automatic && !lq)
     s.reason = why + "; " + s.reason;
   s.wall_s = clock.seconds();
   return sol;

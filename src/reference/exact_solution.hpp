@@ -22,7 +22,7 @@
 namespace pirl::reference {
 
 struct ReferenceSummary {
-  std::string method;  // "riccati" | "fd_1d_product" | "fd_2d_adi"
+  ReferenceSolver method = ReferenceSolver::riccati;
   std::string reason;  // why this method was used
   reduction::ProblemKind problem = reduction::ProblemKind::value;
   double T = 0.0;
@@ -47,7 +47,7 @@ class ExactSolution {
   // V = −log φ for value problems. Riccati returns it without the round trip
   // through exp, so it stays accurate where φ underflows.
   virtual double cost_to_go(const Eigen::Ref<const Eigen::VectorXd>& xi, double t) const;
-  virtual std::string method() const { return summary_.method; }
+  virtual std::string method() const { return enum_name(summary_.method); }
   const ReferenceSummary& summary() const { return summary_; }
 
  protected:
@@ -65,7 +65,7 @@ class ExactSolution {
 //   times:     t values at which finite-difference snapshots are kept exactly
 //              (on time steps); value() interpolates linearly in t between
 //              snapshots. Riccati is exact at every t. May be empty.
-// opt.method "auto" picks Riccati for value problems with constant α_i,
+// opt.method automatic picks Riccati for value problems with constant α_i,
 // drift a_i ξ_i (no intercept) and a quadratic cost, finite differences
 // otherwise. Throws InputError naming `reference.method` when the forced
 // method does not apply.

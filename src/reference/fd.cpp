@@ -520,7 +520,7 @@ struct FdSetup {
 std::unique_ptr<ExactSolution> solve_product(const FdSetup& su, ReferenceSummary sum) {
   const auto& model = su.model;
   const auto& spec = model.cost.spec();
-  sum.method = "fd_1d_product";
+  sum.method = ReferenceSolver::fd_1d_product;
   sum.reason = su.safety ? "each barrier piece involves one feature: F is the product of 1-D survival probabilities"
                          : "the cost is a sum over features: phi is the product of 1-D solutions";
   std::vector<ProductFd::Factor> factors;
@@ -636,7 +636,7 @@ void region_block(const std::vector<double>& x, const std::vector<double>& axis,
 // One 2-D grid (k = 2) by Douglas ADI.
 std::unique_ptr<ExactSolution> solve_grid(const FdSetup& su, ReferenceSummary sum) {
   const auto& model = su.model;
-  sum.method = "fd_2d_adi";
+  sum.method = ReferenceSolver::fd_2d_adi;
   sum.reason = su.separable ? "reference.fd_split is off: one 2-D grid"
                             : (su.safety ? "a barrier piece couples the features" : "the cost couples the features");
   FeatureGrid g1 = feature_grid(model.features[0], su.T, su.region[0], su.bounds[0], su.opt);

@@ -1,11 +1,29 @@
 // Options of the exact reference solvers (`reference` section of a config).
 #pragma once
-#include <string>
+#include <array>
+
+#include "core/enum_names.hpp"
 
 namespace pirl::reference {
 
+// Which solver gives the truth (ReferenceOptions::method): `automatic`
+// ("auto") is Riccati for linear-quadratic value problems, else finite
+// differences.
+enum class ReferenceMethod { automatic, riccati, fd };
+constexpr std::array<EnumName<ReferenceMethod>, 3> enum_names(ReferenceMethod) {
+  return {{{ReferenceMethod::automatic, "auto"}, {ReferenceMethod::riccati, "riccati"}, {ReferenceMethod::fd, "fd"}}};
+}
+
+// The solver that was used (ReferenceSummary::method).
+enum class ReferenceSolver { riccati, fd_1d_product, fd_2d_adi };
+constexpr std::array<EnumName<ReferenceSolver>, 3> enum_names(ReferenceSolver) {
+  return {{{ReferenceSolver::riccati, "riccati"},
+           {ReferenceSolver::fd_1d_product, "fd_1d_product"},
+           {ReferenceSolver::fd_2d_adi, "fd_2d_adi"}}};
+}
+
 struct ReferenceOptions {
-  std::string method = "auto";  // "auto": Riccati for linear-quadratic value problems, else finite differences; "riccati" | "fd"
+  ReferenceMethod method = ReferenceMethod::automatic;
   int fd_points = 401;          // grid points per feature for finite differences
   double fd_dt = 1e-3;          // largest time step of the finite-difference solver
   double far_field_sd = 8.0;    // truncated domain: this many standard deviations beyond the data

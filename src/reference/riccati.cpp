@@ -152,7 +152,7 @@ ReducedRiccati::ReducedRiccati(const reduction::ReducedModel& model, double T,
     double a = f.drift.kind == reduction::Fit1D::Kind::affine ? f.drift.slope : 0.0;
     features_.emplace_back(a, f.alpha.value, spec.weights[i], spec.terminal_weights[i]);
   }
-  summary_.method = "riccati";
+  summary_.method = ReferenceSolver::riccati;
   summary_.problem = model.problem;
   summary_.T = T;
   OdeOptions ode;

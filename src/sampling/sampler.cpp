@@ -284,7 +284,7 @@ class Functional {
              const std::vector<int>& slot_at_step, const std::vector<double>& bridge_nu, double dt)
       : problem_(problem),
         cost_(cost),
-        trapezoid_(opt.quadrature != "left"),
+        trapezoid_(opt.quadrature == Quadrature::trapezoid),
         bridge_(opt.bridge && problem == ProblemKind::safety),
         slot_at_step_(slot_at_step),
         nu_(bridge_nu),
@@ -554,8 +554,6 @@ Plan make_plan(ProblemKind problem, double T, const std::vector<double>& t_grid,
   if (!(opt.dt_sim > 0) || !std::isfinite(opt.dt_sim))
     throw_input("simulate.dt_sim", "expected a positive step, got " + show_num(opt.dt_sim));
   if (t_grid.empty()) throw_input("grid.t", "expected at least one time");
-  if (opt.quadrature != "trapezoid" && opt.quadrature != "left")
-    throw_input("simulate.quadrature", "expected \"trapezoid\" or \"left\", got \"" + opt.quadrature + "\"");
   if (starts < 1) throw_input("simulate", "no start points");
   if (starts >= (int64_t(1) << 31)) throw_input("simulate", "too many start points");
   Plan p;
@@ -608,12 +606,12 @@ Dataset make_dataset(ProblemKind problem, int k, const std::vector<Eigen::Vector
     }
   d.meta = {{"sampler", sum.sampler},
             {"estimator", sum.estimator},
-            {"quantity", problem == ProblemKind::safety ? "F" : opt.output},
+            {"quantity", problem == ProblemKind::safety ? "F" : enum_name(opt.output)},
             {"seed", sum.seed},
             {"dt_sim", opt.dt_sim},
             {"paths", opt.paths},
             {"block", opt.block},
-            {"quadrature", opt.quadrature},
+            {"quadrature", enum_name(opt.quadrature)},
             {"bridge", problem == ProblemKind::safety && opt.bridge},
             {"rng", "philox4x32-10, stream = start << 32 | block"},
             {"wall_s", sum.wall_s}};

@@ -73,19 +73,17 @@ Eigen::VectorXd project(const systems::FeatureMap& f, Eigen::VectorXd x, const E
 }  // namespace
 
 std::vector<Eigen::VectorXd> lift_starts(const systems::FeatureMap& features,
-                                         const std::vector<Eigen::VectorXd>& xi, const std::string& lift,
+                                         const std::vector<Eigen::VectorXd>& xi, Lift lift,
                                          const Eigen::VectorXd& lift_state) {
   const int n = features.input_dim();
-  if (lift == "state" && lift_state.size() != n)
+  if (lift == Lift::state && lift_state.size() != n)
     throw_input("simulate.lift_state", "expected " + std::to_string(n) + " entries, got " +
                                            std::to_string(lift_state.size()));
-  if (lift != "state" && lift != "min_norm")
-    throw_input("simulate.lift", "expected \"min_norm\" or \"state\", got \"" + lift + "\"");
   std::vector<Eigen::VectorXd> out;
   out.reserve(xi.size());
   for (size_t s = 0; s < xi.size(); ++s) {
     Eigen::VectorXd x;
-    if (lift == "min_norm") {
+    if (lift == Lift::min_norm) {
       x = features.lift(xi[s]);
     } else if (features.linear_weights()) {
       // x₀ + Wᵀ(WWᵀ)⁻¹(ξ − Wx₀): the min-norm lift is exactly Wᵀ(WWᵀ)⁻¹.

@@ -6,6 +6,7 @@
 
 #include <Eigen/Dense>
 
+#include "sampling/options.hpp"
 #include "systems/features.hpp"
 
 namespace pirl::sampling {
@@ -18,13 +19,13 @@ std::vector<Eigen::VectorXd> tensor_grid(const std::vector<std::vector<double>>&
 void check_feature_range(const systems::FeatureMap& features, const std::vector<Eigen::VectorXd>& xi,
                          const std::string& where);
 
-// lift == "min_norm": FeatureMap::lift (the minimum-norm state for linear p;
-// x_i = ξ/500 for a sum over 500 coordinates). lift == "state": the given x₀
+// Lift::min_norm: FeatureMap::lift (the minimum-norm state for linear p;
+// x_i = ξ/500 for a sum over 500 coordinates). Lift::state: the given x₀
 // moved onto the level set: x₀ + Wᵀ(WWᵀ)⁻¹(ξ − Wx₀) for linear p, otherwise
 // Gauss–Newton steps with a finite-difference Jacobian. Throws
 // RuntimeFailure when a lifted state misses its level set.
 std::vector<Eigen::VectorXd> lift_starts(const systems::FeatureMap& features,
-                                         const std::vector<Eigen::VectorXd>& xi, const std::string& lift,
+                                         const std::vector<Eigen::VectorXd>& xi, Lift lift,
                                          const Eigen::VectorXd& lift_state);
 
 }  // namespace pirl::sampling

@@ -17,15 +17,16 @@ namespace {
 // A parameter or buffer as a column-shaped matrix (1-D tensors become one column).
 Eigen::MatrixXd to_matrix(const at::Tensor& t) { return tensor_to_matrix(t.dim() == 2 ? t : t.reshape({-1, 1})); }
 
-void activate(Eigen::VectorXd& h, const std::string& act) {
-  if (act == "tanh") {
-    h = h.array().tanh();
-  } else if (act == "sin") {
-    h = h.array().sin();
-  } else if (act == "softplus") {  // log(1 + e^x), stable for large |x|
-    for (Eigen::Index i = 0; i < h.size(); ++i) h[i] = std::max(h[i], 0.0) + std::log1p(std::exp(-std::abs(h[i])));
-  } else {  // gelu, exact (torch.gelu's default)
-    for (Eigen::Index i = 0; i < h.size(); ++i) h[i] = 0.5 * h[i] * (1.0 + std::erf(h[i] / std::sqrt(2.0)));
+void activate(Eigen::VectorXd& h, Activation act) {
+  switch (act) {
+    case Activation::tanh: h = h.array().tanh(); return;
+    case Activation::sin: h = h.array().sin(); return;
+    case Activation::softplus:  // log(1 + e^x), stable for large |x|
+      for (Eigen::Index i = 0; i < h.size(); ++i) h[i] = std::max(h[i], 0.0) + std::log1p(std::exp(-std::abs(h[i])));
+      return;
+    case Activation::gelu:  // exact (torch.gelu's default)
+      for (Eigen::Index i = 0; i < h.size(); ++i) h[i] = 0.5 * h[i] * (1.0 + std::erf(h[i] / std::sqrt(2.0)));
+      return;
   }
 }
 
@@ -55,9 +56,10 @@ DecoderNet DecoderNet::load(const std::string& path, int k, const std::string& w
     throw InputError(where + ": \"" + path + "\" has no decode(xi) method (export it with pirl features)");
   DecoderNet d;
   d.path = path;
-  d.activation = m.hasattr("activation") ? m.attr("activation").toStringRef() : std::string("tanh");
-  if (d.activation != "tanh" && d.activation != "sin" && d.activation != "softplus" && d.activation != "gelu")
-    throw InputError(where + ": \"" + path + "\" has the unknown activation \"" + d.activation + "\"");
+  const std::string activation = m.hasattr("activation") ? m.attr("activation").toStringRef() : std::string("tanh");
+  const auto act = parse_enum<Activation>(activation);
+  if (!act) throw InputError(where + ": \"" + path + "\" has the unknown activation \"" + activation + "\"");
+  d.activation = *act;
   std::map<std::string, at::Tensor> params;
   for (const auto& p : m.named_parameters()) params[p.name] = p.value;
   for (int l = 0; params.count("DW" + std::to_string(l)); ++l) {
@@ -164,7 +166,7 @@ std::string FeatureCost::describe() const {
     s << "r(xi) = sum_i w_i xi_i^2, w = [" << spec_.weights.transpose() << "]";
   } else if (spec_.kind == CostSpec::Kind::decoder) {
     s << "r(xi) = learned decoder of " << decoder_->path << " (" << decoder_->W.size() << " layers, "
-      << decoder_->activation << "), fitted on xi in [" << decoder_->lower.transpose() << "] .. ["
+      << enum_name(decoder_->activation) << "), fitted on xi in [" << decoder_->lower.transpose() << "] .. ["
       << decoder_->upper.transpose() << "]";
   } else {
     s << "r(xi) = min_j (C_j . xi + d_j), " << spec_.C.rows() << " pieces";

@@ -6,6 +6,7 @@
 
 #include <Eigen/Dense>
 
+#include "core/choices.hpp"
 #include "systems/options.hpp"
 
 namespace at {
@@ -24,7 +25,7 @@ namespace pirl::systems {
 struct DecoderNet {
   std::vector<Eigen::MatrixXd> W;  // layer l: (out × in)
   std::vector<Eigen::VectorXd> b;
-  std::string activation;          // "tanh" | "sin" | "softplus" | "gelu"
+  Activation activation = Activation::tanh;
   Eigen::VectorXd lower, upper;    // ξ̂ range of the training states (buffers xi_lower, xi_upper)
   std::string path;
 

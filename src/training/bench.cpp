@@ -17,12 +17,6 @@ namespace pirl::training {
 
 namespace {
 
-models::JetMode jet_mode(const std::string& second_order) {
-  if (second_order == "weighted") return models::JetMode::weighted;
-  if (second_order == "diagonal") return models::JetMode::diagonal;
-  return models::JetMode::generator;
-}
-
 // One training setup: its own network, optimiser and (shared) data.
 struct StepRunner {
   models::PinnMlp net{nullptr};
@@ -66,12 +60,12 @@ models::PinnOptions network_of(const BenchCase& b) {
 }
 
 StepRunner make_runner(const BenchCase& b, models::DerivativePath path, uint64_t seed, c10::Device device) {
-  auto dtype = b.dtype == "float64" ? torch::kDouble : torch::kFloat;
+  auto dtype = b.dtype == FloatType::float64 ? torch::kDouble : torch::kFloat;
   auto opt = torch::TensorOptions().dtype(dtype);  // drawn on the CPU generator, then moved: the same data anywhere
   StepRunner t;
   t.path = path;
   t.k = b.k;
-  t.mode = jet_mode(b.second_order);
+  t.mode = b.second_order;
   // Both paths start from the same network, drawn from a generator of its own.
   t.net = models::PinnMlp(network_of(b), at::make_generator<at::CPUGeneratorImpl>(seed));
   t.net->to(device, dtype);
@@ -108,7 +102,7 @@ BenchResult bench_case(const BenchCase& b, const BenchOptions& opt) {
   const models::PinnOptions po = network_of(b);
   // The bench names the jet explicitly: an unsupported case is an input error.
   const c10::Device device(opt.device);
-  auto jet_path = models::resolve_derivatives(po, b.k, "jet", opt.log, device);
+  auto jet_path = models::resolve_derivatives(po, b.k, models::Derivatives::jet, opt.log, device);
   StepRunner ag = make_runner(b, models::DerivativePath::autograd, opt.seed, device);
   StepRunner jet = make_runner(b, jet_path, opt.seed, device);
 
@@ -131,7 +125,7 @@ BenchResult bench_case(const BenchCase& b, const BenchOptions& opt) {
   r.jet_ms = median(r.jet_ms_repeats);
   r.autograd_ms_min = *std::min_element(r.autograd_ms_repeats.begin(), r.autograd_ms_repeats.end());
   r.jet_ms_min = *std::min_element(r.jet_ms_repeats.begin(), r.jet_ms_repeats.end());
-  r.flops_per_step = models::jet_flops(po, b.k, b.points, jet_mode(b.second_order));
+  r.flops_per_step = models::jet_flops(po, b.k, b.points, b.second_order);
   return r;
 }
 

@@ -9,12 +9,12 @@
 // Adam step (training::FusedAdam, the trainer's optimiser). Both paths take
 // the same step; only the jet differs. second_order picks the jet's mode
 // (models/pinn.hpp):
-//   "generator" (the default, the trainer's way): the whole operator
+//   generator (the default, the trainer's way): the whole operator
 //       u_t + sum drift_i u_i + 1/2 sum alpha_i u_ii as one stream of the
 //       fused jet, with no first-order stream along t (4 streams for k = 2);
-//   "weighted": alpha as per-point weights, one second-order stream, the
+//   weighted: alpha as per-point weights, one second-order stream, the
 //       first derivatives along every input (5 streams);
-//   "diagonal": the k diagonal second derivatives, weighted afterwards (6).
+//   diagonal: the k diagonal second derivatives, weighted afterwards (6).
 // Autograd forms the same sums from its full gradient and diagonal.
 #pragma once
 #include <cstdint>
@@ -22,6 +22,9 @@
 #include <iostream>
 #include <string>
 #include <vector>
+
+#include "core/choices.hpp"
+#include "models/choices.hpp"
 
 namespace pirl::training {
 
@@ -31,10 +34,10 @@ struct BenchCase {
   int64_t data_points = 100;  // of `points`, those with a data term (anchors)
   int64_t k = 2;              // features; the network has k + 1 inputs
   std::vector<int64_t> hidden = {32, 32, 32};
-  std::string activation = "tanh";
-  std::string dtype = "float32";
+  Activation activation = Activation::tanh;
+  FloatType dtype = FloatType::float32;
   int64_t steps = 100;                     // timed steps per repeat and path
-  std::string second_order = "generator";  // "generator" | "weighted" | "diagonal"
+  models::JetMode second_order = models::JetMode::generator;
 };
 
 struct BenchResult {

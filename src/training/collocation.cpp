@@ -32,7 +32,7 @@ void collocation_points(const Domain& dom, const TrainOptions& o, uint64_t seed,
   RandomStream rs(seed, streams::kCollocation + uint64_t(epoch));
   std::vector<double> shift(static_cast<size_t>(d));
   for (auto& s : shift) s = rs.uniform();
-  const bool uniform = o.sampler == "random";
+  const bool uniform = o.sampler == CollocationSampler::random;
   X.resize(n, k);
   T.resize(n);
   for (int64_t i = 0; i < n; ++i) {

@@ -16,19 +16,17 @@ bool value_problem(const Domain& dom) { return dom.model.problem == reduction::P
 
 }  // namespace
 
-std::string resolve_output(const Domain& dom, const TrainOptions& o) {
-  if (o.output != "auto") return o.output;
-  return value_problem(dom) ? "value_exp" : "safety_linear";
+models::OutputTransform resolve_output(const Domain& dom, const TrainOptions& o) {
+  using models::OutputTransform;
+  return o.output.value_or(value_problem(dom) ? OutputTransform::value_exp : OutputTransform::safety_linear);
 }
 
-std::string resolve_residual(const Domain& dom, const TrainOptions& o) {
-  if (o.residual != "auto") return o.residual;
-  return value_problem(dom) ? "log" : "plain";
+pde::ResidualScale resolve_residual(const Domain& dom, const TrainOptions& o) {
+  return o.residual.value_or(value_problem(dom) ? pde::ResidualScale::log : pde::ResidualScale::plain);
 }
 
-std::string resolve_data_loss(const Domain& dom, const TrainOptions& o) {
-  if (o.data_loss != "auto") return o.data_loss;
-  return value_problem(dom) ? "relative" : "mse";
+DataLoss resolve_data_loss(const Domain& dom, const TrainOptions& o) {
+  return o.data_loss.value_or(value_problem(dom) ? DataLoss::relative : DataLoss::mse);
 }
 
 std::pair<double, double> pde_time_range(const Domain& dom, const TrainOptions& o) {
@@ -49,9 +47,10 @@ torch::Tensor to_tensor(const std::vector<double>& v, const torch::TensorOptions
   return torch::tensor(v, torch::kFloat64).view({-1, 1}).to(to.device(), to.dtype().toScalarType());
 }
 
-void check_data_rows(const sampling::Dataset& data, const DataSelection& sel, const std::string& data_loss,
-                     const std::string& output) {
-  if ((data_loss == "relative" || output == "value_exp") && data_loss != "log_weighted")
+void check_data_rows(const sampling::Dataset& data, const DataSelection& sel, DataLoss data_loss,
+                     models::OutputTransform output) {
+  if ((data_loss == DataLoss::relative || output == models::OutputTransform::value_exp) &&
+      data_loss != DataLoss::log_weighted)
     for (size_t r : sel.rows)
       if (!(data.rows[r].value > 0))
         throw InputError(data.where(r) + ": value phi = " + format_sci(data.rows[r].value) +
@@ -60,7 +59,7 @@ void check_data_rows(const sampling::Dataset& data, const DataSelection& sel, co
                               ? " (phi = exp(-V) underflows for V = " + format_sci(-data.rows[r].log_value) +
                                     "; train.data_loss = \"log_weighted\" fits V instead)"
                               : std::string()));
-  if (data_loss == "log_weighted")
+  if (data_loss == DataLoss::log_weighted)
     for (size_t r : sel.rows)
       if (!std::isfinite(data.rows[r].log_value) || !std::isfinite(data.rows[r].stderr_log))
         throw InputError(data.where(r) + ": V = -log phi is not finite (phi = " + format_sci(data.rows[r].value) +

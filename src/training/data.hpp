@@ -13,9 +13,9 @@
 namespace pirl::training {
 
 // The "auto" choices of TrainOptions resolved for one problem.
-std::string resolve_output(const Domain& dom, const TrainOptions& o);
-std::string resolve_residual(const Domain& dom, const TrainOptions& o);
-std::string resolve_data_loss(const Domain& dom, const TrainOptions& o);
+models::OutputTransform resolve_output(const Domain& dom, const TrainOptions& o);
+pde::ResidualScale resolve_residual(const Domain& dom, const TrainOptions& o);
+DataLoss resolve_data_loss(const Domain& dom, const TrainOptions& o);
 
 // [lo, hi] of the PDE's time domain: train.pde_t, else the data grid's.
 std::pair<double, double> pde_time_range(const Domain& dom, const TrainOptions& o);
@@ -33,8 +33,8 @@ torch::Tensor to_tensor(const std::vector<double>& v, const torch::TensorOptions
 
 // Rejects selected rows the data loss cannot fit (φ̄ <= 0 for "relative" or
 // value_exp, a non-finite V̄ for "log_weighted"), naming the row.
-void check_data_rows(const sampling::Dataset& data, const DataSelection& sel, const std::string& data_loss,
-                     const std::string& output);
+void check_data_rows(const sampling::Dataset& data, const DataSelection& sel, DataLoss data_loss,
+                     models::OutputTransform output);
 
 // The targets and weights of the selected rows, on the host. φ space:
 // ȳ = φ̄ with w = 1/(SE² + (1e-3·|φ̄|)²); V space ("log_weighted"): ȳ = V̄ =

@@ -4,9 +4,13 @@
 
 namespace pirl::training {
 
-DataLossKind data_loss_kind(const std::string& data_loss) {
-  if (data_loss == "relative") return DataLossKind::relative;
-  if (data_loss == "weighted" || data_loss == "log_weighted") return DataLossKind::weighted;
+DataLossKind data_loss_kind(DataLoss data_loss) {
+  switch (data_loss) {
+    case DataLoss::relative: return DataLossKind::relative;
+    case DataLoss::weighted:
+    case DataLoss::log_weighted: return DataLossKind::weighted;
+    case DataLoss::mse: break;
+  }
   return DataLossKind::mse;
 }
 
@@ -25,10 +29,10 @@ torch::Tensor data_term(DataLossKind kind, const torch::Tensor& u, const DataTen
 }
 
 PinnLoss::PinnLoss(models::PinnField field, const pde::FeaturePde& pde, models::JetFunction jet,
-                   pde::ResidualScale scale, const DataTensors& data, const std::string& data_loss,
+                   pde::ResidualScale scale, const DataTensors& data, DataLoss data_loss,
                    const TrainOptions& o, const RunContext& ctx)
     : field_(std::move(field)), pde_(pde), jet_(std::move(jet)), scale_(scale), data_(data),
-      kind_(data_loss_kind(data_loss)), log_space_(data_loss == "log_weighted"), o_(o), ctx_(ctx),
+      kind_(data_loss_kind(data_loss)), log_space_(data_loss == DataLoss::log_weighted), o_(o), ctx_(ctx),
       comm_(ctx.world_size() > 1 ? ctx.comm : nullptr),
       points_all_(double(o.collocation + (o.anchors ? data.n_all : 0))), rows_all_(double(data.n_all)) {}
 

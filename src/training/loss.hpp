@@ -18,7 +18,7 @@ namespace pirl::training {
 // mean ((u − ȳ)/ȳ)²; "weighted" and "log_weighted" mean (√w·(u − ȳ))²
 // (log_weighted in V space); "mse" mean (u − ȳ)².
 enum class DataLossKind { mse, relative, weighted };
-DataLossKind data_loss_kind(const std::string& data_loss);
+DataLossKind data_loss_kind(DataLoss data_loss);
 
 // The mean of e2, or, when count > 0, its sum over count (a rank's share of
 // a full-batch mean over count points).
@@ -38,7 +38,7 @@ struct LossTerms {
 class PinnLoss {
  public:
   PinnLoss(models::PinnField field, const pde::FeaturePde& pde, models::JetFunction jet, pde::ResidualScale scale,
-           const DataTensors& data, const std::string& data_loss, const TrainOptions& o, const RunContext& ctx);
+           const DataTensors& data, DataLoss data_loss, const TrainOptions& o, const RunContext& ctx);
   // The loss at the points p (differentiable); terms() holds its parts.
   torch::Tensor operator()(const PdePoints& p);
   const LossTerms& terms() const { return last_; }

@@ -42,7 +42,7 @@ DataSelection select_training_rows(const Domain& dom, const sampling::Dataset& d
     s.interior_lo = 0.0;
     s.interior_hi = dom.T / 2.0;
   }
-  const bool lateral = o.protocol == "well_posed";
+  const bool lateral = o.protocol == Protocol::well_posed;
   s.is_training.assign(data.rows.size(), false);
   for (size_t r = 0; r < data.rows.size(); ++r) {
     const auto& row = data.rows[r];
@@ -75,7 +75,7 @@ models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uin
   f.net.init = o.init;
   f.seed = seed;
   f.T = dom.T;
-  f.output = models::output_transform_from_string(resolve_output(dom, o));
+  f.output = resolve_output(dom, o);
   if (o.normalize) {
     for (const auto& ax : dom.xi_axes) {
       f.lower.push_back(ax.front());
@@ -137,9 +137,9 @@ TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainO
 }
 
 double learning_rate(const TrainOptions& o, int64_t step) {
-  if (o.lr_schedule == "constant" || o.adam_steps <= 1) return o.lr;
+  if (o.lr_schedule == LrSchedule::constant || o.adam_steps <= 1) return o.lr;
   double f = double(step) / double(o.adam_steps - 1);
-  if (o.lr_schedule == "cosine") return o.lr_final + 0.5 * (o.lr - o.lr_final) * (1.0 + std::cos(M_PI * f));
+  if (o.lr_schedule == LrSchedule::cosine) return o.lr_final + 0.5 * (o.lr - o.lr_final) * (1.0 + std::cos(M_PI * f));
   return o.lr * std::pow(o.lr_final / o.lr, f);  // exponential
 }
 

@@ -8,6 +8,7 @@
 //   models::export_torchscript(res.field, run_dir / "model.pt");
 //   dir.write_json("metrics.json", io::train_metrics_json(res.summary, ev));  // io/training_json.hpp
 #pragma once
+#include <array>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -43,7 +44,7 @@ struct DataSelection {
   int64_t interior = 0;      // rows chosen for t ∈ interior_t (off the faces)
   int64_t lateral = 0;       // rows on the lateral faces of the ξ box
   double interior_lo = 0.0, interior_hi = 0.0;
-  std::string protocol;
+  Protocol protocol = Protocol::well_posed;
   std::vector<bool> is_training;  // per dataset row
 };
 DataSelection select_training_rows(const Domain& dom, const sampling::Dataset& data, const TrainOptions& o);
@@ -63,10 +64,22 @@ struct HistoryRow {
   double lr = 0, loss = 0, pde = 0, data = 0, wall_s = 0;
 };
 
+// Why the trainer stopped: every step done, or stopped early (a signal, or
+// TrainControl::stop_after) after writing a checkpoint.
+enum class Termination { completed, stopped };
+constexpr std::array<EnumName<Termination>, 2> enum_names(Termination) {
+  return {{{Termination::completed, "completed"}, {Termination::stopped, "stopped"}}};
+}
+
 struct TrainSummary {
   // What was asked and used.
   uint64_t seed = 0;
-  std::string output, residual, data_loss, protocol, dtype, derivatives;
+  models::OutputTransform output = models::OutputTransform::identity;  // resolved
+  pde::ResidualScale residual = pde::ResidualScale::plain;               // resolved
+  DataLoss data_loss = DataLoss::mse;                                    // resolved
+  Protocol protocol = Protocol::well_posed;
+  FloatType dtype = FloatType::float32;
+  models::Derivatives derivatives = models::Derivatives::autograd;       // as asked
   int64_t adam_steps = 0, lbfgs_steps = 0;  // asked
   int64_t n_collocation = 0, n_data = 0, n_data_interior = 0, n_data_lateral = 0;
   int64_t parameters = 0;
@@ -74,7 +87,7 @@ struct TrainSummary {
   // What happened.
   int64_t steps_done = 0;         // Adam steps + L-BFGS iterations completed
   int64_t resumed_from = -1;      // step of the checkpoint resumed from
-  std::string termination;        // "completed" | "stopped"
+  Termination termination = Termination::completed;
   double final_loss = 0, final_pde = 0, final_data = 0;
   double train_s = 0, steps_per_s = 0;  // this process only (excludes the run resumed from)
   std::vector<HistoryRow> history;

@@ -35,7 +35,7 @@ PinnTrainer::PinnTrainer(const Domain& dom, const sampling::Dataset& data, const
   sum_.n_data_lateral = sel.lateral;
   if (sel.rows.empty()) throw InputError("train: no dataset rows are selected as training data (train.interior_t)");
 
-  dtype_ = o.dtype == "float64" ? torch::kFloat64 : torch::kFloat32;
+  dtype_ = o.dtype == FloatType::float64 ? torch::kFloat64 : torch::kFloat32;
   dt_ = run_options(ctx, dtype_);  // RunContext::device, validated by the CLI
   check_data_rows(data, sel, sum_.data_loss, sum_.output);
   build_field();
@@ -44,7 +44,7 @@ PinnTrainer::PinnTrainer(const Domain& dom, const sampling::Dataset& data, const
   points_.emplace(dom, o, ctx.seed, *pde_, tensors_, dt_, shard_of(o.collocation, ctx.rank(), ctx.world_size()),
                   comm_ != nullptr);
   sum_.n_collocation = o.collocation;
-  loss_.emplace(res_.field, *pde_, jet_, pde::residual_scale_from_string(sum_.residual), tensors_, sum_.data_loss, o,
+  loss_.emplace(res_.field, *pde_, jet_, sum_.residual, tensors_, sum_.data_loss, o,
                 ctx);
   total_ = o.adam_steps + o.lbfgs_steps;
   adam_ = std::make_unique<FusedAdam>(res_.field->parameters(), torch::optim::AdamOptions(o.lr));
@@ -73,13 +73,13 @@ void PinnTrainer::build_field() {
 }
 
 void PinnTrainer::build_data() {
-  const bool log_space = sum_.data_loss == "log_weighted";
-  if (log_space && sum_.output != "value_exp")
+  const bool log_space = sum_.data_loss == DataLoss::log_weighted;
+  if (log_space && sum_.output != models::OutputTransform::value_exp)
     throw InputError("train.data_loss: \"log_weighted\" fits V = -log phi and needs train.output = value_exp "
-                     "(a value problem), got output " + sum_.output);
+                     "(a value problem), got output " + std::string(enum_name(sum_.output)));
   rows_ = data_rows(data_, res_.selection, dom_.k(), log_space);
   const std::vector<double> sqrt_w = scaled_sqrt_weights(rows_.w, rows_.y, log_space);
-  if (dtype_ == torch::kFloat32 && sum_.data_loss == "weighted")
+  if (dtype_ == torch::kFloat32 && sum_.data_loss == DataLoss::weighted)
     check_float32_weighted(data_, res_.selection, rows_, sqrt_w);
   tensors_ = data_tensors(rows_, sqrt_w, dt_, shard_of(int64_t(rows_.y.size()), ctx_.rank(), ctx_.world_size()),
                           comm_ != nullptr);
@@ -90,9 +90,9 @@ TrainResult PinnTrainer::run() {
   if (!control_.dir.empty() && ctx_.writes()) std::filesystem::create_directories(control_.dir);
   start_step_ = step_;
   progress_.emplace("train", total_, "steps", *ctx_.log, 1.0, ctx_.progress, start_step_);
-  sum_.termination = "completed";
+  sum_.termination = Termination::completed;
   adam_phase();
-  if (sum_.termination == "completed" && o_.lbfgs_steps > 0) lbfgs_phase();
+  if (sum_.termination == Termination::completed && o_.lbfgs_steps > 0) lbfgs_phase();
   finish();
   return res_;
 }
@@ -121,7 +121,7 @@ void PinnTrainer::adam_phase() {
     if (o_.checkpoint_every > 0 && step_ % o_.checkpoint_every == 0) save_checkpoint();
     interrupt_now("Adam");
     if (stop_now()) {
-      sum_.termination = "stopped";
+      sum_.termination = Termination::stopped;
       return;
     }
   }
@@ -156,7 +156,7 @@ void PinnTrainer::lbfgs_phase() {
     }
     interrupt_now("L-BFGS");
     if (stop_now()) {
-      sum_.termination = "stopped";
+      sum_.termination = Termination::stopped;
       return;
     }
   }

@@ -88,7 +88,7 @@ std::string PinnTrainer::diagnose(const char* phase) const {
           m << "; the coefficient " << name << "(xi) there is " << format_sci(c.reshape({-1})[i].item<double>());
     } else {
       m << ": every PDE residual is finite but the mean of their squares overflows (the residual is too large for "
-        << o_.dtype << ")";
+        << enum_name(o_.dtype) << ")";
     }
   } else if (!std::isfinite(last.data) && last.ud.defined()) {
     const int64_t i = first_bad(last.ud - tensors_.y);

@@ -74,10 +74,10 @@ TEST(Device, FusedJetStepsAsideOffTheCpu) {
   po.hidden = {16, 16};
   const c10::Device cuda(c10::kCUDA, 0);
   std::ostringstream log;
-  EXPECT_EQ(models::resolve_derivatives(po, 2, "auto", &log, cuda), models::DerivativePath::autograd);
+  EXPECT_EQ(models::resolve_derivatives(po, 2, models::Derivatives::automatic, &log, cuda), models::DerivativePath::autograd);
   EXPECT_TRUE(has(log.str(), "the fused jet runs on the CPU only, the device is cuda:0")) << log.str();
-  EXPECT_THROW(models::resolve_derivatives(po, 2, "jet", nullptr, cuda), InputError);
-  EXPECT_EQ(models::resolve_derivatives(po, 2, "autograd", nullptr, cuda), models::DerivativePath::autograd);
+  EXPECT_THROW(models::resolve_derivatives(po, 2, models::Derivatives::jet, nullptr, cuda), InputError);
+  EXPECT_EQ(models::resolve_derivatives(po, 2, models::Derivatives::autograd, nullptr, cuda), models::DerivativePath::autograd);
 }
 
 TEST(Device, FlagIsCheckedForEveryTensorCommand) {

@@ -31,8 +31,8 @@ TEST(ControlConfig, DefaultsAreResolved) {
   ASSERT_EQ(c.initial_features.size(), 1u);
   EXPECT_DOUBLE_EQ(c.horizon, 1.5);
   EXPECT_DOUBLE_EQ(c.dt, 0.01);
-  EXPECT_EQ(c.model, "train");
-  EXPECT_EQ(c.controllers, (std::vector<std::string>{"pinn", "optimal", "zero"}));
+  EXPECT_TRUE(c.model_file.empty());  // "train"
+  EXPECT_EQ(enum_name_list(c.controllers), (std::vector<std::string>{"pinn", "optimal", "zero"}));
   EXPECT_TRUE(c.refine.enabled);
   EXPECT_EQ(cfg.resolved["control"]["refine"]["replications"], 16);
   EXPECT_EQ(cfg.resolved["control"]["horizon"], 1.5);

@@ -144,7 +144,7 @@ models::FeatureAutoencoder seeded_autoencoder(uint64_t seed) {
 features::FeaturesOptions lbfgs_refit(int64_t steps, int64_t states) {
   features::FeaturesOptions o;
   o.refit_steps = steps;
-  o.refit_optimizer = "lbfgs";
+  o.refit_optimizer = features::RefitOptimizer::lbfgs;
   o.refit_states = states;
   return o;
 }
@@ -191,7 +191,7 @@ TEST(DecoderRefit, LbfgsFitsBelowAdamInTheSameSteps) {
   models::FeatureAutoencoder lbfgs = seeded_autoencoder(2);
   const auto before = encoder_copy(lbfgs);
   const auto sa = features::refit_decoder(adam, o, data, quiet(1));
-  o.refit_optimizer = "lbfgs";
+  o.refit_optimizer = features::RefitOptimizer::lbfgs;
   o.refit_states = 1500;  // a subset: the summary's L_RC is over all 2000 training states
   const auto sl = features::refit_decoder(lbfgs, o, data, quiet(1));
   EXPECT_EQ(sl.steps, 200);
@@ -258,7 +258,7 @@ TEST(DecoderRefit, VarproEndsAtTheLeastSquaresOutputLayerAndFitsBelowTheJointFit
   vp->to(torch::kDouble);
   const auto before = encoder_copy(vp);
   const auto sj = features::refit_decoder(joint, o, data, quiet(1));
-  o.refit_optimizer = "varpro";
+  o.refit_optimizer = features::RefitOptimizer::varpro;
   const auto sv = features::refit_decoder(vp, o, data, quiet(1));
   expect_encoder_unchanged(vp, before);
   for (const auto& p : vp->decoder()->parameters()) EXPECT_EQ(p.scalar_type(), torch::kDouble);
@@ -407,7 +407,7 @@ TEST(FeaturePolish, LowersTheLossAfterAdamReproducibly) {
   // polish_dtype "float64" on a float32 run: the same Adam rows, a polish in
   // float64 (its loss before the polish is the float32 model's, widened), and
   // a float32 model afterwards, reproducibly.
-  o.polish_dtype = "float64";
+  o.polish_dtype = FloatType::float64;
   const auto wide = features::train_features(sde, o, data, quiet(3, 1));
   const auto wide2 = features::train_features(sde, o, data, quiet(3, 1));
   for (size_t i = 0; i < 30; ++i) EXPECT_EQ(wide.history[i], adam.history[i]) << "Adam step " << i + 1;
@@ -433,7 +433,7 @@ TEST(FeaturePolish, DecoderFitsLowerTheMisfitTheEncoderSees) {
   features::FeaturesOptions o = tiny_polish_options();
   o.polish_steps = 40;
   o.polish_states = 600;
-  o.polish_dtype = "float64";
+  o.polish_dtype = FloatType::float64;
   auto plain = features::train_features(sde, o, data, quiet(3, 1));
   EXPECT_TRUE(plain.polish_decoder_rc.empty());
 
@@ -485,10 +485,10 @@ TEST(FeaturePolish, ProjectedPolishEndsOnTheLeastSquaresOutputLayer) {
   const auto sde = polish_sde();
   auto data = box_data_3d(1500, 4);
   features::FeaturesOptions o = tiny_polish_options();
-  o.dtype = "float64";
+  o.dtype = FloatType::float64;
   o.polish_steps = 40;
   o.polish_states = 512;
-  o.polish_sampling = "sobol";
+  o.polish_sampling = features::PolishSampling::sobol;
   data.polish = features::sobol_box_states(o, 3, 512, 3);
   data.c_polish =
       0.5 * (data.polish.col(0) + data.polish.col(1)).array().square() + 0.5 * data.polish.col(2).array().square();
@@ -566,7 +566,7 @@ TEST(FeaturePolish, RunsOnItsOwnSobolStates) {
   o.polish_steps = 40;
   o.polish_states = 512;
   const auto subset = features::train_features(sde, o, data, quiet(3, 1));
-  o.polish_sampling = "sobol";
+  o.polish_sampling = features::PolishSampling::sobol;
   EXPECT_THROW(features::train_features(sde, o, data, quiet(3, 1)), std::logic_error);
   data.polish = features::sobol_box_states(o, 3, 512, 3);
   data.c_polish =

@@ -75,7 +75,7 @@ void estimates_follow_the_config() {
   auto c1 = io::estimate_resources(ctl, {"control", 1});
   ASSERT_NE(item(c1, "closed loop"), nullptr);
   ASSERT_NE(item(c1, "importance-sampling refinement"), nullptr);
-  EXPECT_EQ(item(c1, "PINN") != nullptr, ctl.control.model == "train");
+  EXPECT_EQ(item(c1, "PINN") != nullptr, ctl.control.model_file.empty());
   auto ctl2 = io::load_config(test::source_path("experiments/control_3d.json"),
                               {"control.rollouts=" + std::to_string(2 * ctl.control.rollouts),
                                "control.refine.replications=" + std::to_string(2 * ctl.control.refine.replications)});
@@ -85,7 +85,7 @@ void estimates_follow_the_config() {
   EXPECT_NEAR(item(c2, "importance-sampling")->seconds, 2 * item(c1, "importance-sampling")->seconds,
               1e-9 * item(c1, "importance-sampling")->seconds);
   auto ctl_file = ctl;
-  ctl_file.control.model = "model.pt";
+  ctl_file.control.model_file = "model.pt";
   EXPECT_EQ(item(io::estimate_resources(ctl_file, {"control", 1}), "PINN"), nullptr);
   EXPECT_GT(io::estimate_resources(io::load_config(test::source_path("experiments/control_3d.json"),
                                                    {"control.rollouts=4000000000", "control.block=1000000"}),

@@ -58,7 +58,7 @@ class Export : public ::testing::TestWithParam<models::OutputTransform> {};
 
 TEST_P(Export, RoundTripMatchesInMemoryModel) {
   auto fo = options(GetParam());
-  fo.net.activation = "tanh";
+  fo.net.activation = Activation::tanh;
   models::PinnField field(fo);
   // Train-like perturbation so that biases are nonzero.
   {

@@ -37,7 +37,7 @@ PinnMlp make_net(const Case& c, torch::Dtype dtype, uint64_t seed) {
   o.inputs = c.d;
   o.outputs = c.K;
   o.hidden = c.hidden;
-  o.activation = c.activation;
+  o.activation = *parse_enum<Activation>(c.activation);
   PinnMlp net(o);
   {
     torch::NoGradGuard g;
@@ -145,7 +145,7 @@ TEST(EncoderJet, SupportNamesWhatIsMissing) {
   EXPECT_FALSE(jet3_supports(o, &why));
   EXPECT_NE(why.find("9 inputs"), std::string::npos) << why;
   o.inputs = 3;
-  o.activation = "gelu";
+  o.activation = Activation::gelu;
   EXPECT_FALSE(jet3_supports(o, &why));
   EXPECT_NE(why.find("gelu"), std::string::npos) << why;
 }

@@ -50,7 +50,7 @@ PinnMlp make_net(const NetCase& c, torch::Dtype dtype, uint64_t seed) {
   PinnOptions o;
   o.inputs = c.k + 1;
   o.hidden = c.hidden;
-  o.activation = c.activation;
+  o.activation = *parse_enum<Activation>(c.activation);
   PinnMlp net(o);
   {
     // Non-zero biases and a wider weight scale than Glorot, so that every
@@ -228,7 +228,7 @@ TEST(FusedJet, RejectsPointsThatRequireGrad) {
 // weighted: the jet takes alpha as per-point weights; generator: the whole
 // operator u_t + sum drift_i u_i + 1/2 sum alpha_i u_ii as one stream (the
 // trainer's way).
-std::vector<double> train_curve(const std::string& derivatives, int steps, JetMode mode = JetMode::diagonal) {
+std::vector<double> train_curve(Derivatives derivatives, int steps, JetMode mode = JetMode::diagonal) {
   NetCase c{{16, 16}, "tanh", 2};
   PinnMlp net = make_net(c, torch::kDouble, 42);
   auto gen = at::make_generator<at::CPUGeneratorImpl>(9);
@@ -266,8 +266,8 @@ std::vector<double> train_curve(const std::string& derivatives, int steps, JetMo
 }
 
 TEST(FusedJet, HundredAdamStepsFollowTheAutogradLossCurve) {
-  auto ag = train_curve("autograd", 100);
-  auto jet = train_curve("jet", 100);
+  auto ag = train_curve(Derivatives::autograd, 100);
+  auto jet = train_curve(Derivatives::jet, 100);
   ASSERT_EQ(ag.size(), jet.size());
   // The run must actually move, or agreement would be trivial.
   EXPECT_LT(ag.back(), 0.5 * ag.front());
@@ -275,17 +275,17 @@ TEST(FusedJet, HundredAdamStepsFollowTheAutogradLossCurve) {
 }
 
 TEST(FusedJet, WeightedModeFollowsTheDiagonalAutogradLossCurve) {
-  auto ag = train_curve("autograd", 100);  // the diagonal, weighted afterwards
-  auto jet = train_curve("jet", 100, JetMode::weighted);
+  auto ag = train_curve(Derivatives::autograd, 100);  // the diagonal, weighted afterwards
+  auto jet = train_curve(Derivatives::jet, 100, JetMode::weighted);
   ASSERT_EQ(ag.size(), jet.size());
   EXPECT_LT(ag.back(), 0.5 * ag.front());
   for (size_t i = 0; i < ag.size(); ++i) EXPECT_NEAR(jet[i], ag[i], 1e-8 * std::abs(ag[i])) << "step " << i;
 }
 
 TEST(FusedJet, GeneratorModeFollowsTheDiagonalAutogradLossCurve) {
-  auto ag = train_curve("autograd", 100);  // the diagonal and the full gradient, combined afterwards
-  auto jet = train_curve("jet", 100, JetMode::generator);
-  auto ag_gen = train_curve("autograd", 100, JetMode::generator);
+  auto ag = train_curve(Derivatives::autograd, 100);  // the diagonal and the full gradient, combined afterwards
+  auto jet = train_curve(Derivatives::jet, 100, JetMode::generator);
+  auto ag_gen = train_curve(Derivatives::autograd, 100, JetMode::generator);
   ASSERT_EQ(ag.size(), jet.size());
   EXPECT_LT(ag.back(), 0.5 * ag.front());
   for (size_t i = 0; i < ag.size(); ++i) {
@@ -327,24 +327,24 @@ TEST(DerivativeSelection, SupportedModelsResolveToTheRequestedPath) {
   PinnOptions o;  // the default 3 x 32 tanh
   std::ostringstream log;
   EXPECT_TRUE(jet_supports(o, 2));
-  EXPECT_EQ(resolve_derivatives(o, 2, "jet", &log), DerivativePath::jet);
-  EXPECT_EQ(resolve_derivatives(o, 2, "auto", &log), DerivativePath::jet);
-  EXPECT_EQ(resolve_derivatives(o, 2, "autograd", &log), DerivativePath::autograd);
+  EXPECT_EQ(resolve_derivatives(o, 2, Derivatives::jet, &log), DerivativePath::jet);
+  EXPECT_EQ(resolve_derivatives(o, 2, Derivatives::automatic, &log), DerivativePath::jet);
+  EXPECT_EQ(resolve_derivatives(o, 2, Derivatives::autograd, &log), DerivativePath::autograd);
   EXPECT_TRUE(log.str().empty());
   for (const std::string a : {"sin", "softplus"}) {
-    o.activation = a;
+    o.activation = *parse_enum<Activation>(a);
     EXPECT_TRUE(jet_supports(o, 2)) << a;
   }
 }
 
 TEST(DerivativeSelection, UnsupportedModelFallsBackWithANoticeUnderAuto) {
   PinnOptions o;
-  o.activation = "gelu";
+  o.activation = Activation::gelu;
   std::string why;
   EXPECT_FALSE(jet_supports(o, 2, &why));
   EXPECT_NE(why.find("gelu"), std::string::npos) << why;
   std::ostringstream log;
-  EXPECT_EQ(resolve_derivatives(o, 2, "auto", &log), DerivativePath::autograd);
+  EXPECT_EQ(resolve_derivatives(o, 2, Derivatives::automatic, &log), DerivativePath::autograd);
   EXPECT_NE(log.str().find("train.derivatives"), std::string::npos) << log.str();
   EXPECT_NE(log.str().find("autograd"), std::string::npos) << log.str();
 
@@ -353,7 +353,7 @@ TEST(DerivativeSelection, UnsupportedModelFallsBackWithANoticeUnderAuto) {
   PinnMlp net(o);
   auto z = torch::rand({10, 3});
   std::ostringstream log2;
-  MlpJet a = mlp_jet(net, z, 2, "auto", &log2);
+  MlpJet a = mlp_jet(net, z, 2, Derivatives::automatic, &log2);
   MlpJet b = mlp_jet_autograd(net, z, 2);
   EXPECT_TRUE(torch::equal(a.value, b.value));
   EXPECT_TRUE(torch::equal(a.hess_diag, b.hess_diag));
@@ -362,9 +362,9 @@ TEST(DerivativeSelection, UnsupportedModelFallsBackWithANoticeUnderAuto) {
 
 TEST(DerivativeSelection, UnsupportedModelIsAnInputErrorWhenJetIsExplicit) {
   PinnOptions o;
-  o.activation = "gelu";
+  o.activation = Activation::gelu;
   try {
-    resolve_derivatives(o, 2, "jet", nullptr);
+    resolve_derivatives(o, 2, Derivatives::jet, nullptr);
     FAIL() << "expected InputError";
   } catch (const InputError& e) {
     std::string m = e.what();
@@ -373,8 +373,7 @@ TEST(DerivativeSelection, UnsupportedModelIsAnInputErrorWhenJetIsExplicit) {
   }
   PinnOptions ok;
   EXPECT_FALSE(jet_supports(ok, 4));  // q > d
-  EXPECT_THROW(resolve_derivatives(ok, 4, "jet", nullptr), InputError);
-  EXPECT_THROW(resolve_derivatives(ok, 2, "fast", nullptr), InputError);
+  EXPECT_THROW(resolve_derivatives(ok, 4, Derivatives::jet, nullptr), InputError);
 }
 
 TEST(JetFlops, CountsTheStreamGemms) {

@@ -72,7 +72,7 @@ void check_against_fd(models::OutputTransform out, reduction::ProblemKind kind, 
   // the fused jet.
   std::vector<std::pair<std::string, models::JetFunction>> fns = {{"autograd", models::mlp_jet_autograd}};
   if (models::fused_jet_available())
-    fns.push_back({"jet", models::jet_function("jet", field->net()->options(), 2, nullptr)});
+    fns.push_back({"jet", models::jet_function(models::Derivatives::jet, field->net()->options(), 2, nullptr)});
   for (const auto& [name, fn] : fns) {
     auto jw = p.jet(field, xi, t, fn, c);
     EXPECT_FALSE(jw.u_xx.defined());
@@ -82,7 +82,7 @@ void check_against_fd(models::OutputTransform out, reduction::ProblemKind kind, 
     EXPECT_EQ(jw.u_x.sizes(), (std::vector<int64_t>{n, 2}));
     auto Rw = p.residual(jw, c, scale);
     EXPECT_LT((Rw - R).abs().max().item<double>(), 1e-12 * R.abs().max().item<double>())
-        << name << " " << models::to_string(out) << " " << pde::to_string(scale);
+        << name << " " << enum_name(out) << " " << enum_name(scale);
   }
 
   torch::NoGradGuard g;
@@ -104,7 +104,7 @@ void check_against_fd(models::OutputTransform out, reduction::ProblemKind kind, 
   auto Rfd = p.residual(fd, c, scale);  // g undefined: the log form divides by u
   double err = (R - Rfd).abs().max().item<double>();
   double mag = R.abs().max().item<double>();
-  EXPECT_LT(err, 1e-6) << models::to_string(out) << " " << pde::to_string(scale) << " |R| max " << mag;
+  EXPECT_LT(err, 1e-6) << enum_name(out) << " " << enum_name(scale) << " |R| max " << mag;
   EXPECT_GT(mag, 1e-3);  // a random network is far from a solution: the test has teeth
 }
 

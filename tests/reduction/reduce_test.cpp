@@ -123,12 +123,12 @@ TEST(Reduce, UnequalColumnSumsBreakTheSumFeature) {
 
 TEST(Reduce, FitFunctionChoosesSimplestKind) {
   std::vector<double> x = {0, 1, 2, 3};
-  auto c = reduction::fit_function(x, {2, 2, 2, 2}, "auto", 1e-9);
+  auto c = reduction::fit_function(x, {2, 2, 2, 2}, reduction::ReductionOptions::Fit::automatic, 1e-9);
   EXPECT_EQ(c.kind, reduction::Fit1D::Kind::constant);
-  auto a = reduction::fit_function(x, {1, 3, 5, 7}, "auto", 1e-9);
+  auto a = reduction::fit_function(x, {1, 3, 5, 7}, reduction::ReductionOptions::Fit::automatic, 1e-9);
   EXPECT_EQ(a.kind, reduction::Fit1D::Kind::affine);
   EXPECT_NEAR(a.slope, 2.0, 1e-12);
-  auto t = reduction::fit_function(x, {0, 1, 4, 9}, "auto", 1e-9);
+  auto t = reduction::fit_function(x, {0, 1, 4, 9}, reduction::ReductionOptions::Fit::automatic, 1e-9);
   ASSERT_EQ(t.kind, reduction::Fit1D::Kind::table);
   EXPECT_NEAR(t(1.5), 2.5, 1e-12);
   EXPECT_NEAR(t(4.0), 14.0, 1e-12);  // linear extrapolation

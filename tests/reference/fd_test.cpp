@@ -34,7 +34,7 @@ reduction::ReducedModel survival_model(double alpha, double a, double b) {
 
 reference::ReferenceOptions fd_options(int points, double dt, bool split = true) {
   reference::ReferenceOptions o;
-  o.method = "fd";
+  o.method = reference::ReferenceMethod::fd;
   o.fd_points = points;
   o.fd_dt = dt;
   o.fd_split = split;
@@ -61,7 +61,7 @@ TEST(FiniteDifferences, ZeroDriftSurvivalIsErf) {
   const double alpha = 2.0, b = 0.0;
   auto m = survival_model(alpha, 0.0, b);
   auto o = reference::ReferenceOptions{};
-  o.method = "fd";
+  o.method = reference::ReferenceMethod::fd;
   double err = survival_error(m, o, [&](double x, double t) { return std::erf((b - x) / std::sqrt(2 * alpha * t)); });
   EXPECT_LT(err, 1e-4);  // measured 2.6e-5 at the defaults (401 points, dt 1e-3)
 }
@@ -72,7 +72,7 @@ TEST(FiniteDifferences, OuSurvivalFromBelowItsEquilibrium) {
     const double alpha = 1.0;
     auto m = survival_model(alpha, a, 0.0);
     auto o = reference::ReferenceOptions{};
-    o.method = "fd";
+    o.method = reference::ReferenceMethod::fd;
     double err = survival_error(m, o, [&](double x, double t) {
       const double v = alpha * (1 - std::exp(-2 * a * t)) / (2 * a);
       return std::erf(std::abs(x) / std::sqrt(2 * v));
@@ -127,7 +127,7 @@ TEST(FiniteDifferences, ValueMatchesRiccatiOnValue3d) {
   ASSERT_EQ(ric->method(), "riccati");
   // Product of 1-D Crank–Nicolson solves at the defaults.
   auto o = cfg.reference;
-  o.method = "fd";
+  o.method = reference::ReferenceMethod::fd;
   auto fd1 = reference::make_exact_solution(L.problem.model(), cfg.problem.T, cfg.grid.xi, cfg.grid.t, o);
   EXPECT_EQ(fd1->method(), "fd_1d_product");
   EXPECT_LT(max_diff(*fd1, *ric, cfg), 1e-4);  // measured 6e-6 (401 points)

@@ -100,7 +100,7 @@ TEST(ExactSolution, AutoChoosesRiccatiForValue3dAndRejectsItForSafety) {
   auto scfg = io::load_config(test::source_path("experiments/safety_3d.json"));
   io::Problem sp = io::build_problem(scfg, ctx);
   auto opt = scfg.reference;
-  opt.method = "riccati";
+  opt.method = reference::ReferenceMethod::riccati;
   try {
     reference::make_exact_solution(sp.model(), scfg.problem.T, scfg.grid.xi, scfg.grid.t, opt);
     FAIL() << "expected InputError";

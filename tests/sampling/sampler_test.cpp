@@ -90,7 +90,7 @@ void full_vs_reduced(const std::string& config, int64_t paths, double dt_sim) {
   auto cfg = load(config, {"simulate.dt_sim=" + std::to_string(dt_sim), "simulate.paths=" + std::to_string(paths)});
   auto problem = io::build_problem(cfg, quiet_ctx(1));
   std::vector<Eigen::VectorXd> xi = {Eigen::Vector2d(1.1, 1.1), Eigen::Vector2d(1.5, 2.0), Eigen::Vector2d(2.0, 1.3)};
-  auto x0 = sampling::lift_starts(*problem.features, xi, "min_norm", {});
+  auto x0 = sampling::lift_starts(*problem.features, xi, sampling::Lift::min_norm, {});
   Dataset full = sampling::simulate_full(problem.sde, *problem.features, problem.cost, cfg.problem.kind,
                                          cfg.problem.T, x0, cfg.grid.t, cfg.simulate, quiet_ctx(5));
   Dataset red = sampling::simulate_reduced(problem.model(), cfg.problem.kind, cfg.problem.T, xi, cfg.grid.t,
@@ -254,11 +254,11 @@ TEST(StartPoints, LiftsOntoLevelSets) {
   auto cfg = load("value_1000d.json");
   auto f = systems::make_features(cfg.features, cfg.n());
   std::vector<Eigen::VectorXd> xi = {Eigen::Vector2d(1.5, 2.0)};
-  auto x = sampling::lift_starts(*f, xi, "min_norm", {});
+  auto x = sampling::lift_starts(*f, xi, sampling::Lift::min_norm, {});
   EXPECT_NEAR(x[0][0], 1.5 / 500, 1e-15);
   EXPECT_NEAR(x[0][999], 2.0 / 500, 1e-15);
   Eigen::VectorXd x0 = Eigen::VectorXd::LinSpaced(1000, -1, 1);
-  auto y = sampling::lift_starts(*f, xi, "state", x0);
+  auto y = sampling::lift_starts(*f, xi, sampling::Lift::state, x0);
   EXPECT_LT((f->value(y[0]) - xi[0]).norm(), 1e-10);
   // The shift is along the feature directions only: constant within a block.
   EXPECT_NEAR((y[0] - x0)[3] - (y[0] - x0)[400], 0.0, 1e-14);

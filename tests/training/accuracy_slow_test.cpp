@@ -109,7 +109,7 @@ void value_benchmark(const char* config, const char* name, const std::string& pr
   };
   auto data = noisy(s.dom, phi, se, 17);
   auto o = budget();
-  o.protocol = protocol;
+  o.protocol = *parse_enum<training::Protocol>(protocol);
   auto res = training::train(s.dom, data, o, ctx());
   auto truth = [&](const Eigen::VectorXd& xi, double t) { return phi({xi(0), xi(1)}, t); };
   auto ev = training::evaluate(res.field, s.dom, truth, &res.selection, &data);

@@ -30,7 +30,7 @@ TEST(TrainConfig, OutputTransformMustFitTheProblem) {
 
 TEST(TrainConfig, DefaultsAreResolved) {
   auto cfg = io::load_config(test::source_path(kConfig));
-  EXPECT_EQ(cfg.train.protocol, "well_posed");
+  EXPECT_EQ(cfg.train.protocol, training::Protocol::well_posed);
   ASSERT_EQ(cfg.train.interior_t.size(), 2u);
   EXPECT_DOUBLE_EQ(cfg.train.interior_t[0], 1.0);
   EXPECT_DOUBLE_EQ(cfg.train.interior_t[1], 1.5);

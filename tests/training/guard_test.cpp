@@ -41,9 +41,9 @@ void non_finite_data_term_names_the_row() {
   for (size_t i = 0; i < ds.rows.size(); ++i) ds.rows[i].source_line = int64_t(i) + 2;
   ds.rows[3].value = 1e300;  // ξ = 1.25 at t = 0, line 5 of the file
   auto o = options();
-  o.protocol = "paper";
+  o.protocol = training::Protocol::paper;
   o.interior_t = {0.0, 1.0};
-  o.data_loss = "mse";
+  o.data_loss = training::DataLoss::mse;
   o.anchors = false;
   o.checkpoint_every = 0;
   try {

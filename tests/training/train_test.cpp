@@ -83,7 +83,7 @@ TEST(DataSelection, WellPosedAddsLateralFacesForAllTimes) {
   // 9 times x 2 faces; interior: t in {0.5, ..., 1.0} (5 times) x 7 inner points.
   EXPECT_EQ(wp.lateral, 18);
   EXPECT_EQ(wp.interior, 35);
-  o.protocol = "paper";
+  o.protocol = training::Protocol::paper;
   auto pp = training::select_training_rows(d, ds, o);
   EXPECT_EQ(pp.lateral, 0);
   EXPECT_EQ(pp.interior, 45);
@@ -99,7 +99,7 @@ TEST(Train, TinyProblemReachesStatedError) {
   auto ds = exact_data(d);
   auto res = training::train(d, ds, tiny_options(), quiet_ctx());
   auto ev = training::evaluate(res.field, d, truth, &res.selection, &ds);
-  EXPECT_EQ(res.summary.termination, "completed");
+  EXPECT_EQ(res.summary.termination, training::Termination::completed);
   EXPECT_EQ(res.summary.steps_done, 500);
   EXPECT_LT(ev.test.pct_err, 0.5) << "abs " << ev.test.abs_err;
   EXPECT_LT(ev.test_unseen.pct_err, 0.5);
@@ -155,13 +155,13 @@ TEST(Train, WeightedLossesHandleUnderflowScaleValues) {
     auto ds = lq_rows(d, lq, &smallest);
     ASSERT_LT(smallest, 1e-24);
     auto o = tiny_options();
-    o.data_loss = "weighted";
+    o.data_loss = training::DataLoss::weighted;
     o.adam_steps = 50;
     o.lbfgs_steps = 0;
     auto res = training::train(d, ds, o, quiet_ctx());
-    EXPECT_EQ(res.summary.termination, "completed");
+    EXPECT_EQ(res.summary.termination, training::Termination::completed);
     EXPECT_TRUE(std::isfinite(res.summary.final_loss));
-    o.data_loss = "log_weighted";
+    o.data_loss = training::DataLoss::log_weighted;
     res = training::train(d, ds, o, quiet_ctx());
     EXPECT_TRUE(std::isfinite(res.summary.final_loss));
   }
@@ -171,7 +171,7 @@ TEST(Train, WeightedLossesHandleUnderflowScaleValues) {
     auto d = with_cost(tiny_domain(), lq.r2);
     auto ds = lq_rows(d, lq, &smallest);
     auto o = tiny_options();
-    o.data_loss = "log_weighted";
+    o.data_loss = training::DataLoss::log_weighted;
     auto res = training::train(d, ds, o, quiet_ctx());
     auto truth_lq = [&](const Eigen::VectorXd& xi, double t) { return test::lq_phi({lq}, {xi(0)}, t, kT); };
     auto ev = training::evaluate(res.field, d, truth_lq, &res.selection, &ds);
@@ -183,18 +183,18 @@ TEST(Train, WeightedLossesHandleUnderflowScaleValues) {
   auto ds = lq_rows(d, lq, &smallest);
   ASSERT_LT(smallest, 1e-45);
   auto o = tiny_options();
-  o.data_loss = "weighted";
+  o.data_loss = training::DataLoss::weighted;
   try {
     training::train(d, ds, o, quiet_ctx());
     ADD_FAILURE() << "expected an InputError";
   } catch (const InputError& e) {
     EXPECT_NE(std::string(e.what()).find("use train.data_loss = log_weighted"), std::string::npos) << e.what();
   }
-  o.data_loss = "log_weighted";
+  o.data_loss = training::DataLoss::log_weighted;
   o.adam_steps = 20;
   o.lbfgs_steps = 0;
-  EXPECT_EQ(training::train(d, ds, o, quiet_ctx()).summary.termination, "completed");
-  o.output = "identity";
+  EXPECT_EQ(training::train(d, ds, o, quiet_ctx()).summary.termination, training::Termination::completed);
+  o.output = models::OutputTransform::identity;
   EXPECT_THROW(training::train(d, ds, o, quiet_ctx()), InputError);
 }
 
@@ -219,7 +219,7 @@ TEST(Train, ResumeIsBitIdentical) {
   for (int64_t stop : {20, 40}) {
     auto dir = test::fresh_dir("stop" + std::to_string(stop));
     auto part = training::train(d, ds, o, quiet_ctx(), {dir, false, stop});
-    EXPECT_EQ(part.summary.termination, "stopped");
+    EXPECT_EQ(part.summary.termination, training::Termination::stopped);
     EXPECT_EQ(part.summary.steps_done, stop);
     auto rest = training::train(d, ds, o, quiet_ctx(), {dir, true, -1});
     EXPECT_EQ(rest.summary.resumed_from, stop);
@@ -246,11 +246,11 @@ TEST(Train, NonFiniteLossFailsAndKeepsCheckpoint) {
   auto d = tiny_domain();
   auto ds = exact_data(d);
   auto o = tiny_options();
-  o.output = "identity";
-  o.residual = "plain";
-  o.data_loss = "mse";
+  o.output = models::OutputTransform::identity;
+  o.residual = pde::ResidualScale::plain;
+  o.data_loss = training::DataLoss::mse;
   o.lr = 1e30;
-  o.lr_schedule = "constant";
+  o.lr_schedule = training::LrSchedule::constant;
   o.checkpoint_every = 1;
   auto dir = test::fresh_dir("nan");
   EXPECT_THROW(training::train(d, ds, o, quiet_ctx(), {dir}), RuntimeFailure);

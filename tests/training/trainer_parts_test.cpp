@@ -77,9 +77,9 @@ TEST(TrainerLoss, DataTermsOnAKnownCase) {
   EXPECT_DOUBLE_EQ(training::data_term(DataLossKind::weighted, u, d).item<double>(), (1.0 + 0.0 + 4.0) / 3.0);
   // A rank's share of a full-batch mean over 6 rows: the sum over 6.
   EXPECT_DOUBLE_EQ(training::data_term(DataLossKind::mse, u, d, 6.0).item<double>(), 2.0 / 6.0);
-  EXPECT_EQ(training::data_loss_kind("log_weighted"), DataLossKind::weighted);
-  EXPECT_EQ(training::data_loss_kind("relative"), DataLossKind::relative);
-  EXPECT_EQ(training::data_loss_kind("mse"), DataLossKind::mse);
+  EXPECT_EQ(training::data_loss_kind(training::DataLoss::log_weighted), DataLossKind::weighted);
+  EXPECT_EQ(training::data_loss_kind(training::DataLoss::relative), DataLossKind::relative);
+  EXPECT_EQ(training::data_loss_kind(training::DataLoss::mse), DataLossKind::mse);
 }
 
 TEST(TrainerCollocation, PointsArePureFunctionsOfSeedAndEpochInsideTheBox) {
@@ -138,15 +138,15 @@ TEST(TrainerLoop, LearningRateSchedulesRunFromLrToLrFinal) {
   o.lr = 1e-2;
   o.lr_final = 1e-4;
   for (const char* s : {"exponential", "cosine"}) {
-    o.lr_schedule = s;
+    o.lr_schedule = *parse_enum<training::LrSchedule>(s);
     EXPECT_DOUBLE_EQ(training::learning_rate(o, 0), 1e-2) << s;
     EXPECT_NEAR(training::learning_rate(o, 10), 1e-4, 1e-18) << s;
   }
-  o.lr_schedule = "exponential";
+  o.lr_schedule = training::LrSchedule::exponential;
   EXPECT_NEAR(training::learning_rate(o, 5), 1e-3, 1e-15);  // geometric midpoint
-  o.lr_schedule = "cosine";
+  o.lr_schedule = training::LrSchedule::cosine;
   EXPECT_NEAR(training::learning_rate(o, 5), 0.5 * (1e-2 + 1e-4), 1e-15);
-  o.lr_schedule = "constant";
+  o.lr_schedule = training::LrSchedule::constant;
   EXPECT_EQ(training::learning_rate(o, 7), 1e-2);
 }
 
