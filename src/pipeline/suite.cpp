@@ -60,7 +60,8 @@ class SuiteRunner {
     const fs::path cfg = suite_.dir / e.config;
     const std::vector<std::string> sets = concat(opt_.sets, e.sets);
     // Variants rerun the entry's command; those of sample_complexity, the pipeline.
-    const std::string variant_command = e.command == "features" ? "features" : "run";
+    const bool features = e.command == io::SuiteCommand::features;
+    const ChildCommand variant_command = features ? ChildCommand::features : ChildCommand::run;
     const uint64_t first_seed = e.seeds.empty() ? ctx_.seed : e.seeds.front();
     try {
       if (e.seeds.empty()) {
@@ -100,7 +101,7 @@ class SuiteRunner {
 
   void check_resources(const SuiteChild& c, const io::ExperimentConfig& cfg) const {
     io::ResourceOptions ro;
-    ro.command = c.command;
+    ro.command = enum_name(c.command);
     ro.threads = ctx_.threads;
     io::check_resources_or_throw(cfg, ro, opt_.force, opt_.quiet, *ctx_.log);
   }
@@ -118,8 +119,9 @@ class SuiteRunner {
 
   // The entry's command at one seed, into `dir`; its metrics.
   json run_main(const io::SuiteEntry& e, const fs::path& cfg, const fs::path& dir, uint64_t seed) const {
-    if (e.command == "sample_complexity") return run_sample_complexity_entry(e, cfg, dir, seed);
-    run_child({e.command, cfg, concat(opt_.sets, e.sets), dir, seed});
+    if (e.command == io::SuiteCommand::sample_complexity) return run_sample_complexity_entry(e, cfg, dir, seed);
+    const ChildCommand command = e.command == io::SuiteCommand::features ? ChildCommand::features : ChildCommand::run;
+    run_child({command, cfg, concat(opt_.sets, e.sets), dir, seed});
     return read_metrics(dir);
   }
 
@@ -131,7 +133,7 @@ class SuiteRunner {
   }
 
   void run_child(const SuiteChild& c) const {
-    if (c.command == "features") return learn(c);
+    if (c.command == ChildCommand::features) return learn(c);
     const io::Experiment ex = load_checked(c);
     const io::RunDir dir(c.out);
     const RunContext ctx = child_context(c, ex.base.device);
@@ -140,7 +142,7 @@ class SuiteRunner {
       ro = opt_.run_options(c, dir);
     } else {
       ro.dir = &dir;
-      ro.command = c.command;
+      ro.command = enum_name(c.command);
     }
     const json m = run(ex, ctx, ro);
     if (opt_.run_done) opt_.run_done(c, ex, m, dir);
@@ -166,12 +168,12 @@ class SuiteRunner {
   // simulate --sample-complexity of one mode.
   void run_monte_carlo(const SuiteChild& c) const {
     const io::Experiment ex = load(c);
-    const io::ExperimentConfig& cfg = io::single_config(ex, c.command, opt_.quiet, *ctx_.log);
+    const io::ExperimentConfig& cfg = io::single_config(ex, enum_name(c.command), opt_.quiet, *ctx_.log);
     const io::RunDir dir(c.out);
     const RunContext ctx = child_context(c, cfg.device);
     const io::Problem problem = reduce(cfg, ctx);
     const auto s = sample_complexity(cfg, problem, ctx);
-    dir.write_resolved_config(cfg.resolved, c.command, ctx.seed, ctx.threads);
+    dir.write_resolved_config(cfg.resolved, enum_name(c.command), ctx.seed, ctx.threads);
     std::string why;
     const bool plotted = io::write_sample_complexity(dir, cfg, s, &why);
     if (opt_.sample_complexity_done) opt_.sample_complexity_done(c, s, plotted, why, dir);
@@ -187,10 +189,10 @@ class SuiteRunner {
       sets.push_back("simulate.sample_complexity.modes=[\"" + mode + "\"]");
       if (full_scale_) sets.push_back("simulate.sample_complexity.paths=" + json(paths).dump());
       const fs::path dir = out / ("mc_" + mode);
-      run_monte_carlo({"simulate", cfg, concat(opt_.sets, sets), dir, seed});
+      run_monte_carlo({ChildCommand::simulate, cfg, concat(opt_.sets, sets), dir, seed});
       mc.emplace_back(mode, read_metrics(dir));
     }
-    run_child({"run", cfg, concat(opt_.sets, e.sets), out / "pinn", seed});
+    run_child({ChildCommand::run, cfg, concat(opt_.sets, e.sets), out / "pinn", seed});
     return io::write_sample_complexity_entry(out, e.title, mc, read_metrics(out / "pinn"));
   }
 
@@ -243,7 +245,7 @@ io::SuiteSummary run_suite(const io::SuiteSpec& suite, const RunContext& ctx, co
   std::ostream& log = *opt.log;
   log << "suite: " << todo.size() << " experiments, scale " << s.scale << ", output " << opt.out.string() << "\n";
 
-  const SuiteRunner runner(suite, ctx, opt, s.scale == "full");
+  const SuiteRunner runner(suite, ctx, opt, io::suite_full_scale(opt.sets));
   std::vector<io::SuiteOutcome> outcomes;
   for (size_t i = 0; i < todo.size(); ++i) {
     const io::SuiteEntry& e = *todo[i];
