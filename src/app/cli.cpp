@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "app/cli.hpp"
+#include "io/device_spelling.hpp"
 #include "app/commands.hpp"
 #include "core/device.hpp"
 #include "core/error.hpp"
@@ -121,7 +122,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
     if (parsed.count("device")) {
       a.device = parsed["device"].as<std::string>();
       a.device_given = true;
-      pirl::validate_device(a.device, "--device");
+      io::validate_device(a.device, "--device");
     }
     a.sets = sets;
     pirl::models::jet_isa_selected();  // a bad PIRL_JET_ISA fails here, before any work

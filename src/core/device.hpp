@@ -1,7 +1,7 @@
 // The run's tensor device: where every tensor of a run is created.
 //
 // The device comes from the config's top-level "device" key or the --device
-// flag (the flag wins), is validated once by the CLI (validate_device), and
+// flag (the flag wins), is validated once in io (io/device_spelling.hpp), and
 // reaches the algorithms as RunContext::device. Code that creates tensors asks
 // for run_options(ctx, dtype) or run_device(ctx) instead of naming the CPU.
 // Host-side data (Eigen matrices, CSV rows) crosses to the device with
@@ -22,29 +22,6 @@
 #include "core/error.hpp"
 
 namespace pirl {
-
-// True for "cpu", "cuda" and "cuda:<index>": the spellings pirl accepts.
-inline bool is_device_spelling(const std::string& d) {
-  if (d == "cpu" || d == "cuda") return true;
-  return d.rfind("cuda:", 0) == 0 && d.size() > 5 && d.size() < 10 &&
-         d.find_first_not_of("0123456789", 5) == std::string::npos;
-}
-
-// Throws InputError "<where>: ..." unless `d` is a device this LibTorch build
-// and machine have. The Debian build is CPU-only, so any cuda is refused.
-inline void validate_device(const std::string& d, const std::string& where) {
-  if (d == "cpu") return;
-  if (!is_device_spelling(d))
-    throw_input(where, "expected \"cpu\", \"cuda\" or \"cuda:<index>\", got \"" + d + "\"");
-  if (!torch::cuda::is_available())
-    throw_input(where, "\"" + d +
-                           "\": this LibTorch build (or machine) has no CUDA device; it runs on the CPU only: use "
-                           "\"cpu\"");
-  const long index = d.size() > 5 ? std::stol(d.substr(5)) : 0;
-  if (index >= long(torch::cuda::device_count()))
-    throw_input(where, "\"" + d + "\": only " + std::to_string(torch::cuda::device_count()) +
-                           " CUDA device(s) (cuda:0..)");
-}
 
 inline c10::Device run_device(const RunContext& ctx) { return c10::Device(ctx.device); }
 

@@ -1,4 +1,5 @@
 #include "io/bench.hpp"
+#include "io/device_spelling.hpp"
 
 #include "core/device.hpp"
 #include "core/error.hpp"

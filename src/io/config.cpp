@@ -1,4 +1,5 @@
 #include "io/config.hpp"
+#include "io/device_spelling.hpp"
 
 #include <cmath>
 #include <sstream>

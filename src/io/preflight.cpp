@@ -1,4 +1,5 @@
 #include "io/preflight.hpp"
+#include "io/device_spelling.hpp"
 
 #include <cstdlib>
 

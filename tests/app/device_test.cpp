@@ -9,6 +9,7 @@
 #include <torch/torch.h>
 
 #include "core/device.hpp"
+#include "io/device_spelling.hpp"
 #include "core/error.hpp"
 #include "models/jet.hpp"
 #include "support/test_support.hpp"
@@ -26,19 +27,19 @@ nlohmann::json tiny_config() {
 bool has(const std::string& s, const std::string& part) { return s.find(part) != std::string::npos; }
 
 TEST(Device, SpellingsAndValidation) {
-  for (std::string d : {"cpu", "cuda", "cuda:0", "cuda:12"}) EXPECT_TRUE(is_device_spelling(d)) << d;
+  for (std::string d : {"cpu", "cuda", "cuda:0", "cuda:12"}) EXPECT_TRUE(io::is_device_spelling(d)) << d;
   for (std::string d : {"", "gpu", "CPU", "cuda:", "cuda:-1", "cuda:x", "cuda:1234567890", "cuda0"})
-    EXPECT_FALSE(is_device_spelling(d)) << d;
-  EXPECT_NO_THROW(validate_device("cpu", "device"));
+    EXPECT_FALSE(io::is_device_spelling(d)) << d;
+  EXPECT_NO_THROW(io::validate_device("cpu", "device"));
   try {
-    validate_device("gpu", "device");
+    io::validate_device("gpu", "device");
     FAIL() << "gpu accepted";
   } catch (const InputError& e) {
     EXPECT_TRUE(has(e.what(), "device: expected \"cpu\", \"cuda\" or \"cuda:<index>\", got \"gpu\"")) << e.what();
   }
   if (torch::cuda::is_available()) GTEST_SKIP() << "this LibTorch build has CUDA";
   try {
-    validate_device("cuda:1", "device");
+    io::validate_device("cuda:1", "device");
     FAIL() << "cuda accepted on a CPU-only build";
   } catch (const InputError& e) {
     EXPECT_TRUE(has(e.what(), "device: \"cuda:1\": this LibTorch build (or machine) has no CUDA device")) << e.what();
