@@ -111,11 +111,9 @@ struct FeaturesOptions {
   // Which states the polish runs on. "subset": a seeded random subset of the
   // training states. "sobol": polish_states points of a scrambled Sobol
   // sequence in the box (seeded; neither training nor held-out states). The
-  // polish fits its few thousand states closely, and a random subset's
-  // sampling noise is what it then fits: on features_3d's [16, 64, 128, 64,
-  // 16] the x3-like feature took up an (x1 - x2) component that the polish
-  // subset's L_RC favours and the whole grid's removes. A Sobol set's error
-  // in the mean of a smooth function is far smaller (8x in that gradient).
+  // polish fits its few thousand states closely, so a random subset's
+  // sampling noise is what it then fits; a Sobol set's error in the mean of a
+  // smooth function is far smaller (docs/feature-learning-studies.md).
   PolishSampling polish_sampling = PolishSampling::subset;
   // w_RC of the polish (> 0; unset: w_rc). The Adam phase needs the
   // reconstruction to find the cost's features; at the end of it the loss's
@@ -143,8 +141,9 @@ struct FeaturesOptions {
   // Variable projection inside the polish: every loss evaluation solves the
   // decoder's output layer by ridge least squares (OutputProjection, as the
   // "varpro" refit, but by QR), and L-BFGS moves the encoder and the
-  // decoder's hidden layers only. L_RC then falls ~100x, so polish_w_rc
-  // must rise about as much to keep its share of the loss. No decoder fits.
+  // decoder's hidden layers only. L_RC then falls by orders of magnitude, so
+  // polish_w_rc must rise as much to keep its share of the loss. No decoder
+  // fits.
   bool polish_project = false;
   // Decoder refit: after training, the encoder is frozen and the decoder alone
   // is fitted to c(x) for this many Adam steps (lr decaying geometrically
@@ -164,8 +163,8 @@ struct FeaturesOptions {
   // L-BFGS refit: starts of the fit, the first from the trained decoder, the
   // others from it with each parameter tensor jittered by refit_jitter times
   // its RMS; the start with the lowest L_RC on the refit states is kept (the
-  // fit is non-convex: the same decoder and states can end in minima 5x
-  // apart).
+  // fit is non-convex: the same decoder and states can end in different
+  // minima).
   int64_t refit_starts = 1;
   double refit_jitter = 0.1;
   // Closing the loop: after learning, run the whole pipeline (`pirl run`) on
