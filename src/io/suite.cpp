@@ -2,7 +2,6 @@
 
 #include <cctype>
 #include <cstdio>
-#include <fstream>
 #include <memory>
 #include <thread>
 
@@ -174,14 +173,12 @@ std::string source_commit(const fs::path& dir) {
 }
 
 std::string machine_description() {
-  std::ifstream in("/proc/cpuinfo");
-  std::string line;
-  bool avx512 = false;
-  while (std::getline(in, line))
-    if (line.rfind("flags", 0) == 0) {
-      avx512 = line.find(" avx512f") != std::string::npos;
-      break;
-    }
+  // The test models/jet.cpp makes when it picks its kernels.
+#if defined(__x86_64__) && defined(__GNUC__)
+  const bool avx512 = __builtin_cpu_supports("avx512f");
+#else
+  const bool avx512 = false;
+#endif
   return cpu_model_name() + ", " + std::to_string(std::thread::hardware_concurrency()) + " cores, " +
          (avx512 ? "AVX-512" : "no AVX-512");
 }

@@ -44,6 +44,12 @@ std::vector<const io::SuiteEntry*> validate(const io::SuiteSpec& suite, const Su
   return todo;
 }
 
+// The command a run or features entry's children run (a sample_complexity
+// entry's PINN sweep and variants: the pipeline).
+ChildCommand child_command(const io::SuiteEntry& e) {
+  return e.command == io::SuiteCommand::features ? ChildCommand::features : ChildCommand::run;
+}
+
 class SuiteRunner {
  public:
   SuiteRunner(const io::SuiteSpec& suite, const RunContext& ctx, const SuiteOptions& opt, bool full_scale)
@@ -60,8 +66,7 @@ class SuiteRunner {
     const fs::path cfg = suite_.dir / e.config;
     const std::vector<std::string> sets = concat(opt_.sets, e.sets);
     // Variants rerun the entry's command; those of sample_complexity, the pipeline.
-    const bool features = e.command == io::SuiteCommand::features;
-    const ChildCommand variant_command = features ? ChildCommand::features : ChildCommand::run;
+    const ChildCommand variant_command = child_command(e);
     const uint64_t first_seed = e.seeds.empty() ? ctx_.seed : e.seeds.front();
     try {
       if (e.seeds.empty()) {
@@ -120,8 +125,7 @@ class SuiteRunner {
   // The entry's command at one seed, into `dir`; its metrics.
   json run_main(const io::SuiteEntry& e, const fs::path& cfg, const fs::path& dir, uint64_t seed) const {
     if (e.command == io::SuiteCommand::sample_complexity) return run_sample_complexity_entry(e, cfg, dir, seed);
-    const ChildCommand command = e.command == io::SuiteCommand::features ? ChildCommand::features : ChildCommand::run;
-    run_child({command, cfg, concat(opt_.sets, e.sets), dir, seed});
+    run_child({child_command(e), cfg, concat(opt_.sets, e.sets), dir, seed});
     return read_metrics(dir);
   }
 
