@@ -58,12 +58,16 @@ int run_train(const CommandArgs& a) {
       !std::filesystem::exists(out_path / "checkpoint.prev.pt"))
     throw InputError("--resume: no checkpoint at " + (out_path / "checkpoint.pt").string() +
                      " (nor checkpoint.prev.pt): nothing to resume; run without --resume");
+  RunContext ctx = a.context(cfg);
+  const io::Problem problem = pipeline::reduce(cfg, ctx);
+  // A dataset file that fails its checks under train.strict_data is refused
+  // before the run directory exists (the trainer checks it again).
+  if (from_file && cfg.train.strict_data)
+    training::enforce_data_checks(training::check_data(pipeline::domain(cfg, problem.model()), data), true, ctx,
+                                  data.source);
   // Only rank 0 of a distributed run creates and writes the run directory.
   std::optional<io::RunDir> dir_holder;
   if (a.writes()) dir_holder.emplace(a.run_dir(cfg));
-  RunContext ctx = a.context(cfg);
-
-  const io::Problem problem = pipeline::reduce(cfg, ctx);
   std::vector<double> times = cfg.grid.t;
   for (double t : cfg.evaluate.test_t) times.push_back(t);
   std::sort(times.begin(), times.end());

@@ -137,6 +137,7 @@ void parse_train(ObjectReader& r, ExperimentConfig& cfg) {
   if (o.interior_t.empty()) o.interior_t = value ? std::vector<double>{T * 2.0 / 3.0, T} : std::vector<double>{0.0, T / 2.0};
   o.interior_t = interval("interior_t", o.interior_t);
   o.exclude_test = r.boolean("exclude_test", o.exclude_test);
+  o.strict_data = r.boolean("strict_data", o.strict_data);
 
   o.w_pde = r.nonnegative("w_pde", o.w_pde);
   o.w_data = r.nonnegative("w_data", o.w_data);

@@ -196,6 +196,24 @@ void states_section(std::ostream& r, const ExperimentConfig& cfg, const RunSumma
 
 }  // namespace
 
+namespace {
+
+// The dataset's diagnostics (training/data_checks.hpp): one line when it
+// passes them, else a list of the findings.
+void data_checks_lines(std::ostream& r, const training::DataCheckReport& c) {
+  std::string checks;
+  for (const auto& k : c.checks) checks += (checks.empty() ? "" : ", ") + k;
+  if (c.ok()) {
+    r << "Data checks (" << checks << "): no findings.\n\n";
+    return;
+  }
+  r << "**Data checks (" << checks << "): " << c.findings.size() << " finding(s).**\n\n";
+  for (const auto& f : c.findings) r << "- " << f.check << ": " << f.message << "\n";
+  r << "\n";
+}
+
+}  // namespace
+
 std::string run_report_md(const ExperimentConfig& cfg, const RunSummary& s) {
   std::ostringstream r;
   const auto& ss = s.simulate.sampler;
@@ -207,8 +225,9 @@ std::string run_report_md(const ExperimentConfig& cfg, const RunSummary& s) {
   r << "\n## Reference\n\n" << enum_name(s.reference.solver.method) << ": " << s.reference.solver.reason << ".\n\n"
     << "## Data\n\n" << ss.sampler << " Monte Carlo (" << ss.estimator << "), " << ss.paths_per_start
     << " paths per start point, " << ss.starts << " start points, dt_sim = " << ss.dt_sim << ", " << format_number(ss.wall_s, 3)
-    << " s.\n\n"
-    << "## Training\n\n"
+    << " s.\n\n";
+  data_checks_lines(r, tr.data_checks);
+  r << "## Training\n\n"
     << "Protocol `" << enum_name(tr.protocol) << "`: " << tr.n_data << " data rows (" << tr.n_data_interior << " interior, "
     << tr.n_data_lateral << " on the lateral faces), " << tr.n_collocation << " collocation points; "
     << tr.adam_steps << " Adam + " << tr.lbfgs_steps << " L-BFGS steps, derivatives via " << enum_name(tr.derivatives) << ", "

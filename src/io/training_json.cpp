@@ -42,7 +42,22 @@ nlohmann::json train_metrics_json(const training::TrainSummary& s, const trainin
   j["train_s"] = s.train_s;
   j["steps_per_s"] = s.steps_per_s;
   j["train"] = to_json(s);
+  j["data_checks"] = to_json(s.data_checks);
   return j;
+}
+
+nlohmann::json to_json(const training::DataCheckReport& c) {
+  nlohmann::json findings = nlohmann::json::array();
+  for (const auto& f : c.findings)
+    findings.push_back({{"check", f.check}, {"rows", f.rows}, {"first", f.first}, {"message", f.message}});
+  const auto& g = c.coverage;
+  return {{"ok", c.ok()},
+          {"rows", c.rows},
+          {"checks", c.checks},
+          {"findings", findings},
+          {"coverage",
+           {{"grid_times", g.grid_times}, {"times_with_rows", g.times_with_rows}, {"grid_points", g.grid_points},
+            {"covered", g.covered}, {"off_grid_rows", g.off_grid_rows}}}};
 }
 
 nlohmann::json to_json(const training::StateEvalSummary& s) {

@@ -60,6 +60,9 @@ struct TrainOptions {
   // of [0, T] for value problems ([1, 1.5] for T = 1.5), the first half for safety.
   std::vector<double> interior_t;
   bool exclude_test = true;  // never train on interior rows at an evaluate.test_t slice
+  // Any finding of the dataset's diagnostics (training/data_checks.hpp) is
+  // an input error rather than a warning.
+  bool strict_data = false;
 
   // ---- loss
   double w_pde = 1.0;   // ω_p

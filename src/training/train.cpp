@@ -133,7 +133,11 @@ void write_history_csv(const std::vector<HistoryRow>& h, const std::filesystem::
 
 TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainOptions& o, const RunContext& ctx,
                   const TrainControl& control) {
-  return PinnTrainer(dom, data, o, ctx, control).run();
+  DataCheckReport checks = check_data(dom, data);
+  enforce_data_checks(checks, o.strict_data, ctx, data.source);
+  TrainResult res = PinnTrainer(dom, data, o, ctx, control).run();
+  res.summary.data_checks = std::move(checks);
+  return res;
 }
 
 double learning_rate(const TrainOptions& o, int64_t step) {

@@ -23,6 +23,7 @@
 #include "reduction/reduced_model.hpp"
 #include "sampling/dataset.hpp"
 #include "systems/cost.hpp"
+#include "training/data_checks.hpp"
 #include "training/options.hpp"
 
 namespace pirl::training {
@@ -91,6 +92,7 @@ struct TrainSummary {
   double final_loss = 0, final_pde = 0, final_data = 0;
   double train_s = 0, steps_per_s = 0;  // this process only (excludes the run resumed from)
   std::vector<HistoryRow> history;
+  DataCheckReport data_checks;  // the dataset's diagnostics (training/data_checks.hpp)
 };
 
 struct TrainResult {
@@ -100,8 +102,10 @@ struct TrainResult {
 };
 
 // Trains a PINN on `data` (its rows selected by `o`) plus the PDE of `dom`.
-// Throws InputError on inconsistent inputs (exit 2) and RuntimeFailure on a
-// non-finite loss (exit 1; the last good checkpoint stays in control.dir).
+// The dataset's diagnostics (check_data) run first: each finding is a
+// warning on ctx.log, and an InputError when o.strict_data. Throws InputError
+// on inconsistent inputs (exit 2) and RuntimeFailure on a non-finite loss
+// (exit 1; the last good checkpoint stays in control.dir).
 TrainResult train(const Domain& dom, const sampling::Dataset& data, const TrainOptions& o, const RunContext& ctx,
                   const TrainControl& control = {});
 
