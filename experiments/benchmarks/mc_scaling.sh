@@ -7,6 +7,8 @@
 # LibTorch load and rendezvous included) and the ratios; checks that every
 # dataset is byte-identical to the single-process one. For reference, one
 # process with N threads runs in the same rep (what N cores give a process).
+# The last column is the command-wall speedup over the paths/s speedup: what
+# a user sees of the sampler's own speedup (issue 35's target: >= 0.9).
 # usage: experiments/benchmarks/mc_scaling.sh [PIRL] [N] [REPS]
 set -eu
 PIRL=${1:-./build/pirl}
@@ -28,7 +30,7 @@ import sys
 a,ca,b,cb,w1,w2=map(float,sys.argv[1:7]); n=sys.argv[7]; c=float(sys.argv[9])
 print(f'rep {sys.argv[8]}: 1 process x 1 thread {a:7.0f} paths/s ({w1:5.2f} s wall) | launch -n {n} {b:7.0f} paths/s '
       f'({w2:5.2f} s wall) | throughput {b/a:4.2f}x, command wall {w1/w2:4.2f}x, normals per CPU-second {cb/ca:4.2f}x'
-      f' | 1 process x {n} threads: {c/a:4.2f}x')
+      f' | 1 process x {n} threads: {c/a:4.2f}x | whole-process / internal speedup {(w1/w2)/(b/a):4.2f} (target >= 0.9)')
 " $(pps "$OUT/one_$r") $(pps "$OUT/n_$r") "$(echo "$t1 - $t0" | bc)" "$(echo "$t2 - $t1" | bc)" "$N" "$r" $(pps "$OUT/t_$r")
 done
 echo "datasets byte-identical in every rep"

@@ -8,7 +8,9 @@
 #include <cstdlib>
 #include <iostream>
 
+#include "app/cli.hpp"
 #include "app/commands.hpp"
+#include "core/interrupt.hpp"
 #include "core/error.hpp"
 #include "parallel/launch.hpp"
 
@@ -80,6 +82,20 @@ int run_launch(int argc, char** argv, std::ostream& err) {
     for (const auto& c : all_commands())
       if (c.name == o.command[0] && c.run) {
         o.command.insert(o.command.begin(), self_exe());
+        // A rank of a pirl command is a fork of this process, which has the
+        // binary and LibTorch loaded: it starts at once, where an exec would
+        // load them again (a second process start on the job's critical path).
+        o.run_in_child = [](const std::vector<std::string>& command) {
+          interrupt_flag().store(0);
+          install_interrupt_handlers();  // as main() does for a command of its own
+          std::vector<std::string> args = command;
+          std::vector<char*> argv;
+          for (auto& a : args) argv.push_back(a.data());
+          argv.push_back(nullptr);
+          const int code = run_cli(int(args.size()), argv.data(), std::cerr);
+          std::cout.flush();
+          return code;
+        };
         break;
       }
     return parallel::launch(o, err);

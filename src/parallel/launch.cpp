@@ -9,6 +9,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <cstring>
 #include <thread>
 
@@ -69,6 +70,9 @@ int launch(const LaunchOptions& o, std::ostream& err) {
     for (int r = 0; r < o.nproc; ++r)
       if (alive[size_t(r)]) ::kill(pids[size_t(r)], sig);
   };
+  // Nothing buffered may be written twice, by the launcher and by a rank.
+  std::fflush(nullptr);
+  err.flush();
   for (int r = 0; r < o.nproc; ++r) {
     const pid_t pid = ::fork();
     if (pid < 0) {
@@ -94,6 +98,17 @@ int launch(const LaunchOptions& o, std::ostream& err) {
       ::setenv("MASTER_ADDR", o.master_addr.c_str(), 1);
       ::setenv("MASTER_PORT", std::to_string(port).c_str(), 1);
       ::unsetenv("PIRL_RENDEZVOUS");
+      if (o.run_in_child) {
+        int code = 1;
+        try {
+          code = o.run_in_child(o.command);
+        } catch (const std::exception& e) {
+          const std::string m = "pirl launch: rank " + std::to_string(r) + ": " + e.what() + "\n";
+          (void)!::write(2, m.data(), m.size());
+        }
+        std::fflush(nullptr);
+        ::_exit(code);  // the launcher's state is not this rank's to tear down
+      }
       ::execvp(argv[0], argv.data());
       const std::string m = "pirl launch: rank " + std::to_string(r) + ": cannot run '" + o.command[0] +
                             "': " + std::strerror(errno) + "\n";

@@ -5,6 +5,7 @@
 // rank fails (non-zero exit or killed), the others are stopped and the job
 // fails naming the rank.
 #pragma once
+#include <functional>
 #include <ostream>
 #include <string>
 #include <vector>
@@ -17,6 +18,10 @@ struct LaunchOptions {
   std::string master_addr = "127.0.0.1";
   int master_port = 0;                // 0: a free port, chosen by the kernel
   double grace_s = 10.0;              // after a failure: SIGTERM, then SIGKILL after this long
+  // When set, each rank is a fork of the launcher that runs the command in
+  // process (its exit code is the rank's) instead of exec'ing `command`:
+  // a pirl command then starts without loading the binary and LibTorch again.
+  std::function<int(const std::vector<std::string>& command)> run_in_child;
 };
 
 // Runs the job; returns the launcher's exit code: 0 when every rank exited 0;

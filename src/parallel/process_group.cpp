@@ -8,7 +8,12 @@
 #include <torch/csrc/distributed/c10d/ProcessGroupGloo.hpp>
 #include <torch/csrc/distributed/c10d/TCPStore.hpp>
 
+#include <netdb.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <chrono>
+#include <thread>
 #include <cstdlib>
 #include <cstring>
 
@@ -62,6 +67,31 @@ class GlooCommunicator final : public Communicator {
   int rank_, size_;
 };
 
+// Returns once something accepts connections at host:port, or at the
+// deadline (c10d then reports what is wrong). c10d's TCPStore client sleeps
+// a whole second after a refused connection; when the ranks start together,
+// a rank that is a little ahead of rank 0's server would put that second on
+// the job's critical path. A refused probe here costs 5 ms; an accepted one
+// is closed at once, which the store's server takes as a client leaving.
+void wait_for_listener(const std::string& host, int port, std::chrono::milliseconds timeout) {
+  addrinfo hints{};
+  hints.ai_family = AF_UNSPEC;
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* res = nullptr;
+  if (::getaddrinfo(host.c_str(), std::to_string(port).c_str(), &hints, &res) != 0 || !res) return;
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  for (bool up = false; !up && std::chrono::steady_clock::now() < deadline;) {
+    for (const addrinfo* a = res; a && !up; a = a->ai_next) {
+      const int fd = ::socket(a->ai_family, a->ai_socktype, a->ai_protocol);
+      if (fd < 0) continue;
+      up = ::connect(fd, a->ai_addr, a->ai_addrlen) == 0;
+      ::close(fd);
+    }
+    if (!up) std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ::freeaddrinfo(res);
+}
+
 }  // namespace
 
 std::unique_ptr<Communicator> connect(const ParallelOptions& o) {
@@ -78,6 +108,7 @@ std::unique_ptr<Communicator> connect(const ParallelOptions& o) {
       so.numWorkers = size_t(o.world_size);
       so.waitWorkers = true;
       so.timeout = timeout;
+      if (o.rank != 0) wait_for_listener(o.master_addr, o.master_port, timeout);
       store = c10::make_intrusive<c10d::TCPStore>(o.master_addr, so);
       host = o.master_addr;
     }
