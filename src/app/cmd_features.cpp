@@ -33,7 +33,7 @@ pipeline::FeaturesRunOptions features_options(const CommandArgs& a, bool resume)
   opt.resume_hint = a.command_line({"--resume"});
   opt.quiet = a.quiet;
   opt.check_resources = [&a](const io::ExperimentConfig& c) { a.check_resources(c); };
-  opt.run_options = [&a](const io::RunDir& sub) { return run_options(a, sub); };
+  opt.run_options = [&a](const io::RunDir& sub) { return run_options(a, &sub); };
   return opt;
 }
 

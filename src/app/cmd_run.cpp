@@ -3,6 +3,7 @@
 #include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <optional>
 
 #include "app/commands.hpp"
 #include "core/progress.hpp"
@@ -24,9 +25,9 @@ void print_run(const io::ExperimentConfig& cfg, const nlohmann::json& m, const s
 
 }  // namespace
 
-pipeline::RunOptions run_options(const CommandArgs& a, const io::RunDir& dir) {
+pipeline::RunOptions run_options(const CommandArgs& a, const io::RunDir* dir) {
   pipeline::RunOptions opt;
-  opt.dir = &dir;
+  opt.dir = dir;
   opt.command = a.command;
   opt.on_done = print_run;
   // `pirl run` does not resume; the training it ran can be continued alone.
@@ -52,11 +53,15 @@ int run_pipeline(const CommandArgs& a) {
     for (const auto& p : ex.points) a.check_resources(p.config);
   else
     a.check_resources(ex.base);
-  io::RunDir dir = a.run_dir(ex.base);
-  const nlohmann::json m = pipeline::run(ex, a.context(ex.base), run_options(a, dir));
-  if (ex.is_sweep()) {
+  // A distributed run (pirl launch -n N -- run): every rank samples its share
+  // of the paths and trains on its shard of the points; rank 0 alone creates
+  // and writes the run directory.
+  std::optional<io::RunDir> dir;
+  if (a.writes()) dir.emplace(a.run_dir(ex.base));
+  const nlohmann::json m = pipeline::run(ex, a.context(ex.base), run_options(a, dir ? &*dir : nullptr));
+  if (ex.is_sweep() && dir) {
     std::cout << "sweep " << ex.base.name << ": " << m["points"].size() << " points, "
-              << format_duration(m["wall_s"].get<double>()) << "\nwrote " << dir.path().string()
+              << format_duration(m["wall_s"].get<double>()) << "\nwrote " << dir->path().string()
               << "/{sweep.csv,metrics.json,report.md,sweep_*.png,<point>/}\n";
   }
   return 0;

@@ -38,7 +38,7 @@ CommandArgs child_args(const CommandArgs& a, const pipeline::SuiteChild& child) 
 // --sample-complexity` and `pirl features` on their own.
 void add_child_hooks(const CommandArgs& a, pipeline::SuiteOptions& opt) {
   opt.run_options = [a](const pipeline::SuiteChild& c, const io::RunDir& dir) {
-    return run_options(child_args(a, c), dir);
+    return run_options(child_args(a, c), &dir);
   };
   opt.run_done = [](const pipeline::SuiteChild&, const io::Experiment& ex, const json& m, const io::RunDir& dir) {
     if (!ex.is_sweep()) return;
@@ -61,7 +61,7 @@ void add_child_hooks(const CommandArgs& a, pipeline::SuiteOptions& opt) {
     auto child = std::make_shared<CommandArgs>(child_args(a, c));
     auto o = features_options(*child, false);
     o.check_resources = [child](const io::ExperimentConfig& cfg) { child->check_resources(cfg); };
-    o.run_options = [child](const io::RunDir& sub) { return run_options(*child, sub); };
+    o.run_options = [child](const io::RunDir& sub) { return run_options(*child, &sub); };
     return o;
   };
   opt.features_done = [](const pipeline::SuiteChild&, const io::FeaturesSummary& s, const io::RunDir& dir) {

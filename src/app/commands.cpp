@@ -75,7 +75,7 @@ const std::vector<Command>& all_commands() {
       {"launch", "N local ranks of a distributed job: pirl launch -n N -- <command> ... (e.g. -- simulate C.json)",
        false, {}, nullptr},
       {"run", "the whole pipeline: reduce, reference, simulate, train, evaluate, plots, report.md", true, {},
-       run_pipeline},
+       run_pipeline, true},
       {"reduce", "comparison-theorem reduction: alpha/beta of each feature, Assumption-1 check", true, {},
        run_reduce},
       {"bench", "time a PINN training step: autograd jet vs fused jet, side by side", true, {}, run_bench},

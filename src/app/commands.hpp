@@ -82,8 +82,9 @@ int run_simulate(const CommandArgs& a);
 int run_reference(const CommandArgs& a);
 int run_pipeline(const CommandArgs& a);
 // The pipeline options of a run into `dir` for this command line: the
-// resume hint of an interrupted training, and a line printed per finished run.
-pipeline::RunOptions run_options(const CommandArgs& a, const io::RunDir& dir);
+// resume hint of an interrupted training, and a line printed per finished
+// run. `dir` is null on the ranks of a distributed run that write nothing.
+pipeline::RunOptions run_options(const CommandArgs& a, const io::RunDir* dir);
 int run_sample_complexity(const CommandArgs& a);
 int run_suite(const CommandArgs& a);
 void add_suite_options(cxxopts::Options& o);

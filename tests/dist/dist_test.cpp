@@ -131,7 +131,7 @@ TEST(ProcessGroupSettings, BadWorldSizeOrRankIsExit2) {
     ScopedEnv env({{"WORLD_SIZE", "2"}, {"RANK", "0"}, {"MASTER_ADDR", "127.0.0.1"}, {"MASTER_PORT", "1"}});
     auto r = test::run_pirl_in_process({"reduce", cfg, "--out", (dir / "r").string(), "-q"});
     EXPECT_EQ(r.exit_code, 2) << r.err;
-    EXPECT_NE(r.err.find("distributed runs support simulate and train"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("distributed runs support simulate, train and run"), std::string::npos) << r.err;
   }
   {  // WORLD_SIZE = 1 is a single process
     ScopedEnv env({{"WORLD_SIZE", "1"}, {"RANK", "0"}});
@@ -260,6 +260,32 @@ TEST(DistributedTrain, TwoRanksMatchFullBatchTrainingInFloat64) {
             << "\n";
   EXPECT_TRUE(std::filesystem::exists(dir / "two" / "checkpoint.pt"));
   EXPECT_TRUE(std::filesystem::exists(dir / "two" / "loss_history.csv"));
+}
+
+// `pirl launch -n 2 -- run`: the whole pipeline on two ranks writes the
+// single-process dataset byte for byte (the sampling is split by work unit)
+// and the single-process model within the training tolerance (float64).
+TEST(DistributedRun, TwoRanksMatchOneProcess) {
+  auto dir = test::fresh_dir("run");
+  auto j = tiny_train_config();
+  j["simulate"] = {{"mode", "reduced"}, {"paths", 300}, {"dt_sim", 0.05}, {"block", 32}};
+  auto cfg = test::write_config(dir, "c.json", j);
+  auto r1 = test::run_pirl({"run", cfg, "--out", (dir / "one").string(), "-q"});
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  auto r2 = test::run_pirl({"launch", "-n", "2", "--", "run", cfg, "--out", (dir / "two").string(), "-q"});
+  ASSERT_EQ(r2.exit_code, 0) << r2.err;
+  const std::string a = test::read_text(dir / "one" / "dataset.csv");
+  ASSERT_FALSE(a.empty());
+  EXPECT_EQ(a, test::read_text(dir / "two" / "dataset.csv"));
+  auto m1 = test::read_json(dir / "one" / "metrics.json"), m2 = test::read_json(dir / "two" / "metrics.json");
+  EXPECT_EQ(m2["train"]["ranks"], 2);
+  EXPECT_EQ(m1["train"]["steps_done"], m2["train"]["steps_done"]);
+  const double l1 = m1["train"]["final_loss"].get<double>(), l2 = m2["train"]["final_loss"].get<double>();
+  EXPECT_NEAR(l1, l2, 1e-6 * std::max(1.0, std::abs(l1)));
+  const double e1 = m1["test"]["pct_err"].get<double>(), e2 = m2["test"]["pct_err"].get<double>();
+  EXPECT_NEAR(e1, e2, 1e-6 * std::max(1.0, e1));
+  for (const char* f : {"report.md", "model.pt", "reference.csv", "reduced_model.json"})
+    EXPECT_TRUE(std::filesystem::exists(dir / "two" / f)) << f;
 }
 
 TEST(Device, CudaIsRejectedOnACpuOnlyBuild) {
