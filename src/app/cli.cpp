@@ -143,7 +143,7 @@ int run_cli(int argc, char** argv, std::ostream& err) {
       if (po.distributed()) {
         if (!cmd->distributed)
           throw pirl::InputError("WORLD_SIZE = " + std::to_string(po.world_size) + ": `pirl " + name +
-                                 "` runs in one process; distributed runs support simulate, train and run");
+                                 "` runs in one process; distributed runs support simulate, train, run and control");
         a.comm = parallel::connect(po);
       }
     }

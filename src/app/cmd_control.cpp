@@ -64,6 +64,7 @@ int run_control(const CommandArgs& a) {
   }
   opt.open_dir = [&] { return a.run_dir(cfg); };
   const io::ControlSummary s = pipeline::control(cfg, a.context(cfg), opt);
+  if (!a.writes()) return 0;  // rank 0 of a distributed run reports
   print_control(s, cfg, io::to_json(s), a.run_dir_path(cfg).string(), s.model.source == io::ModelSource::train);
   return 0;
 }

@@ -21,7 +21,7 @@ namespace {
 const char* kUsage =
     "usage: pirl launch -n N [--port P] [--grace S] -- <command> [args...]\n"
     "  starts N local ranks on 127.0.0.1 with RANK, WORLD_SIZE, MASTER_ADDR, MASTER_PORT set;\n"
-    "  <command> is a pirl command (simulate, train, run) or a program.\n"
+    "  <command> is a pirl command (simulate, train, run, control) or a program.\n"
     "  SIGINT/SIGTERM are forwarded; if a rank fails, the others get SIGTERM (SIGKILL after --grace S,\n"
     "  default 10) and the job exits 1, naming the rank.\n";
 

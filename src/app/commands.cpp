@@ -93,7 +93,7 @@ const std::vector<Command>& all_commands() {
       {"suite", "every experiment of the paper (suite JSON), then REPORT.md: the paper's numbers beside ours", true,
        add_suite_options, run_suite},
       {"control", "closed loop: PINN controller vs exact LQ and zero control (common noise), IS refinement of u*",
-       true, add_control_options, run_control},
+       true, add_control_options, run_control, true},
       {"features", "autoencoder: learn features p(x) that reconstruct the cost and satisfy Assumption 1; encoder.pt",
        true, add_features_options, run_features},
       {"predict", "evaluate an exported model.pt at the points of a CSV (pirl predict MODEL.pt --points P.csv)",

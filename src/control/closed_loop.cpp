@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "control/dynamics.hpp"
+#include "core/communicator.hpp"
 #include "core/error.hpp"
 #include "core/parallel_for.hpp"
 #include "core/progress.hpp"
@@ -33,12 +34,11 @@ int64_t whole_steps(double span, double dt, const std::string& where) {
 
 }  // namespace
 
-ClosedLoopResult simulate_closed_loop(const systems::Sde& sde, const systems::FeatureMap& features,
-                                      const systems::FeatureCost& cost,
-                                      const std::vector<const Controller*>& controllers,
-                                      const std::vector<Eigen::VectorXd>& x0, const ClosedLoopOptions& opt,
-                                      const RunContext& ctx) {
-  Stopwatch clock;
+namespace {
+
+// The number of Euler steps; InputError for inconsistent inputs.
+int64_t check_inputs(const systems::Sde& sde, const systems::FeatureMap& features, const std::vector<Eigen::VectorXd>& x0,
+                     const ClosedLoopOptions& opt) {
   const int n = sde.dim();
   if (features.input_dim() != n)
     throw_input("features", "the features take " + std::to_string(features.input_dim()) +
@@ -52,9 +52,40 @@ ClosedLoopResult simulate_closed_loop(const systems::Sde& sde, const systems::Fe
   if (opt.block < 1) throw_input("control.block", "expected at least 1 rollout per block");
   if (!(opt.T > opt.t0)) throw_input("control.horizon", "the simulated span must have positive length");
   const int64_t steps = whole_steps(opt.T - opt.t0, opt.dt, "control.dt");
-  const int64_t nb = (opt.rollouts + opt.block - 1) / opt.block;
-  if (nb > 0xFFFF || x0.size() > 0xFFFF)
+  if ((opt.rollouts + opt.block - 1) / opt.block > 0xFFFF || x0.size() > 0xFFFF)
     throw_input("control.rollouts", "more than 65535 blocks per state or states; raise control.block");
+  return steps;
+}
+
+// A distributed run's results of one controller, summed over the ranks:
+// every rank holds zeros where the others' rollouts are, so the sums are
+// exact and the costs those of one process, bit for bit. The feature range
+// is the min / max over the ranks; the kept paths are rank 0's (block 0).
+void merge_ranks(Communicator& comm, RolloutSet& set, double& outside) {
+  for (auto& per_state : set.cost) comm.allreduce_sum(per_state.data(), per_state.size());
+  comm.allreduce_sum(&outside, 1);
+  comm.allreduce_sum(&set.control_s, 1);
+  const Eigen::Index k = set.xi_min.size();
+  std::vector<double> mm(size_t(2 * k));
+  for (Eigen::Index i = 0; i < k; ++i) mm[size_t(i)] = set.xi_min[i], mm[size_t(k + i)] = set.xi_max[i];
+  const std::vector<double> all = comm.allgather(mm.data(), mm.size());
+  for (int r = 0; r < comm.size(); ++r)
+    for (Eigen::Index i = 0; i < k; ++i) {
+      set.xi_min[i] = std::min(set.xi_min[i], all[size_t(r * 2 * k + i)]);
+      set.xi_max[i] = std::max(set.xi_max[i], all[size_t(r * 2 * k + k + i)]);
+    }
+}
+
+}  // namespace
+
+ClosedLoopResult simulate_closed_loop(const systems::Sde& sde, const systems::FeatureMap& features,
+                                      const systems::FeatureCost& cost,
+                                      const std::vector<const Controller*>& controllers,
+                                      const std::vector<Eigen::VectorXd>& x0, const ClosedLoopOptions& opt,
+                                      const RunContext& ctx) {
+  Stopwatch clock;
+  const int64_t steps = check_inputs(sde, features, x0, opt);
+  const int64_t nb = (opt.rollouts + opt.block - 1) / opt.block;
 
   BatchDynamics dyn(sde, features, cost);
   const int m = dyn.m(), k = dyn.k();
@@ -68,16 +99,24 @@ ClosedLoopResult simulate_closed_loop(const systems::Sde& sde, const systems::Fe
   }
   const int64_t keep = std::min(opt.keep_paths, std::min(opt.rollouts, opt.block));
   std::vector<std::vector<double>> control_s(size_t(S * nb), std::vector<double>(C, 0.0));
-  const bool box = opt.box_lo.size() == k && opt.box_hi.size() == k;
+  const int kb = opt.box_features ? opt.box_features->output_dim() : k;
+  const bool box = opt.box_lo.size() == kb && opt.box_hi.size() == kb;
   // Per task and controller: feature minima, maxima and the count of states outside the box.
   std::vector<std::vector<Eigen::VectorXd>> lo(size_t(S * nb)), hi(size_t(S * nb));
   std::vector<std::vector<int64_t>> outside(size_t(S * nb), std::vector<int64_t>(C, 0));
   std::atomic<int64_t> done{0};
   std::mutex progress_mutex;
-  Progress progress("closed loop", S * opt.rollouts, "rollouts", *ctx.log, 1.0, ctx.progress);
+  // A distributed run: rank r simulates the blocks r, r + N, ... (each keeps
+  // its Philox stream); the ranks then sum their disjoint results.
+  const int64_t world = ctx.world_size(), rank = ctx.rank();
+  int64_t my_rollouts = 0;
+  for (int64_t task = rank; task < S * nb; task += world)
+    my_rollouts += std::min(opt.block, opt.rollouts - (task % nb) * opt.block);
+  Progress progress("closed loop", my_rollouts, "rollouts", *ctx.log, 1.0, ctx.progress);
   const double sqdt = std::sqrt(opt.dt);
 
   parallel_for(S * nb, ctx.threads, [&](int64_t task) {
+    if (task % world != rank) return;
     const int64_t s = task / nb, b = task % nb;
     const int64_t r0 = b * opt.block, B = std::min(opt.block, opt.rollouts - r0);
     sampling::NormalStream rng(ctx.seed, control_stream(kClosedLoopTag, uint64_t(s), uint64_t(b), 0));
@@ -92,10 +131,13 @@ ClosedLoopResult simulate_closed_loop(const systems::Sde& sde, const systems::Fe
       auto& h = hi[size_t(task)][c];
       l = l.cwiseMin(XI.rowwise().minCoeff());
       h = h.cwiseMax(XI.rowwise().maxCoeff());
-      if (box && j > 0)
-        for (Eigen::Index b = 0; b < XI.cols(); ++b)
+      if (box && j > 0) {
+        const Eigen::MatrixXd XB = opt.box_features ? feature_values(*opt.box_features, X[c]) : Eigen::MatrixXd();
+        const Eigen::MatrixXd& P = opt.box_features ? XB : XI;
+        for (Eigen::Index b = 0; b < P.cols(); ++b)
           outside[size_t(task)][c] +=
-              ((XI.col(b).array() < opt.box_lo.array()) || (XI.col(b).array() > opt.box_hi.array())).any();
+              ((P.col(b).array() < opt.box_lo.array()) || (P.col(b).array() > opt.box_hi.array())).any();
+      }
       if (!keeping) return;
       for (int64_t p = 0; p < keep; ++p) kept[c * size_t(keep) + size_t(p)].col(j) = XI.col(p);
     };
@@ -155,13 +197,15 @@ ClosedLoopResult simulate_closed_loop(const systems::Sde& sde, const systems::Fe
     auto& set = res.sets[c];
     set.xi_min = Eigen::VectorXd::Constant(k, INFINITY);
     set.xi_max = Eigen::VectorXd::Constant(k, -INFINITY);
-    int64_t out = 0;
+    double out = 0;
     for (size_t q = 0; q < lo.size(); ++q) {
+      if (lo[q].empty()) continue;  // another rank's block
       set.xi_min = set.xi_min.cwiseMin(lo[q][c]);
       set.xi_max = set.xi_max.cwiseMax(hi[q][c]);
-      out += outside[q][c];
+      out += double(outside[q][c]);
     }
-    set.outside_fraction = double(out) / double(S * opt.rollouts * steps);
+    if (ctx.comm) merge_ranks(*ctx.comm, set, out);
+    set.outside_fraction = out / double(S * opt.rollouts * steps);
   }
   auto& sum = res.summary;
   sum.states = S;

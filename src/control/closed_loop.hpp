@@ -33,8 +33,11 @@ struct ClosedLoopOptions {
   int64_t block = 64;       // rollouts per work unit
   int64_t keep_paths = 6;   // feature trajectories kept per controller, from the first initial state
   // A feature box (e.g. the PINN's training box) whose exits are counted;
-  // empty = none.
+  // empty = none. The box bounds the values of `box_features` (null: the
+  // features the cost is paid on), e.g. learned features when the cost is
+  // the truth's.
   Eigen::VectorXd box_lo, box_hi;
+  const systems::FeatureMap* box_features = nullptr;
 };
 
 struct RolloutSet {

@@ -43,6 +43,12 @@ Eigen::MatrixXd apply_sigma_transpose(const systems::Diffusion& sigma, const Eig
   return sigma.diagonal().asDiagonal() * G;
 }
 
+Eigen::MatrixXd feature_values(const systems::FeatureMap& features, const Eigen::Ref<const Eigen::MatrixXd>& X) {
+  if (const auto* W = features.linear_weights()) return Eigen::MatrixXd(*W * X);
+  torch::NoGradGuard ng;
+  return columns_matrix(features.forward(rows_tensor(X)));
+}
+
 Eigen::MatrixXd feature_jacobian(const systems::FeatureMap& features, const Eigen::Ref<const Eigen::VectorXd>& x) {
   if (const auto* W = features.linear_weights()) return Eigen::MatrixXd(*W);
   torch::AutoGradMode grad(true);

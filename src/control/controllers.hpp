@@ -17,6 +17,10 @@
 
 namespace pirl::control {
 
+// p(x) for a batch of states (n×B) as k×B: W·X for linear maps, one
+// batched forward otherwise (no gradient).
+Eigen::MatrixXd feature_values(const systems::FeatureMap& features, const Eigen::Ref<const Eigen::MatrixXd>& X);
+
 class Controller {
  public:
   virtual ~Controller() = default;

@@ -162,14 +162,20 @@ RefineResult refine_control(const systems::Sde& sde, const systems::FeatureMap& 
     if (nb > 0xFFFF) throw_input("control.refine.block", "more than 65535 blocks per estimate; raise the block");
     std::vector<Rollouts> reps(static_cast<size_t>(R));
     for (auto& r : reps) {
-      r.logw.resize(Nmax);
-      r.Y.resize(k, Nmax);
+      r.logw.setZero(Nmax);
+      r.Y.setZero(k, Nmax);
     }
     const uint64_t tag = guided ? kImportanceTag : kNaiveTag;
-    Progress progress(std::string("refine ") + curve.sampler, R * Nmax, "rollouts", *ctx.log, 1.0, ctx.progress);
+    // A distributed run: rank q runs the blocks q, q + N, ... (each keeps its
+    // Philox stream), and the ranks sum their disjoint rollouts.
+    const int64_t world = ctx.world_size(), rank = ctx.rank();
+    int64_t mine = 0;
+    for (int64_t task = rank; task < R * nb; task += world) mine += std::min(opt.block, Nmax - (task % nb) * opt.block);
+    Progress progress(std::string("refine ") + curve.sampler, mine, "rollouts", *ctx.log, 1.0, ctx.progress);
     std::atomic<int64_t> done{0};
     std::mutex progress_mutex;
     parallel_for(R * nb, ctx.threads, [&](int64_t task) {
+      if (task % world != rank) return;
       const int64_t r = task / nb, b = task % nb;
       const int64_t i0 = b * opt.block, B = std::min(opt.block, Nmax - i0);
       sampling::NormalStream rng(ctx.seed, control_stream(tag, state_index, uint64_t(r), uint64_t(b)));
@@ -206,6 +212,11 @@ RefineResult refine_control(const systems::Sde& sde, const systems::FeatureMap& 
       }
     });
     if (ctx.progress) progress.finish();
+    if (ctx.comm)  // zeros where the other ranks' rollouts are: exact sums
+      for (auto& rep : reps) {
+        ctx.comm->allreduce_sum(rep.logw.data(), size_t(rep.logw.size()));
+        ctx.comm->allreduce_sum(rep.Y.data(), size_t(rep.Y.size()));
+      }
     const Eigen::VectorXd gv = guided ? res.guide : Eigen::VectorXd::Zero(k);
     for (int64_t N : Ns) {
       std::vector<Eigen::VectorXd> v, vcv;

@@ -193,7 +193,11 @@ void parse_evaluate(ObjectReader& e, ExperimentConfig& cfg) {
       throw_input(e.path_of("states"), "the state evaluation reports the test slices: give evaluate.test_t");
   }
   if (e.has("truth")) {
-    if (!e.has("states")) throw_input(e.path_of("truth"), "the truth is used by the state evaluation: give evaluate.states");
+    // It serves the state evaluation and the control command.
+    const bool control = !cfg.control.initial_states.empty() || !cfg.control.initial_features.empty();
+    if (!e.has("states") && !control)
+      throw_input(e.path_of("truth"),
+                  "the truth is used by the state evaluation and by control: give evaluate.states or a control section");
     auto tr = e.object("truth");
     ExperimentConfig tmp = cfg;  // the truth's sections, parsed by the same rules as the config's own
     parse_required_section(tr, "features", parse_features, tmp);

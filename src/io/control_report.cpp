@@ -150,6 +150,7 @@ json to_json(const ControlSummary& s) {
   metrics["model"] = model_json(s.model);
   cost_json(s, metrics);
   metrics["closed_loop"] = closed_loop_json(s);
+  metrics["costs"] = s.costs;
   metrics["notes"] = s.notes;
   metrics["refine"] = refine_json(s);
   metrics["plots"] = s.plots;

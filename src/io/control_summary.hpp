@@ -60,6 +60,10 @@ struct ControlSummary {
   control::ClosedLoopResult closed_loop;  // per controller, in control.controllers order
   std::vector<ControlState> states;       // the initial states (control.initial_states, then the lifted features)
   std::vector<std::string> notes;         // controllers left out, warnings
+  // Whose features and cost the closed loops pay and the exact controller
+  // solves: "config", or "evaluate.truth" (the system's own, when the
+  // config's features are learned).
+  std::string costs = "config";
   bool refine_ran = false;
   std::vector<ControlRefineState> refine;
   std::optional<std::string> refine_skipped;  // control.refine.enabled but impossible: why

@@ -9,6 +9,7 @@
 #include "core/format.hpp"
 #include "core/machine.hpp"
 #include "core/progress.hpp"
+#include "io/control_report.hpp"
 #include "io/plot.hpp"
 #include "io/reduced_model_json.hpp"
 #include "io/run_report.hpp"
@@ -91,6 +92,17 @@ void training_json(const FeaturesSummary& s, json& metrics) {
     metrics["final_loss"] = {{"total", res.history.back()[1]}, {"rc", res.history.back()[2]}, {"ct", res.history.back()[3]}};
 }
 
+// The closed loop of one pipeline: each controller's mean cost, the PINN's
+// and zero control's gaps to the exact LQ controller, and where it ran.
+json control_json(const ControlSummary& c, const std::string& name) {
+  const json m = to_json(c);
+  json out = {{"dir", "pipeline_" + name + "/control"}, {"costs", m["costs"]}, {"cost", m["cost"]},
+              {"notes", m["notes"]}};
+  for (const char* key : {"pinn_gap_pct", "pinn_gap_pct_se", "zero_gap_pct", "zero_gap_pct_se"})
+    if (m["cost"].contains(key)) out[key] = m["cost"][key];
+  return out;
+}
+
 json loop_json(const FeaturesLoopSummary& l) {
   json cmp = json::object();
   cmp["decoder_on_grid_box"] = {{"min", l.decoder_min},           {"max", l.decoder_max},
@@ -109,6 +121,7 @@ json loop_json(const FeaturesLoopSummary& l) {
                    {"mc_test", m["mc"].contains("test") ? m["mc"]["test"] : json()},
                    {"train_s", m["train_s"]},
                    {"wall_s", m["wall_s"]}};
+    if (r.control) cmp[r.name]["control"] = control_json(*r.control, r.name);
   }
   cmp["states_pct_err_ratio"] = cmp["learned"]["states_pct_err"].get<double>() /
                                 std::max(1e-300, cmp["analytic"]["states_pct_err"].get<double>());
@@ -287,6 +300,26 @@ std::string loop_report(const FeaturesLoopSummary& l) {
   }
   r << "\nThe learned pipeline's own grid error is against the finite-difference solution of its fitted "
        "reduced model; the state errors of both are against the same ground truth.\n\n";
+  if (l.runs.empty() || !l.runs.front().control) return r.str();
+  r << "### Control on the learned features\n\n"
+    << "`pirl control` with each pipeline's value model: u = -sigma^T grad_x V(p(x), t), the gradient through the "
+       "encoder by autograd for the learned features. Both closed loops pay the analytic cost (the learned "
+       "pipeline's `evaluate.truth`), from the same initial states with the same noise, against the same exact LQ "
+       "controller.\n\n"
+    << "| pipeline | PINN cost | exact LQ cost | zero-control cost | PINN gap to LQ, % | run |\n|---|---|---|---|---|---|\n";
+  for (const auto& run : l.runs) {
+    if (!run.control) continue;
+    const json c = control_json(*run.control, run.name);
+    auto mean = [&](const char* who) {
+      return c["cost"].contains(who) ? format_number(c["cost"][who]["mean"].get<double>(), 6) : std::string("-");
+    };
+    r << "| " << run.name << " | " << mean("pinn") << " | " << mean("optimal") << " | " << mean("zero") << " | "
+      << (c.contains("pinn_gap_pct") ? format_number(c["pinn_gap_pct"].get<double>(), 3) + " ± " +
+                                           format_number(c["pinn_gap_pct_se"].get<double>(), 2)
+                                     : std::string("-"))
+      << " | [pipeline_" << run.name << "/control](pipeline_" << run.name << "/control/metrics.json) |\n";
+  }
+  r << "\n";
   return r.str();
 }
 

@@ -15,6 +15,7 @@
 
 #include "features/learn.hpp"
 #include "features/options.hpp"
+#include "io/control_summary.hpp"
 #include "io/summary.hpp"
 #include "io/variants.hpp"
 #include "reduction/reduce.hpp"
@@ -50,6 +51,9 @@ struct FeaturesPipelineRun {
   std::string name;    // "learned" | "analytic"
   std::string config;  // pipeline_<name>.json, the config it ran (in the run directory)
   RunSummary run;
+  // With a control section: `pirl control` of that config with the run's
+  // model.pt, in pipeline_<name>/control/ (both pay the analytic cost).
+  std::optional<ControlSummary> control;
 };
 
 struct FeaturesLoopSummary {

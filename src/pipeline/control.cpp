@@ -1,9 +1,13 @@
 #include "pipeline/control.hpp"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
+#include <filesystem>
 #include <iomanip>
 #include <memory>
+#include <optional>
 #include <sstream>
 
 #include "control/closed_loop.hpp"
@@ -46,11 +50,12 @@ std::vector<Eigen::VectorXd> initial_states(const io::ExperimentConfig& cfg, con
 // Monte Carlo data on the grid, PINN training, export; returns the exported
 // model as the controller will use it.
 std::shared_ptr<control::ValueModel> train_value_model(const io::ExperimentConfig& cfg, const io::Problem& problem,
-                                                       const io::RunDir& dir, const RunContext& ctx,
+                                                       const io::RunDir* dir, const RunContext& ctx,
                                                        io::ControlModelSummary& out) {
   Stopwatch clock;
   const auto& model = problem.model();
-  *ctx.log << "[train] value model: " << sampling::tensor_grid(cfg.grid.xi).size() << " start points x "
+  if (ctx.writes())
+    *ctx.log << "[train] value model: " << sampling::tensor_grid(cfg.grid.xi).size() << " start points x "
            << cfg.simulate.paths << " paths, then " << cfg.train.adam_steps << " Adam + " << cfg.train.lbfgs_steps
            << " L-BFGS steps\n";
   sampling::SimulateOptions so = cfg.simulate;
@@ -58,11 +63,18 @@ std::shared_ptr<control::ValueModel> train_value_model(const io::ExperimentConfi
   const sampling::Dataset data = simulate(cfg, problem, so, ctx, &out.sampler);
   out.simulate_s = clock.seconds();
   training::TrainControl tc;
-  tc.dir = dir.path();
+  if (dir) tc.dir = dir->path();
   auto res = train(cfg, model, data, ctx, tc);
   out.source = io::ModelSource::train;
-  out.path = dir.file("model.pt").string();
-  models::export_torchscript(res.field, out.path);
+  // Every rank holds the same trained field and loads it as the controller
+  // will, from TorchScript: rank 0 from the run directory, the others from a
+  // file of their own (a run directory need not be shared between ranks).
+  const std::filesystem::path own =
+      std::filesystem::temp_directory_path() /
+      ("pirl_control_rank" + std::to_string(ctx.rank()) + "_" + std::to_string(::getpid()) + ".pt");
+  const std::string path = dir ? dir->file("model.pt").string() : own.string();
+  models::export_torchscript(res.field, path);
+  if (dir) out.path = path;
   out.train = res.summary;
   if (reference::riccati_applies(model)) {
     auto truth = reference(cfg, model);
@@ -70,7 +82,12 @@ std::shared_ptr<control::ValueModel> train_value_model(const io::ExperimentConfi
     out.eval = training::evaluate(res.field, domain(cfg, model), tfn, &res.selection, &data);
   }
   out.wall_s = clock.seconds();
-  return control::load_value_model(out.path, cfg.k(), "control.model", run_device(ctx));
+  auto loaded = control::load_value_model(path, cfg.k(), "control.model", run_device(ctx));
+  if (!dir) {
+    std::error_code ec;
+    std::filesystem::remove(own, ec);
+  }
+  return loaded;
 }
 
 // The controllers of control.controllers that exist for this problem.
@@ -83,19 +100,25 @@ struct Controllers {
   std::vector<const control::Controller*> used;
 };
 
-Controllers make_controllers(const io::ExperimentConfig& cfg, const io::Problem& problem,
+// The PINN controller acts on the config's features (`problem`); the exact LQ
+// controller exists where `paid` (the config, or its evaluate.truth) is a
+// linear-quadratic problem with an exact reduction onto linear features.
+Controllers make_controllers(const io::ExperimentConfig& cfg, const io::Problem& problem, const io::Problem& paid,
                              const std::shared_ptr<control::ValueModel>& value, std::vector<std::string>& notes) {
-  const auto& model = problem.model();
-  const auto& features = *problem.features;
+  const auto& model = paid.model();
+  const auto& lq_features = *paid.features;
   Controllers c;
   std::string& why = c.why_not_lq;
-  const bool lq = reference::riccati_applies(model, &why) && features.linear_weights() != nullptr && model.exact;
-  if (!lq && why.empty()) why = features.linear_weights() ? "the reduction is not exact" : "the features are not linear";
+  const bool lq = reference::riccati_applies(model, &why) && lq_features.linear_weights() != nullptr && model.exact;
+  if (!lq && why.empty())
+    why = lq_features.linear_weights() ? "the reduction is not exact"
+                                       : "the features are not linear (evaluate.truth would give the system's own)";
   if (lq) {
     c.riccati = std::make_unique<reference::ReducedRiccati>(model, cfg.problem.T, std::vector<double>{}, cfg.reference);
-    c.optimal = std::make_unique<control::LqController>(*c.riccati, cfg.problem.T, features, problem.sde.sigma());
+    c.optimal = std::make_unique<control::LqController>(*c.riccati, cfg.problem.T, lq_features, paid.sde.sigma());
   }
-  if (value) c.pinn = std::make_unique<control::ValueGradientController>("pinn", value, features, problem.sde.sigma());
+  if (value)
+    c.pinn = std::make_unique<control::ValueGradientController>("pinn", value, *problem.features, problem.sde.sigma());
   c.zero = std::make_unique<control::ZeroController>(problem.sde.noise_dim());
   for (const control::ControllerKind kind : cfg.control.controllers) {
     switch (kind) {
@@ -130,11 +153,37 @@ control::ClosedLoopOptions closed_loop_options(const io::ExperimentConfig& cfg) 
   return clo;
 }
 
+// The system's own problem when the config's features are learned
+// (evaluate.truth: the features and cost whose reduction is exact): its
+// features reduced on level sets spanning the initial states' ξ ± 2, by the
+// truth's own (analytic) reduction.
+io::Problem truth_problem(const io::ExperimentConfig& cfg, const std::vector<Eigen::VectorXd>& x0,
+                          const RunContext& ctx) {
+  io::ExperimentConfig t = cfg;
+  t.features = cfg.evaluate.truth_features;
+  t.cost = cfg.evaluate.truth_cost;
+  t.reduction = reduction::ReductionOptions{};
+  t.reduction.tolerance = cfg.reduction.tolerance;
+  const auto map = systems::make_features(t.features, cfg.n());
+  const int k = map->output_dim();
+  t.grid.xi.assign(size_t(k), {});
+  for (int i = 0; i < k; ++i) {
+    double lo = INFINITY, hi = -INFINITY;
+    for (const auto& x : x0) {
+      const double v = map->value(x)[i];
+      lo = std::min(lo, v - 2.0);
+      hi = std::max(hi, v + 2.0);
+    }
+    for (int l = 0; l < 9; ++l) t.grid.xi[size_t(i)].push_back(lo + (hi - lo) * l / 8.0);
+  }
+  return reduce(t, ctx);
+}
+
 // The value model: none (no controller needs one), trained here or loaded.
 std::shared_ptr<control::ValueModel> value_model(const io::ExperimentConfig& cfg, const io::Problem& problem,
                                                  const RunContext& ctx, const ControlRunOptions& opt,
                                                  const std::shared_ptr<control::ValueModel>& loaded,
-                                                 const io::RunDir& dir, io::ControlModelSummary& m) {
+                                                 const io::RunDir* dir, io::ControlModelSummary& m) {
   std::shared_ptr<control::ValueModel> value = loaded;
   if (!loaded && opt.model_file.empty()) {
     value = train_value_model(cfg, problem, dir, ctx, m);
@@ -163,7 +212,8 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   Stopwatch total;
   check_control_config(cfg);
   const auto& co = cfg.control;
-  std::ostream& log = *ctx.log;
+  std::ostream discard(nullptr);  // the ranks of a distributed run other than 0 print nothing
+  std::ostream& log = ctx.writes() ? *ctx.log : discard;
   const io::Problem problem = reduce(cfg, ctx);
   const auto& features = *problem.features;
   const std::vector<Eigen::VectorXd> x0 = initial_states(cfg, features);
@@ -174,8 +224,13 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   if (need_model && !opt.model_file.empty())
     loaded = control::load_value_model(opt.model_file, cfg.k(), opt.model_key, run_device(ctx));
 
-  const io::RunDir dir = opt.open_dir();
-  dir.write_resolved_config(cfg.resolved, opt.command, ctx.seed, ctx.threads);
+  // Only rank 0 of a distributed run creates and writes the run directory.
+  std::optional<io::RunDir> dir_holder;
+  if (ctx.writes()) {
+    dir_holder.emplace(opt.open_dir());
+    dir_holder->write_resolved_config(cfg.resolved, opt.command, ctx.seed, ctx.threads);
+  }
+  const io::RunDir* dir = dir_holder ? &*dir_holder : nullptr;
   io::ControlSummary s;
   s.name = cfg.name;
   s.n = cfg.n();
@@ -183,14 +238,25 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   s.rollouts = co.rollouts;
   s.block = co.block;
   auto value = need_model ? value_model(cfg, problem, ctx, opt, loaded, dir, s.model) : nullptr;
-  Controllers c = make_controllers(cfg, problem, value, s.notes);
+  // The closed loops pay the truth's cost when there is one: the learned
+  // features' decoder cost is only an approximation of it.
+  std::optional<io::Problem> truth;
+  if (cfg.evaluate.has_truth) {
+    truth = truth_problem(cfg, x0, ctx);
+    s.costs = "evaluate.truth";
+    log << "[truth] the closed loops pay the cost of evaluate.truth: " << truth->features->describe() << ", "
+        << truth->cost.describe() << (truth->model().exact ? " (exact reduction)" : " (approximate reduction)") << "\n";
+  }
+  const io::Problem& paid = truth ? *truth : problem;
+  Controllers c = make_controllers(cfg, problem, paid, value, s.notes);
 
-  const control::ClosedLoopOptions clo = closed_loop_options(cfg);
+  control::ClosedLoopOptions clo = closed_loop_options(cfg);
+  if (truth) clo.box_features = &features;  // the value model's box is in the config's features
   log << "[closed loop] " << x0.size() << " initial state(s) x " << co.rollouts << " rollouts, "
       << std::llround(co.horizon / co.dt) << " steps of dt = " << co.dt << ", n = " << cfg.n() << ", controllers:";
   for (const auto* u : c.used) log << " " << u->name();
   log << "\n";
-  s.closed_loop = control::simulate_closed_loop(problem.sde, features, problem.cost, c.used, x0, clo, ctx);
+  s.closed_loop = control::simulate_closed_loop(paid.sde, *paid.features, paid.cost, c.used, x0, clo, ctx);
   for (size_t i = 0; i < c.used.size(); ++i)  // the sets are in c.used's order
     if (c.used[i] == c.pinn.get() && s.closed_loop.sets[i].outside_fraction > 0.01)
       s.notes.push_back("the PINN closed loop spends " + format_number(100 * s.closed_loop.sets[i].outside_fraction, 3) +
@@ -202,7 +268,7 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
     s.states.push_back(st);
   }
   for (const auto& n : s.notes) log << "note: " << n << "\n";
-  dir.write_text("control_costs.csv", io::control_costs_csv(s));
+  if (dir) dir->write_text("control_costs.csv", io::control_costs_csv(s));
 
   // Importance-sampling refinement.
   if (co.refine.enabled && c.optimal && c.pinn) {
@@ -210,17 +276,17 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
     for (const int64_t q : co.refine.states) {
       log << "[refine] state " << q << ": naive up to " << co.refine.naive_rollouts.back() << " and importance up to "
           << co.refine.is_rollouts.back() << " rollouts x " << co.refine.replications << " replications\n";
-      s.refine.push_back({q, control::refine_control(problem.sde, features, problem.cost, *c.pinn, *c.optimal,
+      s.refine.push_back({q, control::refine_control(paid.sde, *paid.features, paid.cost, *c.pinn, *c.optimal,
                                                      x0[size_t(q)], clo.t0, cfg.problem.T, co.dt, co.refine, ctx,
                                                      uint64_t(q))});
     }
   } else if (co.refine.enabled) {
     s.refine_skipped = "needs the exact LQ controller for the errors: " + c.why_not_lq;
   }
-  io::plot_control(dir, cfg, s);
+  if (dir) io::plot_control(*dir, cfg, s);
   s.machine = cpu_model_name();
   s.wall_s = total.seconds();
-  dir.write_json("metrics.json", io::to_json(s));
+  if (dir) dir->write_json("metrics.json", io::to_json(s));
   return s;
 }
 

@@ -11,6 +11,9 @@
 #include "core/timer.hpp"
 #include "io/features_report.hpp"
 #include "io/json_reader.hpp"
+#include "pipeline/control.hpp"
+#include "sampling/start_points.hpp"
+#include "systems/features.hpp"
 
 namespace pirl::pipeline {
 
@@ -27,6 +30,10 @@ using json = nlohmann::json;
 //   analytic: the config's own features and cost.
 // Both evaluate at the same states of the autoencoder's box, unless the
 // config names its own evaluate.states.
+bool has_control(const io::ExperimentConfig& cfg) {
+  return !cfg.control.initial_states.empty() || !cfg.control.initial_features.empty();
+}
+
 json pipeline_config(const io::ExperimentConfig& cfg, bool learned, const std::filesystem::path& encoder,
                      const Eigen::VectorXd& lo, const Eigen::VectorXd& hi, double sample_scale) {
   const auto& o = cfg.autoencoder;
@@ -35,6 +42,17 @@ json pipeline_config(const io::ExperimentConfig& cfg, bool learned, const std::f
   c["name"] = cfg.name + (learned ? "_learned" : "_analytic");
   if (!cfg.resolved.contains("evaluate") || !cfg.resolved["evaluate"].contains("states"))
     c["evaluate"]["states"] = {{"count", 2000}, {"lower", o.lower}, {"upper", o.upper}};
+  if (has_control(cfg) && !cfg.control.initial_features.empty()) {
+    // Feature values are the analytic features': both pipelines start from
+    // the same states, their minimum-norm lifts.
+    const auto analytic = systems::make_features(cfg.features, cfg.n());
+    json states = c["control"].value("initial_states", json::array());
+    for (const auto& x : sampling::lift_starts(*analytic, cfg.control.initial_features, sampling::Lift::min_norm,
+                                               Eigen::VectorXd()))
+      states.push_back(std::vector<double>(x.data(), x.data() + x.size()));
+    c["control"]["initial_states"] = states;
+    c["control"].erase("initial_features");
+  }
   if (!learned) return c;
   c["evaluate"]["truth"] = {{"features", cfg.resolved["features"]}, {"cost", cfg.resolved["cost"]}};
   // Relative to the config, which is written beside encoder.pt: the run
@@ -111,7 +129,15 @@ io::FeaturesLoopSummary closing_loop(const LoopInputs& in, io::FeaturesRestart& 
     RunOptions ro;
     if (opt.run_options) ro = opt.run_options(sub);
     ro.dir = &sub;
-    l.runs.push_back({name, cfg_path.filename().string(), run(pc, pctx, ro)});
+    l.runs.push_back({name, cfg_path.filename().string(), run(pc, pctx, ro), std::nullopt});
+    if (has_control(pc)) {
+      if (!opt.quiet) log << "\n=== control on the " << name << " features: pirl control " << cfg_path.string()
+                          << " --model " << sub.file("model.pt").string() << "\n";
+      ControlRunOptions co;
+      co.model_file = sub.file("model.pt").string();
+      co.open_dir = [&] { return io::RunDir(sub.path() / "control"); };
+      l.runs.back().control = control(pc, pctx, co);
+    }
   }
   l.wall_s = loop_clock.seconds();
   return l;

@@ -131,7 +131,7 @@ TEST(ProcessGroupSettings, BadWorldSizeOrRankIsExit2) {
     ScopedEnv env({{"WORLD_SIZE", "2"}, {"RANK", "0"}, {"MASTER_ADDR", "127.0.0.1"}, {"MASTER_PORT", "1"}});
     auto r = test::run_pirl_in_process({"reduce", cfg, "--out", (dir / "r").string(), "-q"});
     EXPECT_EQ(r.exit_code, 2) << r.err;
-    EXPECT_NE(r.err.find("distributed runs support simulate, train and run"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("distributed runs support simulate, train, run and control"), std::string::npos) << r.err;
   }
   {  // WORLD_SIZE = 1 is a single process
     ScopedEnv env({{"WORLD_SIZE", "1"}, {"RANK", "0"}});
@@ -286,6 +286,50 @@ TEST(DistributedRun, TwoRanksMatchOneProcess) {
   EXPECT_NEAR(e1, e2, 1e-6 * std::max(1.0, e1));
   for (const char* f : {"report.md", "model.pt", "reference.csv", "reduced_model.json"})
     EXPECT_TRUE(std::filesystem::exists(dir / "two" / f)) << f;
+}
+
+// `pirl launch -n 2 -- control`: the closed loops and the refinement are
+// split by block and summed exactly, so with a given value model the costs
+// and the refinement's errors are one process's, byte for byte; with the
+// value model trained on the ranks (float64) they are within the training
+// tolerance.
+TEST(DistributedControl, TwoRanksMatchOneProcess) {
+  auto dir = test::fresh_dir("control");
+  auto j = test::read_json(test::source_path("experiments/control_3d.json"));
+  j["grid"]["xi"] = {{{"min", -2.0}, {"max", 2.0}, {"step", 1.0}}, {{"min", -2.0}, {"max", 2.0}, {"step", 1.0}}};
+  j["grid"]["t"] = {{"min", 0.0}, {"max", 1.5}, {"step", 0.5}};
+  j["simulate"] = {{"mode", "reduced"}, {"paths", 300}, {"dt_sim", 0.05}};
+  j["train"] = {{"hidden", {16, 16}}, {"dtype", "float64"}, {"derivatives", "autograd"}, {"collocation", 101},
+                {"adam_steps", 60}, {"lbfgs_steps", 0}, {"interior_t", {1.0, 1.5}}};
+  j["control"] = {{"initial_features", {{1.5, 1.5}, {-1.0, 1.0}}}, {"rollouts", 70}, {"block", 16}, {"dt", 0.05},
+                  {"refine", {{"naive_rollouts", {64, 128}}, {"is_rollouts", {64}}, {"replications", 3}, {"block", 32}}}};
+  auto cfg = test::write_config(dir, "c.json", j);
+  auto r1 = test::run_pirl({"control", cfg, "--out", (dir / "one").string(), "-q"});
+  ASSERT_EQ(r1.exit_code, 0) << r1.err;
+  const std::string model = (dir / "one" / "model.pt").string();
+  auto rm = test::run_pirl({"control", cfg, "--model", model, "--out", (dir / "one_m").string(), "-q"});
+  ASSERT_EQ(rm.exit_code, 0) << rm.err;
+  auto r2 = test::run_pirl({"launch", "-n", "2", "--", "control", cfg, "--model", model, "--out", (dir / "two_m").string(), "-q"});
+  ASSERT_EQ(r2.exit_code, 0) << r2.err;
+  const std::string costs = test::read_text(dir / "one_m" / "control_costs.csv");
+  ASSERT_FALSE(costs.empty());
+  EXPECT_EQ(costs, test::read_text(dir / "two_m" / "control_costs.csv"));
+  auto m1 = test::read_json(dir / "one_m" / "metrics.json"), m2 = test::read_json(dir / "two_m" / "metrics.json");
+  EXPECT_EQ(m1["cost"], m2["cost"]);
+  ASSERT_TRUE(m1["refine"].contains("states")) << m1["refine"].dump(2);
+  for (const char* curve : {"naive", "importance"})
+    EXPECT_EQ(m1["refine"]["states"][0][curve]["rmse"], m2["refine"]["states"][0][curve]["rmse"]) << curve;
+  EXPECT_EQ(m1["closed_loop"]["visited"], m2["closed_loop"]["visited"]);
+
+  // Trained on the ranks: the same value model within the training tolerance.
+  auto r3 = test::run_pirl({"launch", "-n", "2", "--", "control", cfg, "--out", (dir / "two").string(), "-q"});
+  ASSERT_EQ(r3.exit_code, 0) << r3.err;
+  auto t1 = test::read_json(dir / "one" / "metrics.json"), t2 = test::read_json(dir / "two" / "metrics.json");
+  const auto& trained = t2["model"]["train"];
+  EXPECT_EQ(trained.contains("train") ? trained["train"]["ranks"] : trained["ranks"], 2) << trained.dump(2);
+  const double c1 = t1["cost"]["pinn"]["mean"].get<double>(), c2 = t2["cost"]["pinn"]["mean"].get<double>();
+  EXPECT_NEAR(c1, c2, 1e-6 * std::abs(c1));
+  EXPECT_TRUE(std::filesystem::exists(dir / "two" / "model.pt"));
 }
 
 TEST(Device, CudaIsRejectedOnACpuOnlyBuild) {

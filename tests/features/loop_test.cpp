@@ -727,9 +727,10 @@ TEST(StateEval, ExactAtTheTerminalTimeForAZeroNetworkOnTheTruthsFeatures) {
 // `pirl features` with autoencoder.pipeline: both pipelines run, their run
 // configs are written (and rerun by pirl run), and the comparison is in
 // metrics.json and report.md; located errors for the new keys.
-TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
-  auto dir = test::fresh_dir("features_pipeline");
-  auto cfg = test::read_json(test::source_path("experiments/features_loop_3d.json"));
+// `config` (an experiments/ file with autoencoder.pipeline) at a size that
+// runs in seconds.
+nlohmann::json small_loop(const std::string& config) {
+  auto cfg = test::read_json(test::source_path(config));
   cfg["autoencoder"]["grid_step"] = 0.2;
   cfg["autoencoder"]["epochs"] = 2;
   cfg["autoencoder"]["iterations"] = 10;
@@ -746,7 +747,12 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   cfg["evaluate"]["states"]["count"] = 300;
   cfg["reference"] = {{"fd_points", 101}, {"fd_dt", 0.01}};
   cfg.erase("scales");
-  auto path = test::write_config(dir, "loop.json", cfg);
+  return cfg;
+}
+
+TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
+  auto dir = test::fresh_dir("features_pipeline");
+  auto path = test::write_config(dir, "loop.json", small_loop("experiments/features_loop_3d.json"));
   auto out = dir / "out";
   // A relative --out, as the suite gives: the written configs must find encoder.pt.
   auto r = test::run_pirl({"features", path, "--out", std::filesystem::relative(out, std::filesystem::current_path()).string(), "-q"});
@@ -822,6 +828,53 @@ TEST(FeaturesCli, PipelineComparesLearnedAndAnalyticFeaturesAtStates) {
   auto rn = test::run_pirl_in_process({"run", np, "--out", (dir / "bad2").string(), "-q"});
   EXPECT_EQ(rn.exit_code, 2);
   EXPECT_NE(rn.err.find("cost.path"), std::string::npos) << rn.err;
+}
+
+// Control on learned features (control_loop_3d.json): the loop runs `pirl
+// control` on both pipelines with their value models; the learned one's
+// gradient flows through the encoder, and both closed loops pay the
+// analytic cost against the same exact LQ controller with the same noise.
+TEST(FeaturesCli, ControlOnLearnedFeaturesPaysTheTruthsCostBesideTheAnalyticOne) {
+  auto dir = test::fresh_dir("control_loop");
+  auto cfg = small_loop("experiments/control_loop_3d.json");
+  cfg["control"]["rollouts"] = 64;
+  cfg["control"]["dt"] = 0.02;
+  cfg["control"]["refine"] = {{"naive_rollouts", {64, 256}}, {"is_rollouts", {64}}, {"replications", 2}};
+  auto path = test::write_config(dir, "loop.json", cfg);
+  auto out = dir / "out";
+  auto r = test::run_pirl({"features", path, "--out", out.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  auto m = test::read_json(out / "metrics.json");
+  const auto& learned = m["pipeline"]["learned"]["control"];
+  const auto& analytic = m["pipeline"]["analytic"]["control"];
+  ASSERT_TRUE(learned.is_object() && analytic.is_object()) << m["pipeline"].dump(2);
+  EXPECT_EQ(learned["costs"], "evaluate.truth");
+  EXPECT_EQ(analytic["costs"], "config");
+  for (const auto* c : {&learned, &analytic}) {
+    EXPECT_TRUE(std::isfinite((*c)["pinn_gap_pct"].get<double>())) << c->dump(2);
+    EXPECT_EQ((*c)["cost"]["pinn"]["rollouts"].get<int64_t>(), 64 * int64_t(cfg["control"]["initial_features"].size()));
+  }
+  // The same truth, states and noise: the exact and zero controllers pay the same.
+  for (const char* who : {"optimal", "zero"})
+    EXPECT_NEAR(learned["cost"][who]["mean"].get<double>(), analytic["cost"][who]["mean"].get<double>(),
+                1e-9 * std::abs(analytic["cost"][who]["mean"].get<double>()))
+        << who;
+  EXPECT_NE(learned["cost"]["pinn"]["mean"], analytic["cost"]["pinn"]["mean"]);
+  // The refinement ran on the learned features, against the exact controller.
+  auto lm = test::read_json(out / "pipeline_learned" / "control" / "metrics.json");
+  ASSERT_TRUE(lm["refine"].contains("states")) << lm["refine"].dump(2);
+  EXPECT_TRUE(std::isfinite(lm["refine"]["states"][0]["pinn_v_err"].get<double>()));
+  EXPECT_NE(test::read_text(out / "report.md").find("### Control on the learned features"), std::string::npos);
+  // The written config runs alone with `pirl control`, to the same costs.
+  auto lc = test::read_json(out / "pipeline_learned.json");
+  EXPECT_FALSE(lc["control"].contains("initial_features"));  // lifted by the analytic features
+  EXPECT_EQ(lc["control"]["initial_states"].size(), cfg["control"]["initial_features"].size());
+  auto rc = test::run_pirl({"control", (out / "pipeline_learned.json").string(), "--model",
+                            (out / "pipeline_learned" / "model.pt").string(), "--out", (dir / "again").string(), "-q"});
+  ASSERT_EQ(rc.exit_code, 0) << rc.err;
+  auto again = test::read_json(dir / "again" / "metrics.json");
+  EXPECT_EQ(again["cost"]["pinn"]["mean"], learned["cost"]["pinn"]["mean"]);
+  EXPECT_EQ(again["costs"], "evaluate.truth");
 }
 
 }  // namespace
