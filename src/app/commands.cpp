@@ -8,6 +8,17 @@
 
 namespace pirl::app {
 
+namespace {
+
+// The log of the ranks of a distributed run other than 0: it discards, so
+// that the job's lines are printed once, by rank 0.
+std::ostream& discarding_log() {
+  static std::ostream discard(nullptr);
+  return discard;
+}
+
+}  // namespace
+
 RunContext CommandArgs::context() const {
   RunContext ctx;
   ctx.threads = threads;
@@ -17,6 +28,7 @@ RunContext CommandArgs::context() const {
   ctx.comm = comm.get();
   ctx.interrupt = &interrupt_flag();
   if (log) ctx.log = log;
+  if (!writes()) ctx.log = &discarding_log();
   return ctx;
 }
 

@@ -54,8 +54,7 @@ std::shared_ptr<control::ValueModel> train_value_model(const io::ExperimentConfi
                                                        io::ControlModelSummary& out) {
   Stopwatch clock;
   const auto& model = problem.model();
-  if (ctx.writes())
-    *ctx.log << "[train] value model: " << sampling::tensor_grid(cfg.grid.xi).size() << " start points x "
+  *ctx.log << "[train] value model: " << sampling::tensor_grid(cfg.grid.xi).size() << " start points x "
            << cfg.simulate.paths << " paths, then " << cfg.train.adam_steps << " Adam + " << cfg.train.lbfgs_steps
            << " L-BFGS steps\n";
   sampling::SimulateOptions so = cfg.simulate;
@@ -212,8 +211,7 @@ io::ControlSummary control(const io::ExperimentConfig& cfg, const RunContext& ct
   Stopwatch total;
   check_control_config(cfg);
   const auto& co = cfg.control;
-  std::ostream discard(nullptr);  // the ranks of a distributed run other than 0 print nothing
-  std::ostream& log = ctx.writes() ? *ctx.log : discard;
+  std::ostream& log = *ctx.log;
   const io::Problem problem = reduce(cfg, ctx);
   const auto& features = *problem.features;
   const std::vector<Eigen::VectorXd> x0 = initial_states(cfg, features);

@@ -37,8 +37,7 @@ void log_reduction(std::ostream& log, const io::Problem& problem) {
 
 io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const RunOptions& opt) {
   Stopwatch total;
-  std::ostream discard(nullptr);  // the ranks of a distributed run other than 0 print nothing
-  std::ostream& log = ctx.writes() ? *ctx.log : discard;
+  std::ostream& log = *ctx.log;
   const io::RunDir* dir = opt.dir;
   io::RunSummary s;
   s.name = cfg.name;
