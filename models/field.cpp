@@ -162,6 +162,24 @@ void PinnFieldImpl::terminal_jet(const torch::Tensor& xi, torch::Tensor& r, torc
       r_xx = torch::zeros_like(xi);
       return;
     }
+    case TerminalCost::Kind::module: {
+      // r_T, ∇r_T and diag ∇²r_T by autograd through the user's method.
+      torch::AutoGradMode on(true);
+      auto x = xi.detach().to(torch::kFloat64).requires_grad_(true);
+      auto rv = tc.module->get_method("terminal_cost")({x}).toTensor().reshape({-1, 1});
+      auto g = torch::autograd::grad({rv.sum()}, {x}, {}, true, true, true)[0];
+      if (!g.defined()) g = torch::zeros_like(x);
+      std::vector<torch::Tensor> cols;
+      for (int64_t i = 0; i < x.size(1); ++i) {
+        auto h = g.requires_grad() ? torch::autograd::grad({g.select(1, i).sum()}, {x}, {}, true, false, true)[0]
+                                   : torch::Tensor();
+        cols.push_back(h.defined() ? h.select(1, i) : torch::zeros({x.size(0)}, x.options()));
+      }
+      r = rv.detach().to(opts);
+      r_x = g.detach().to(opts);
+      r_xx = torch::stack(cols, 1).detach().to(opts);
+      return;
+    }
     case TerminalCost::Kind::mlp: {
       // Forward-mode jet through the decoder, one stream per feature
       // direction (k×N×width); a clamped coordinate has zero derivatives.
@@ -354,6 +372,11 @@ void export_torchscript(PinnField& field, const std::string& path) {
           << "    return torch.min(torch.mm(x, self.C.t()) + self.d, 1, True)[0]\n";
       break;
     }
+    case TerminalCost::Kind::module:
+      m.register_module("problem", *o.terminal.module);
+      src << "    x = xi.to(self.lower.dtype)\n"
+          << "    return self.problem.terminal_cost(x).reshape([-1, 1]).to(self.lower.dtype)\n";
+      break;
     case TerminalCost::Kind::mlp: {
       auto bufs = field->named_buffers();
       m.register_buffer("t_lo", bufs["t_lo"].detach().to(torch::kCPU, dtype).clone());

@@ -7,9 +7,11 @@
 #include <cstdint>
 #include <functional>
 #include <iosfwd>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include <torch/script.h>
 #include <torch/torch.h>
 
 #include "models/pinn.hpp"
@@ -18,7 +20,10 @@ namespace pirl::models {
 
 // Terminal cost r_T(ξ) baked into the value transform.
 struct TerminalCost {
-  enum class Kind { none, quadratic, min_affine, mlp };
+  // module: r_T = terminal_cost(xi) of a user's scripted problem module
+  // (systems/user_module.hpp), differentiated by autograd and embedded in
+  // the export as its submodule `problem`.
+  enum class Kind { none, quadratic, min_affine, mlp, module };
   Kind kind = Kind::none;
   std::vector<double> weights;           // quadratic: r_T = Σ_i w_i ξ_i²
   std::vector<std::vector<double>> C;    // min_affine: r_T = min_j (C_j · ξ + d_j)
@@ -28,6 +33,7 @@ struct TerminalCost {
   std::vector<torch::Tensor> mlp_weights, mlp_biases;
   Activation mlp_activation = Activation::tanh;
   std::vector<double> mlp_lower, mlp_upper;  // clamping box, k entries each
+  std::shared_ptr<torch::jit::Module> module;  // module kind
 };
 
 // OutputTransform: models/choices.hpp.

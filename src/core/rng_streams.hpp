@@ -28,6 +28,10 @@ constexpr uint64_t kImportanceTag = 0x4953;   // "IS": importance-sampled estima
 constexpr uint64_t kPinnInit = 0x5049'4e4e'0000'0000ULL;     // "PINN" + layer: initial weights of each layer
 constexpr uint64_t kCollocation = 0x434f'4c4c'0000'0000ULL;  // "COLL" + epoch: the collocation set of each epoch
 constexpr uint64_t kStateEval = 0x57A7E;                     // states of the state-space evaluation (state_eval)
+constexpr uint64_t kFullCheck = 0xF0C4;                      // states of the full-dimensional check (full_check)
+// The full-dimensional check's Monte Carlo runs under seed ^ kFullCheckSeed,
+// so its paths are independent of the training data's.
+constexpr uint64_t kFullCheckSeed = 0xF011'C4EC'0000'0000ULL;
 
 // ---- feature learning (features/)
 

@@ -89,6 +89,7 @@ ExperimentConfig parse_config(const json& root, const std::string& source) {
     cfg.problem.T = p.positive("T");
     p.finish();
   }
+  parse_module(r, cfg);
   parse_required_section(r, "system", parse_system, cfg);
   parse_required_section(r, "features", parse_features, cfg);
   {

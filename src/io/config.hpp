@@ -48,6 +48,12 @@ struct EvaluateOptions {
   bool has_truth = false;
   systems::FeatureSpec truth_features;
   systems::CostSpec truth_cost;
+  // The independent full-dimensional check (training/full_check.hpp): at
+  // full_check_states states on level sets of the grid box, full_check_paths
+  // paths of the full SDE each against the PINN, at the test slices. 0: off.
+  int64_t full_check_states = 0;
+  int64_t full_check_paths = 1000;
+  double full_check_scale = 1.0;
 };
 
 struct ExperimentConfig {
@@ -55,6 +61,7 @@ struct ExperimentConfig {
   std::string source;  // file it came from
   std::string device = "cpu";  // tensor device (core/device.hpp); --device overrides it
   ProblemOptions problem;
+  std::string module;  // the problem module (systems/user_module.hpp), resolved; empty: none
   systems::SystemOptions system;
   systems::FeatureSpec features;
   systems::CostSpec cost;
@@ -83,6 +90,7 @@ std::string value_model_file(const std::string& spelling);
 
 // Section parsers (one file each); they fill their part of `cfg` and may use
 // the sections parsed before them (problem, system, features, cost, grid).
+void parse_module(ObjectReader& r, ExperimentConfig& cfg);  // the top-level "module" key
 void parse_system(ObjectReader& r, ExperimentConfig& cfg);
 void parse_features(ObjectReader& r, ExperimentConfig& cfg);
 void parse_cost(ObjectReader& r, ExperimentConfig& cfg);

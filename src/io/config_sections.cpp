@@ -192,6 +192,15 @@ void parse_evaluate(ObjectReader& e, ExperimentConfig& cfg) {
     if (o.test_t.empty())
       throw_input(e.path_of("states"), "the state evaluation reports the test slices: give evaluate.test_t");
   }
+  if (e.has("full_check")) {
+    auto s = e.object("full_check");
+    o.full_check_states = s.integer_in("states", 200, 1, 1 << 20);
+    o.full_check_paths = s.integer_in("paths", 1000, 2, int64_t(1) << 32);
+    o.full_check_scale = s.positive("scale", 1.0);
+    s.finish();
+    if (o.test_t.empty())
+      throw_input(e.path_of("full_check"), "the full-dimensional check reports the test slices: give evaluate.test_t");
+  }
   if (e.has("truth")) {
     // It serves the state evaluation and the control command.
     const bool control = !cfg.control.initial_states.empty() || !cfg.control.initial_features.empty();

@@ -3,9 +3,16 @@
 #include <filesystem>
 #include <sstream>
 
+#include <algorithm>
+#include <limits>
+
+#include <torch/torch.h>
+
 #include "core/error.hpp"
+#include "core/rng.hpp"
 #include "io/config.hpp"
 #include "systems/cost.hpp"
+#include "systems/user_module.hpp"
 
 namespace pirl::io {
 
@@ -20,7 +27,8 @@ int feature_count(const FeatureSpec& f) {
     case FeatureSpec::Kind::linear: return int(f.W.rows());
     case FeatureSpec::Kind::sum:
     case FeatureSpec::Kind::squared_norm: return int(f.ranges.size());
-    case FeatureSpec::Kind::torchscript: return f.k;
+    case FeatureSpec::Kind::torchscript:
+    case FeatureSpec::Kind::module: return f.k;
   }
   return 0;
 }
@@ -94,14 +102,62 @@ static MatrixSpec parse_matrix_spec(ObjectReader r, int n) {
   return m;
 }
 
+static std::string resolve_config_file(ObjectReader& r, const std::string& key, const ExperimentConfig& cfg);
+
+namespace {
+
+// The problem module of the config, or an error at `where` saying it is needed.
+std::shared_ptr<const systems::UserModule> need_module(const ExperimentConfig& cfg, const std::string& where) {
+  if (cfg.module.empty())
+    throw_input(where, "\"module\" needs the config's top-level \"module\": the TorchScript file of the problem "
+                       "module (see docs/own_problem.md)");
+  return systems::UserModule::open(cfg.module, "module");
+}
+
+// A fixed batch of N probe states (N×n), standard normal from the Philox stream of the probe.
+at::Tensor probe_states(int N, int n) {
+  RandomStream rng(0x9a0be, 0);
+  std::vector<double> v(size_t(N) * size_t(n));
+  for (auto& x : v) x = rng.normal();
+  return torch::tensor(v, torch::kFloat64).view({N, n});
+}
+
+// ξ probes: each feature's grid minimum, midpoint and maximum.
+at::Tensor probe_features(const ExperimentConfig& cfg, int k) {
+  std::vector<double> v;
+  for (int q = 0; q < 3; ++q)
+    for (int i = 0; i < k; ++i) {
+      const auto& g = cfg.grid.xi[size_t(i)];
+      const double lo = *std::min_element(g.begin(), g.end()), hi = *std::max_element(g.begin(), g.end());
+      v.push_back(q == 0 ? lo : q == 1 ? 0.5 * (lo + hi) : hi);
+    }
+  return torch::tensor(v, torch::kFloat64).view({3, k});
+}
+
+constexpr int kProbe = 4;
+
+}  // namespace
+
+void parse_module(ObjectReader& r, ExperimentConfig& cfg) {
+  if (!r.has("module")) return;
+  cfg.module = resolve_config_file(r, "module", cfg);
+  systems::UserModule::open(cfg.module, r.path_of("module"));
+}
+
 void parse_system(ObjectReader& r, ExperimentConfig& cfg) {
   auto& s = cfg.system;
   s.dim = int(r.integer_in("dim", 0, 1, 10'000'000));
   const int n = s.dim;
   {
     auto d = r.object("drift");
-    std::string type = d.choice("type", "linear", {"linear", "cubic"});
-    if (type == "linear") {
+    std::string type = d.choice("type", "linear", {"linear", "cubic", "module"});
+    if (type == "module") {
+      s.drift.kind = DriftSpec::Kind::module;
+      s.drift.module = cfg.module;
+      need_module(cfg, d.path_of("type"))
+          ->probe("drift", probe_states(kProbe, n), {{kProbe, n}},
+                  "([N, n], n = system.dim = " + std::to_string(n) + ")", "system.drift");
+    } else if (type == "linear") {
       s.drift.kind = DriftSpec::Kind::linear;
       s.drift.A = parse_matrix_spec(d.object("A"), n);
     } else {
@@ -112,9 +168,21 @@ void parse_system(ObjectReader& r, ExperimentConfig& cfg) {
   }
   if (r.has("sigma")) {
     auto g = r.object("sigma");
-    int forms = int(g.has("scalar")) + int(g.has("diagonal")) + int(g.has("dense"));
-    if (forms != 1) throw_input(g.path(), "give exactly one of \"scalar\", \"diagonal\" or \"dense\"");
-    if (g.has("scalar")) {
+    int forms = int(g.has("scalar")) + int(g.has("diagonal")) + int(g.has("dense")) + int(g.has("type"));
+    if (forms != 1)
+      throw_input(g.path(), "give exactly one of \"scalar\", \"diagonal\", \"dense\" or \"type\": \"module\"");
+    if (g.has("type")) {
+      g.choice("type", {"module"});
+      s.sigma.kind = DiffusionSpec::Kind::module;
+      s.sigma.module = cfg.module;
+      at::Tensor S = need_module(cfg, g.path_of("type"))
+                         ->probe("sigma", probe_states(kProbe, n), {{kProbe, n, -1}, {kProbe, n}},
+                                 "([N, n, m], or [N, n] for a diagonal sigma(x); n = system.dim = " +
+                                     std::to_string(n) + ")",
+                                 "system.sigma");
+      s.sigma.diagonal_form = S.dim() == 2;
+      s.sigma.cols = int(S.dim() == 2 ? n : S.size(2));
+    } else if (g.has("scalar")) {
       s.sigma.kind = DiffusionSpec::Kind::scalar;
       s.sigma.scalar = g.number("scalar");
       if (s.sigma.scalar == 0) throw_input(g.path_of("scalar"), "sigma must be nonzero");
@@ -133,6 +201,8 @@ void parse_system(ObjectReader& r, ExperimentConfig& cfg) {
     r.record("sigma", json{{"scalar", 1.0}});
   }
   if (auto nom = r.optional_object("nominal")) {
+    if (s.sigma.kind == DiffusionSpec::Kind::module)
+      throw_input(nom->path_of("K"), "linear nominal feedback needs a constant sigma");
     const int m = s.sigma.kind == DiffusionSpec::Kind::dense ? int(s.sigma.dense.cols()) : n;
     s.nominal.K = nom->matrix("K", m, n);
     if (s.drift.kind != DriftSpec::Kind::linear)
@@ -157,8 +227,37 @@ static std::string resolve_config_file(ObjectReader& r, const std::string& key, 
 void parse_features(ObjectReader& r, ExperimentConfig& cfg) {
   auto& f = cfg.features;
   const int n = cfg.system.dim;
-  std::string type = r.choice("type", {"linear", "sum", "squared_norm", "torchscript"});
-  if (type == "linear") {
+  std::string type = r.choice("type", {"linear", "sum", "squared_norm", "torchscript", "module"});
+  if (type == "module") {
+    f.kind = FeatureSpec::Kind::module;
+    f.path = cfg.module;
+    at::Tensor P = need_module(cfg, r.path_of("type"))
+                       ->probe("features", probe_states(kProbe, n), {{kProbe, -1}},
+                               "([N, k], one column per feature)", "features");
+    f.k = int(P.size(1));
+    if (f.k < 1) throw_input("features", "features(x) of \"" + cfg.module + "\" returns no features");
+    f.bounds.assign(size_t(f.k), {-std::numeric_limits<double>::infinity(), std::numeric_limits<double>::infinity()});
+    if (r.has("range")) {
+      // One [lower, upper] per feature (null: unbounded): the features' natural range.
+      const json& g = r.raw("range");
+      const std::string p = r.path_of("range");
+      if (!g.is_array() || int(g.size()) != f.k)
+        throw_input(p, "expected " + std::to_string(f.k) + " [lower, upper] pairs (one per feature; null: unbounded), got " + show(g));
+      for (int i = 0; i < f.k; ++i) {
+        const std::string ip = p + "[" + std::to_string(i) + "]";
+        if (!g[size_t(i)].is_array() || g[size_t(i)].size() != 2)
+          throw_input(ip, "expected [lower, upper] (null: unbounded), got " + show(g[size_t(i)]));
+        auto& b = f.bounds[size_t(i)];
+        if (!g[size_t(i)][0].is_null()) b.first = as_number(g[size_t(i)][0], ip + "[0]");
+        if (!g[size_t(i)][1].is_null()) b.second = as_number(g[size_t(i)][1], ip + "[1]");
+        if (!(b.first < b.second)) throw_input(ip, "expected lower < upper, got " + show(g[size_t(i)]));
+        const at::Tensor col = P.select(1, i);
+        if ((col < b.first).any().item<bool>() || (col > b.second).any().item<bool>())
+          throw_input(ip, "features(x) of \"" + cfg.module + "\" leaves this range on the probe states");
+      }
+      r.record("range", g);
+    }
+  } else if (type == "linear") {
     f.kind = FeatureSpec::Kind::linear;
     f.W = r.matrix("W");
     if (f.W.cols() != n)
@@ -198,8 +297,26 @@ void parse_cost(ObjectReader& r, ExperimentConfig& cfg) {
   auto& c = cfg.cost;
   const int k = feature_count(cfg.features);
   bool safety = cfg.problem.kind == reduction::ProblemKind::safety;
-  std::string type = r.choice("type", safety ? "min_affine" : "quadratic", {"quadratic", "min_affine", "decoder"});
-  if (type == "decoder") {
+  std::string type =
+      r.choice("type", safety ? "min_affine" : "quadratic", {"quadratic", "min_affine", "decoder", "module"});
+  if (type == "module") {
+    c.kind = CostSpec::Kind::module;
+    c.module = cfg.module;
+    c.k = k;
+    auto m = need_module(cfg, r.path_of("type"));
+    const at::Tensor XI = probe_features(cfg, k);
+    const std::vector<std::vector<long>> shapes = {{XI.size(0)}, {XI.size(0), 1}};
+    const std::string expect = "([N], one value per state; xi is [N, k], k = " + std::to_string(k) + ")";
+    if (safety) {
+      c.running_method = "barrier";
+      m->probe("barrier", XI, shapes, expect, "cost");
+    } else {
+      c.running_method = "running_cost";
+      c.terminal_module = true;
+      m->probe("running_cost", XI, shapes, expect, "cost");
+      m->probe("terminal_cost", XI, shapes, expect, "cost");
+    }
+  } else if (type == "decoder") {
     if (safety)
       throw_input(r.path_of("type"), "a learned decoder cost serves value problems; a safety problem needs a "
                                      "\"min_affine\" barrier");
@@ -244,6 +361,9 @@ void parse_reduction(ObjectReader& r, ExperimentConfig& cfg) {
   o.fit_tolerance = r.positive("fit_tolerance", o.fit_tolerance);
   o.fit = r.choice("fit", o.fit);
   o.projection_iters = int(r.integer_in("projection_iters", o.projection_iters, 1, 10000));
+  o.allow_inexact = r.boolean("allow_inexact", false);
+  o.chebyshev_points = int(r.integer_in("chebyshev_points", o.chebyshev_points, 2, 1024));
+  o.chebyshev_extend = r.nonnegative("chebyshev_extend", o.chebyshev_extend);
 }
 
 }  // namespace pirl::io

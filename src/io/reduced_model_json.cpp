@@ -1,5 +1,7 @@
 #include "io/reduced_model_json.hpp"
 
+#include <cmath>
+
 #include "core/error.hpp"
 #include "io/json_reader.hpp"
 
@@ -13,6 +15,7 @@ static const char* kind_name(Fit1D::Kind k) {
     case Fit1D::Kind::constant: return "constant";
     case Fit1D::Kind::affine: return "affine";
     case Fit1D::Kind::table: return "table";
+    case Fit1D::Kind::chebyshev: return "chebyshev";
   }
   return "?";
 }
@@ -29,6 +32,10 @@ json to_json(const Fit1D& f) {
       j["grid"] = f.grid;
       j["values"] = f.values;
       break;
+    case Fit1D::Kind::chebyshev:
+      j["interval"] = f.grid;
+      j["coefficients"] = f.values;
+      break;
   }
   j["spread"] = f.spread;
   j["residual"] = f.residual;
@@ -41,6 +48,9 @@ json to_json(const systems::CostSpec& c) {
   if (c.kind == systems::CostSpec::Kind::quadratic)
     return {{"type", "quadratic"}, {"weights", vec(c.weights)}, {"terminal_weights", vec(c.terminal_weights)}};
   if (c.kind == systems::CostSpec::Kind::decoder) return {{"type", "decoder"}, {"path", c.path}};
+  if (c.kind == systems::CostSpec::Kind::module)
+    return {{"type", "module"}, {"module", c.module}, {"running", c.running_method},
+            {"terminal", c.terminal_module ? "terminal_cost" : "none"}};
   json C = json::array();
   for (int i = 0; i < c.C.rows(); ++i) C.push_back(vec(c.C.row(i).transpose()));
   return {{"type", "min_affine"}, {"C", C}, {"d", vec(c.d)}};
@@ -48,7 +58,12 @@ json to_json(const systems::CostSpec& c) {
 
 json to_json(const reduction::ReducedModel& m) {
   json f = json::array();
-  for (const auto& rf : m.features) f.push_back({{"alpha", to_json(rf.alpha)}, {"drift", to_json(rf.drift)}});
+  for (const auto& rf : m.features) {
+    json e = {{"alpha", to_json(rf.alpha)}, {"drift", to_json(rf.drift)}};
+    if (std::isfinite(rf.lower) || std::isfinite(rf.upper))
+      e["range"] = {std::isfinite(rf.lower) ? json(rf.lower) : json(nullptr), std::isfinite(rf.upper) ? json(rf.upper) : json(nullptr)};
+    f.push_back(e);
+  }
   return {{"problem", reduction::to_string(m.problem)},
           {"k", m.k()},
           {"exact", m.exact},
@@ -87,9 +102,16 @@ json to_json(const reduction::ReductionSummary& s) {
 Fit1D fit_from_json(const json& j, const std::string& path) {
   json ignore;
   ObjectReader r(j, path, &ignore);
-  std::string kind = r.choice("kind", {"constant", "affine", "table"});
+  std::string kind = r.choice("kind", {"constant", "affine", "table", "chebyshev"});
   Fit1D f;
-  if (kind == "constant") {
+  if (kind == "chebyshev") {
+    f.kind = Fit1D::Kind::chebyshev;
+    f.grid = r.numbers("interval");
+    f.values = r.numbers("coefficients");
+    if (f.grid.size() != 2 || !(f.grid[1] > f.grid[0]))
+      throw_input(r.path_of("interval"), "expected [lo, hi] with lo < hi");
+    if (f.values.empty()) throw_input(r.path_of("coefficients"), "expected at least one coefficient");
+  } else if (kind == "constant") {
     f = Fit1D::constant_fit(r.number("value"));
   } else if (kind == "affine") {
     f = Fit1D::affine_fit(r.number("slope"), r.number("intercept"));
@@ -127,6 +149,12 @@ reduction::ReducedModel reduced_model_from_json(const json& j, const std::string
     reduction::ReducedFeature rf;
     rf.alpha = fit_from_json(f["alpha"], fp + ".alpha");
     rf.drift = fit_from_json(f["drift"], fp + ".drift");
+    if (f.contains("range")) {
+      const json& g = f["range"];
+      if (!g.is_array() || g.size() != 2) throw_input(fp + ".range", "expected [lower, upper] (null: unbounded)");
+      if (!g[0].is_null()) rf.lower = as_number(g[0], fp + ".range[0]");
+      if (!g[1].is_null()) rf.upper = as_number(g[1], fp + ".range[1]");
+    }
     m.features.push_back(rf);
   }
   return m;

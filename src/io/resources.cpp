@@ -49,6 +49,8 @@ double grid_points(const ExperimentConfig& cfg) {
 }
 
 double level_count(const ExperimentConfig& cfg) {
+  if (cfg.reduction.fit == reduction::ReductionOptions::Fit::chebyshev)
+    return double(cfg.reduction.chebyshev_points) * double(cfg.grid.xi.size());
   double l = 0.0;
   for (const auto& ax : cfg.grid.xi) l += double(ax.size());
   return l;
@@ -116,9 +118,21 @@ void add_reduction(const ExperimentConfig& cfg, std::vector<ResourceItem>& items
     // Autograd keeps the graph of the projection and the Hessian-vector
     // products, and σ as a dense n × m matrix.
     it.what = "reduction level-set samples (autograd)";
-    it.detail = num(S) + " states x n = " + num(n) + " x m = " + num(m);
-    it.bytes = S * n * 8.0 * 24 + n * m * 8.0;
-    it.seconds = L * S * n * (m + cfg.reduction.projection_iters) * 5e-9;
+    const auto sk = cfg.system.sigma.kind;
+    const bool diagonal = sk == systems::DiffusionSpec::Kind::scalar || sk == systems::DiffusionSpec::Kind::diagonal ||
+                          (sk == systems::DiffusionSpec::Kind::module && cfg.system.sigma.diagonal_form);
+    if (diagonal && n > 64) {
+      // σ stays a vector, and a diagonal ∇²p takes 2 Hessian-vector products
+      // per state (reduction/coefficients.hpp); a non-diagonal one takes m.
+      it.detail = num(S) + " states x n = " + num(n) + ", diagonal sigma (m = " + num(m) +
+                  " Hessian-vector products per state if the feature's Hessian is not diagonal)";
+      it.bytes = S * n * 8.0 * 24;
+      it.seconds = L * S * n * (2 + cfg.reduction.projection_iters) * 5e-9;
+    } else {
+      it.detail = num(S) + " states x n = " + num(n) + " x m = " + num(m);
+      it.bytes = S * n * 8.0 * 24 + n * m * 8.0;
+      it.seconds = L * S * n * (m + cfg.reduction.projection_iters) * 5e-9;
+    }
     it.keys.push_back("reduction.method");
   }
   items.push_back(it);

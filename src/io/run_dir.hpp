@@ -2,6 +2,7 @@
 // the command's outputs, all written atomically.
 #pragma once
 #include <filesystem>
+#include <vector>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -14,7 +15,12 @@ class RunDir {
   explicit RunDir(std::filesystem::path dir);
 
   const std::filesystem::path& path() const { return dir_; }
-  std::filesystem::path file(const std::string& name) const { return dir_ / name; }
+  // The path of an output file; the name is remembered for discard().
+  std::filesystem::path file(const std::string& name) const;
+  // A run that fails (bad input met late, a runtime failure) leaves no
+  // half-written output: removes every file this RunDir handed out, and the
+  // folder itself when it created it and it is then empty.
+  void discard() const;
 
   void write_text(const std::string& name, const std::string& content) const;
   void write_json(const std::string& name, const nlohmann::json& j) const;
@@ -24,6 +30,8 @@ class RunDir {
 
  private:
   std::filesystem::path dir_;
+  bool created_ = false;
+  mutable std::vector<std::string> files_;
 };
 
 }  // namespace pirl::io

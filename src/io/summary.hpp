@@ -14,6 +14,7 @@
 #include "reduction/reduce.hpp"
 #include "reference/exact_solution.hpp"
 #include "sampling/sampler.hpp"
+#include "training/full_check.hpp"
 #include "training/state_eval.hpp"
 #include "training/train.hpp"
 
@@ -58,6 +59,7 @@ struct EvaluateStageSummary {
   std::vector<McSliceError> mc_slices;                 // MC data against the reference, per grid time
   std::optional<McSliceError> mc_test;                 // at the first test slice
   std::optional<training::StateEvalSummary> states;    // evaluate.states
+  std::optional<training::FullCheckSummary> full_check;  // evaluate.full_check
   std::vector<SurfaceSlice> surfaces;                  // per test slice, for the plots
   double wall_s = 0.0;
 };

@@ -60,6 +60,15 @@ nlohmann::json to_json(const training::DataCheckReport& c) {
             {"covered", g.covered}, {"off_grid_rows", g.off_grid_rows}}}};
 }
 
+nlohmann::json to_json(const training::FullCheckSummary& s) {
+  return {{"states", s.states},         {"paths", s.paths},
+          {"rows", int64_t(s.rows.size())}, {"abs_err", s.abs_err},
+          {"pct_err", s.pct_err},       {"within_3se", s.within_3se},
+          {"max_rel_se", s.max_rel_se}, {"median_rel_se", s.median_rel_se},
+          {"max_abs_se", s.max_abs_se}, {"wall_s", s.wall_s},
+          {"seed", s.seed}};
+}
+
 nlohmann::json to_json(const training::StateEvalSummary& s) {
   nlohmann::json sl = nlohmann::json::array();
   for (const auto& e : s.slices) sl.push_back(to_json(e));

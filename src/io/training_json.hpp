@@ -2,6 +2,7 @@
 #pragma once
 #include <nlohmann/json.hpp>
 
+#include "training/full_check.hpp"
 #include "training/state_eval.hpp"
 #include "training/train.hpp"
 
@@ -10,6 +11,7 @@ namespace pirl::io {
 nlohmann::json to_json(const training::TrainSummary& s);
 nlohmann::json to_json(const training::SliceError& e);
 nlohmann::json to_json(const training::StateEvalSummary& s);
+nlohmann::json to_json(const training::FullCheckSummary& s);
 // {"ok", "rows", "checks", "findings": [{"check", "rows", "first", "message"}],
 // "coverage": {...}}: the dataset's diagnostics (training/data_checks.hpp).
 nlohmann::json to_json(const training::DataCheckReport& c);

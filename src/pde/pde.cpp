@@ -25,6 +25,15 @@ torch::Tensor fit_torch(const reduction::Fit1D& f, const torch::Tensor& x) {
       auto out = v0 + (flat - g0) / (g1 - g0) * (v1 - v0);
       return out.reshape(x.sizes());
     }
+    case K::chebyshev: {
+      // Per point (coefficients are fixed, evaluated once per point set).
+      auto flat = x.detach().to(torch::kCPU, torch::kFloat64).reshape({-1}).contiguous();
+      auto out = torch::empty_like(flat);
+      const double* in = flat.data_ptr<double>();
+      double* o = out.data_ptr<double>();
+      for (int64_t i = 0; i < flat.numel(); ++i) o[i] = f(in[i]);
+      return out.reshape(x.sizes()).to(x.options());
+    }
   }
   return {};
 }

@@ -71,6 +71,9 @@ json pipeline_config(const io::ExperimentConfig& cfg, bool learned, const std::f
   // box's scale (it was never fitted outside the box).
   c["reduction"]["method"] = "autograd";
   c["reduction"]["sample_scale"] = sample_scale;
+  // A learned map is an approximation by design: its run goes on with the
+  // fitted reduced model, and the truth's state evaluation measures it.
+  c["reduction"]["allow_inexact"] = true;
   return c;
 }
 

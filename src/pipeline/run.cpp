@@ -35,7 +35,37 @@ void log_reduction(std::ostream& log, const io::Problem& problem) {
 
 }  // namespace
 
+namespace {
+io::RunSummary run_stages(const io::ExperimentConfig& cfg, const RunContext& ctx, const RunOptions& opt);
+}  // namespace
+
 io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const RunOptions& opt) {
+  try {
+    return run_stages(cfg, ctx, opt);
+  } catch (const InputError&) {
+    if (opt.dir) opt.dir->discard();
+    throw;
+  } catch (const RuntimeFailure&) {
+    if (opt.dir) opt.dir->discard();  // no half-written run (an interrupt keeps its checkpoint)
+    throw;
+  }
+}
+
+namespace {
+
+// Assumption 1 fails: refuse, unless the config asks to go on with the fit.
+void check_exact(const io::ExperimentConfig& cfg, const io::Problem& problem) {
+  if (problem.model().exact || cfg.reduction.allow_inexact) return;
+  std::string why;
+  for (const auto& n : problem.reduction.notes) why += (why.empty() ? "" : "; ") + n;
+  throw InputError("reduction: Assumption 1 fails for these features (" + why +
+                   "), so the reduced model is only a fit and every number of the run would come from it. "
+                   "`pirl reduce` shows the spreads per level set; choose features whose coefficients are "
+                   "constant on their level sets, or set reduction.allow_inexact = true to proceed with the "
+                   "fitted model (the report then flags every number)");
+}
+
+io::RunSummary run_stages(const io::ExperimentConfig& cfg, const RunContext& ctx, const RunOptions& opt) {
   Stopwatch total;
   std::ostream& log = *ctx.log;
   const io::RunDir* dir = opt.dir;
@@ -48,12 +78,12 @@ io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const
   s.n = cfg.n();
   s.k = cfg.k();
   s.safety = cfg.problem.kind == reduction::ProblemKind::safety;
-  if (dir) dir->write_resolved_config(cfg.resolved, opt.command, ctx.seed, ctx.threads);
-
   log << "[1/6 reduce] " << cfg.name << ": n = " << cfg.n() << ", k = " << cfg.k() << "\n";
   io::Problem problem = reduce(cfg, ctx, &s.reduce);
-  if (dir) dir->write_json("reduced_model.json", io::to_json(problem.model()));
   log_reduction(log, problem);
+  check_exact(cfg, problem);
+  if (dir) dir->write_resolved_config(cfg.resolved, opt.command, ctx.seed, ctx.threads);
+  if (dir) dir->write_json("reduced_model.json", io::to_json(problem.model()));
 
   Stopwatch clock;
   log << "[2/6 reference] ";
@@ -98,6 +128,26 @@ io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const
         << format_number(s.evaluate.states->all.pct_err, 3) << "% against " << s.evaluate.states->truth_method
         << (cfg.evaluate.has_truth ? " of the truth's features" : "") << "\n";
 
+  if (const auto& fc = s.evaluate.full_check) {
+    log << "  full-dimensional check: PINN vs MC " << format_number(fc->pct_err, 3) << "% at " << fc->rows.size()
+        << " states, " << format_number(100.0 * fc->within_3se, 3) << "% within 3 SE (median SE "
+        << format_number(100.0 * fc->median_rel_se, 3) << (s.safety ? "" : "% of phi") << ")\n";
+    if (dir) {
+      std::ostringstream csv;
+      csv.precision(12);
+      csv << "state";
+      for (int i = 0; i < cfg.k(); ++i) csv << ",xi" << i + 1;
+      csv << ",t,mc,mc_se,pinn\n";
+      for (size_t q = 0; q < fc->rows.size(); ++q) {
+        const auto& r = fc->rows[q];
+        csv << q;
+        for (int i = 0; i < r.xi.size(); ++i) csv << "," << r.xi[i];
+        csv << "," << r.t << "," << r.mc << "," << r.se << "," << r.pinn << "\n";
+      }
+      dir->write_text("full_check.csv", csv.str());
+    }
+  }
+
   log << "[6/6 plots + report]\n";
   if (dir) io::plot_run(*dir, cfg, res.summary.history, s);
   s.evaluate_stage_s = clock.seconds();
@@ -110,6 +160,8 @@ io::RunSummary run(const io::ExperimentConfig& cfg, const RunContext& ctx, const
   }
   return s;
 }
+
+}  // namespace
 
 nlohmann::json run(const io::Experiment& ex, const RunContext& ctx, const RunOptions& opt) {
   if (!ex.is_sweep()) return io::to_json(run(ex.base, ctx, opt));

@@ -156,6 +156,21 @@ io::EvaluateStageSummary evaluate(const io::ExperimentConfig& cfg, const io::Pro
   for (double t : cfg.grid.t) s.mc_slices.push_back(mc_error(data, truth, t));
   if (!cfg.evaluate.test_t.empty()) s.mc_test = mc_error(data, truth, cfg.evaluate.test_t.front());
   if (cfg.evaluate.states > 0) s.states = state_errors(cfg, problem, trained.field, ctx);
+  if (cfg.evaluate.full_check_states > 0) {
+    training::FullCheckOptions fo;
+    fo.states = cfg.evaluate.full_check_states;
+    fo.paths = cfg.evaluate.full_check_paths;
+    fo.scale = cfg.evaluate.full_check_scale;
+    fo.times = cfg.evaluate.test_t;
+    fo.T = cfg.problem.T;
+    fo.problem = cfg.problem.kind;
+    fo.simulate = cfg.simulate;
+    fo.simulate.states.clear();
+    for (const auto& ax : cfg.grid.xi) fo.box.emplace_back(ax.front(), ax.back());
+    *ctx.log << "  full-dimensional check: " << fo.states << " states x " << fo.paths << " paths of the n = "
+             << cfg.n() << " SDE\n";
+    s.full_check = training::full_mc_check(trained.field, problem.sde, *problem.features, problem.cost, fo, ctx);
+  }
   const auto grid = sampling::tensor_grid(cfg.grid.xi);
   for (double t : cfg.evaluate.test_t) {
     io::SurfaceSlice sl;

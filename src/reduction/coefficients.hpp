@@ -16,13 +16,18 @@ namespace pirl::reduction {
 
 struct FeatureCoefficients {
   std::vector<at::Tensor> grad;  // ∇p_i (B×n), one per feature
+  std::vector<at::Tensor> sgrad; // σ(x)ᵀ∇p_i (B×m), detached, one per feature
   at::Tensor a;                  // (B×k); only column `only` is filled when only ≥ 0 (others 0)
   at::Tensor drift;              // (B×k), a_i b_i; likewise
   at::Tensor advection;          // (B×k), the part ∇p_i · f of the drift (the rest is ½ Tr(σᵀ∇²p_iσ)); likewise
 };
 
 // X: (B×n) states that require grad; P = p(X) (B×k), computed from X.
-// sigma: σ as a dense (n×m) tensor of X's dtype. With create_graph the
+// sigma: σ as a dense (n×m) tensor of X's dtype (ignored, and may be
+// undefined, for a state-dependent σ(x), which is evaluated at X). For
+// n > 64 with σσᵀ diagonal, the Hessian term takes two Hessian-vector
+// products per state when ∇²p_i is diagonal (certified per batch; radial and
+// block squared norms), else one per column of σ. With create_graph the
 // results stay differentiable (for losses on them); without it only the
 // first derivatives keep a graph, as the Hessian-vector products need.
 // only ≥ 0: a and drift of that feature alone (the gradients of all).

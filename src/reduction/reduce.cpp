@@ -96,6 +96,7 @@ struct LevelProbe {
   Eigen::VectorXd centre;                   // grid centres: the features not being probed
   std::vector<Eigen::VectorXd> w, At_w;     // rows of W and Aᵀw_i (linear features)
   double cross_max = 0.0;                   // largest cross-diffusion cosine met
+  std::vector<std::pair<double, double>> span;  // chebyshev fit: each feature's interval
 };
 
 // S states near the level set {p_i = level}: the lifted grid point plus
@@ -165,10 +166,10 @@ void autograd_level(LevelProbe& pr, int i, double level, const Eigen::MatrixXd& 
     sc.drift[size_t(s)] = d_acc[s].item<double>();
   }
   // Cross-diffusion ∇p_iᵀσσᵀ∇p_j at the same states.
-  at::Tensor Gs = torch::mm(co.grad[size_t(i)].detach(), pr.sigma);
+  const at::Tensor& Gs = co.sgrad[size_t(i)];
   for (int j = 0; j < k; ++j) {
     if (j == i) continue;
-    at::Tensor Gjs = torch::mm(co.grad[size_t(j)].detach(), pr.sigma);
+    const at::Tensor& Gjs = co.sgrad[size_t(j)];
     at::Tensor num = (Gs * Gjs).sum(1).abs();
     at::Tensor den = (co.a.select(1, i).detach() * Gjs.pow(2).sum(1)).sqrt().clamp_min(1e-300);
     pr.cross_max = std::max(pr.cross_max, (num / den).max().item<double>());
@@ -200,6 +201,19 @@ void summarise_level(const StateCoefficients& sc, LevelStats& st) {
     st.a_mean += sc.a[size_t(s)] / S;
     st.drift_mean += sc.drift[size_t(s)] / S;
   }
+}
+
+// Constant or affine within tolerance (relative residual), else the
+// Chebyshev interpolant through the values at the Chebyshev points xs of [lo, hi].
+Fit1D fit_chebyshev(const std::vector<double>& xs, const std::vector<double>& y, double lo, double hi,
+                    double tolerance) {
+  for (auto kind : {ReductionOptions::Fit::constant, ReductionOptions::Fit::affine}) {
+    Fit1D f = fit_function(xs, y, kind, tolerance);
+    std::vector<double> fy(xs.size());
+    for (size_t j = 0; j < xs.size(); ++j) fy[j] = f(xs[j]);
+    if (relative_residual(y, fy) <= tolerance) return f;
+  }
+  return Fit1D::chebyshev_fit(lo, hi, y);
 }
 
 // Feature i over its level grid: the level statistics and spreads (rep) and
@@ -250,9 +264,15 @@ ReducedFeature reduce_feature(LevelProbe& pr, int i, const std::vector<double>& 
 
   const ReductionOptions& options = pr.options;
   ReducedFeature rf;
-  rf.alpha = fit_function(xs, a_means, options.fit, options.fit_tolerance);
+  if (options.fit == ReductionOptions::Fit::chebyshev) {
+    const auto [lo, hi] = pr.span[size_t(i)];
+    rf.alpha = fit_chebyshev(xs, a_means, lo, hi, options.fit_tolerance);
+    rf.drift = fit_chebyshev(xs, d_means, lo, hi, options.fit_tolerance);
+  } else {
+    rf.alpha = fit_function(xs, a_means, options.fit, options.fit_tolerance);
+    rf.drift = fit_function(xs, d_means, options.fit, options.fit_tolerance);
+  }
   rf.alpha.spread = rep.spread_a;
-  rf.drift = fit_function(xs, d_means, options.fit, options.fit_tolerance);
   rf.drift.spread = rep.spread_drift;
   if (rep.closed_form && rep.closed_form_residual <= options.tolerance) {
     // Exact closed form: α = ‖σᵀw‖², αβ = λ ξ.
@@ -312,7 +332,7 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
   TORCH_CHECK(features.input_dim() == n, "reduce: feature map input dimension mismatch");
 
   const auto* W = features.linear_weights();
-  bool closed = W != nullptr && options.method != ReductionOptions::Method::autograd;
+  bool closed = W != nullptr && options.method != ReductionOptions::Method::autograd && !sde.sigma().state_dependent();
   if (options.method == ReductionOptions::Method::closed_form && W == nullptr)
     throw InputError("reduction.method: \"closed_form\" needs linear features");
 
@@ -328,7 +348,11 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
   // is n×n, 800 MB at n = 10,000, and the closed form never needs it.
   // The autograd path runs on the run's device.
   LevelProbe pr{sde, features, options, ctx, closed, run_options(ctx, torch::kFloat64), {}, {}, {}, {}};
-  if (!closed) pr.sigma = matrix_to_tensor(sde.sigma().matrix(), pr.opts);
+  // Beyond n = 64 a scalar or diagonal σ stays a vector (coefficients.hpp).
+  const bool diagonal_sigma = sde.sigma().kind() == systems::DiffusionSpec::Kind::scalar ||
+                              sde.sigma().kind() == systems::DiffusionSpec::Kind::diagonal;
+  if (!closed && !sde.sigma().state_dependent() && !(diagonal_sigma && n > 64))
+    pr.sigma = matrix_to_tensor(sde.sigma().matrix(), pr.opts);
   // Centre of each feature's grid, used for the features not being probed.
   pr.centre.resize(k);
   for (int i = 0; i < k; ++i) {
@@ -344,9 +368,27 @@ ReductionSummary reduce(const systems::Sde& sde, const systems::FeatureMap& feat
       if (sde.is_linear()) pr.At_w[size_t(i)] = sde.A().apply_transpose(pr.w[size_t(i)]);
     }
   }
-  for (int i = 0; i < k; ++i)
+  // Chebyshev fits: the levels are the Chebyshev points of the widened range.
+  std::vector<std::vector<double>> cheb_levels;
+  if (options.fit == ReductionOptions::Fit::chebyshev) {
+    for (int i = 0; i < k; ++i) {
+      const auto& g = levels[size_t(i)];
+      TORCH_CHECK(!g.empty(), "reduce: empty level grid");
+      const double glo = *std::min_element(g.begin(), g.end()), ghi = *std::max_element(g.begin(), g.end());
+      const double w = std::max(ghi - glo, 1e-6 * (1.0 + std::abs(glo)));
+      const auto [flo, fhi] = features.range(i);
+      const double lo = std::max(flo, glo - options.chebyshev_extend * w);
+      const double hi = std::min(fhi, ghi + options.chebyshev_extend * w);
+      pr.span.emplace_back(lo, hi);
+      cheb_levels.push_back(Fit1D::chebyshev_nodes(lo, hi, options.chebyshev_points));
+    }
+  }
+  const auto& level_sets = cheb_levels.empty() ? levels : cheb_levels;
+  for (int i = 0; i < k; ++i) {
     summary.model.features.push_back(
-        reduce_feature(pr, i, levels[size_t(i)], summary.method, summary.features[size_t(i)], &summary.states_sampled));
+        reduce_feature(pr, i, level_sets[size_t(i)], summary.method, summary.features[size_t(i)], &summary.states_sampled));
+    std::tie(summary.model.features.back().lower, summary.model.features.back().upper) = features.range(i);
+  }
   summary.model.cross_diffusion = pr.cross_max;
   summary.model.exact = assumption_notes(summary, options, pr.cross_max);
   summary.wall_s = clock.seconds();

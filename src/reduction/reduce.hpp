@@ -28,17 +28,31 @@ struct ReductionOptions {
   double fit_tolerance = 1e-6;   // relative residual below which a constant / affine fit is accepted
   // How α_i and α_iβ_i are fitted: automatic, the simplest of constant /
   // affine / table within fit_tolerance, or the kind named.
-  enum class Fit { automatic, constant, affine, table };
+  // chebyshev: the level sets are the Chebyshev points of the grid's range
+  // widened by chebyshev_extend grid widths on each side (clipped to the
+  // feature's natural range), and α_i, α_iβ_i are constant or affine within
+  // fit_tolerance, else the Chebyshev interpolant through those points.
+  enum class Fit { automatic, constant, affine, table, chebyshev };
   Fit fit = Fit::automatic;
+  int chebyshev_points = 33;
+  double chebyshev_extend = 1.0;
   int projection_iters = 50;     // Newton steps onto a nonlinear level set
+  // `pirl run` refuses a reduction for which Assumption 1 fails unless this
+  // is set; then it proceeds with the fitted (inexact) model and its report
+  // flags every number as coming from it.
+  bool allow_inexact = false;
 };
 constexpr std::array<EnumName<ReductionOptions::Method>, 3> enum_names(ReductionOptions::Method) {
   using M = ReductionOptions::Method;
   return {{{M::automatic, "auto"}, {M::closed_form, "closed_form"}, {M::autograd, "autograd"}}};
 }
-constexpr std::array<EnumName<ReductionOptions::Fit>, 4> enum_names(ReductionOptions::Fit) {
+constexpr std::array<EnumName<ReductionOptions::Fit>, 5> enum_names(ReductionOptions::Fit) {
   using F = ReductionOptions::Fit;
-  return {{{F::automatic, "auto"}, {F::constant, "constant"}, {F::affine, "affine"}, {F::table, "table"}}};
+  return {{{F::automatic, "auto"},
+           {F::constant, "constant"},
+           {F::affine, "affine"},
+           {F::table, "table"},
+           {F::chebyshev, "chebyshev"}}};
 }
 
 // a_i and a_i b_i on one level set.

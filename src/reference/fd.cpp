@@ -70,6 +70,24 @@ AxisOperator make_operator(const ReducedFeature& f, std::vector<double> x) {
   return op;
 }
 
+// The row of a node on a natural boundary of the feature's range (the
+// lower end when `lower`), where the paths never cross: a reflecting
+// (Neumann) condition through a mirrored ghost node, u_{−1} = u_1, for the
+// diffusion, and the drift upwinded into the domain (dropped when it points
+// out, where the reflection cancels it). Where α vanishes (ξ = ‖x‖² at 0)
+// the row is the degenerate PDE u_τ = αβ u_ξ − r u itself, which needs no
+// boundary data when αβ points inward (Fichera).
+void natural_row(const ReducedFeature& f, AxisOperator& op, bool lower) {
+  const size_t n = op.x.size(), i = lower ? 0 : n - 1, j = lower ? 1 : n - 2;
+  const double h = std::abs(op.x[j] - op.x[i]);
+  const double D = 0.5 * std::max(0.0, f.alpha(op.x[i])), b = f.drift(op.x[i]);
+  const double inward = lower ? std::max(b, 0.0) : std::max(-b, 0.0);
+  const double w = 2.0 * D / (h * h) + inward / h;
+  op.lo[i] = op.up[i] = 0.0;
+  (lower ? op.up[i] : op.lo[i]) = w;
+  op.di[i] = -w;
+}
+
 // Per-node coefficients of the two directions on an N1×N2 grid.
 struct GridOperator {
   std::vector<double> lo1, di1, up1, lo2, di2, up2;
@@ -136,7 +154,7 @@ std::vector<std::vector<double>> solve_1d(const AxisOperator& op, const NodeData
         continue;
       }
       const double di = op.di[i] - nd.c[i];
-      const double Lu = op.lo[i] * u[i - 1] + di * u[i] + op.up[i] * u[i + 1];
+      const double Lu = (i > 0 ? op.lo[i] * u[i - 1] : 0.0) + di * u[i] + (i + 1 < n ? op.up[i] * u[i + 1] : 0.0);
       a[i] = -im * op.lo[i];
       b[i] = 1.0 - im * di;
       c[i] = -im * op.up[i];
@@ -268,7 +286,8 @@ void check_inside(const std::vector<double>& x, double xi, int feature) {
 }
 
 // Extent of one feature's truncated domain (see fd.hpp).
-std::pair<double, double> reach(const ReducedFeature& f, double T, double rlo, double rhi, double nsd) {
+std::pair<double, double> reach(const ReducedFeature& f, double T, double rlo, double rhi, double nsd,
+                                bool* natural_lo = nullptr, bool* natural_hi = nullptr) {
   double mlo = std::min(rlo, rhi), mhi = std::max(rlo, rhi);
   for (double start : {rlo, rhi}) {
     const int n = 400;
@@ -299,16 +318,21 @@ std::pair<double, double> reach(const ReducedFeature& f, double T, double rlo, d
   if (!(sd > 0.0) || !std::isfinite(sd))
     throw RuntimeFailure("reference: a feature has no positive diffusion over the region");
   double lo = mlo - nsd * sd, hi = mhi + nsd * sd;
-  // Stop where α vanishes: the PDE degenerates there.
+  // A natural boundary of the feature ends the domain exactly (see
+  // natural_row); elsewhere stop where α vanishes: the PDE degenerates there.
+  if (natural_lo) *natural_lo = std::isfinite(f.lower) && lo <= f.lower;
+  if (natural_hi) *natural_hi = std::isfinite(f.upper) && hi >= f.upper;
+  if (natural_lo && *natural_lo) lo = f.lower;
+  if (natural_hi && *natural_hi) hi = f.upper;
   const double c = 0.5 * (rlo + rhi), floor = 1e-12 * alpha_max;
-  for (int s = 1; s <= 2000; ++s) {
+  for (int s = 1; s <= 2000 && !(natural_hi && *natural_hi); ++s) {
     const double x = c + (hi - c) * s / 2000.0;
     if (f.alpha(x) <= floor) {
       hi = c + (hi - c) * (s - 1) / 2000.0;
       break;
     }
   }
-  for (int s = 1; s <= 2000; ++s) {
+  for (int s = 1; s <= 2000 && !(natural_lo && *natural_lo); ++s) {
     const double x = c + (lo - c) * s / 2000.0;
     if (f.alpha(x) <= floor) {
       lo = c + (lo - c) * (s - 1) / 2000.0;
@@ -348,10 +372,45 @@ std::vector<Bounds> barrier_bounds(const systems::CostSpec& spec, int k, bool* s
   return b;
 }
 
+// A problem module's barrier b(ξ) of one feature: the safe interval around
+// the region, where b changes sign nearest to it (scan, then bisection).
+Bounds module_barrier_bounds(const ReducedModel& model, const std::vector<double>& axis, bool* empty) {
+  Bounds b;
+  const double rlo = *std::min_element(axis.begin(), axis.end()), rhi = *std::max_element(axis.begin(), axis.end());
+  const double w = std::max(rhi - rlo, 1.0), c = 0.5 * (rlo + rhi);
+  auto bar = [&](double x) { return model.cost.barrier(Eigen::VectorXd::Constant(1, x)); };
+  *empty = false;
+  if (bar(c) <= 0.0) {
+    *empty = true;
+    return b;
+  }
+  const double lower = model.features[0].lower, upper = model.features[0].upper;
+  for (int dir : {1, -1}) {
+    double prev = c;
+    for (int s = 1; s <= 4000; ++s) {
+      double x = c + dir * w * 0.005 * s;
+      if (dir < 0 && x < lower) break;
+      if (dir > 0 && x > upper) break;
+      if (bar(x) <= 0.0) {
+        double a = prev, z = x;  // b(a) > 0 >= b(z)
+        for (int it = 0; it < 100; ++it) {
+          const double m = 0.5 * (a + z);
+          (bar(m) > 0.0 ? a : z) = m;
+        }
+        (dir > 0 ? b.hi : b.lo) = 0.5 * (a + z);
+        break;
+      }
+      prev = x;
+    }
+  }
+  return b;
+}
+
 // Grid of one feature: domain from reach() cut at aligned barriers.
 struct FeatureGrid {
   std::vector<double> x;
   bool lo_barrier = false, hi_barrier = false;
+  bool lo_natural = false, hi_natural = false;  // an end of the feature's range (no boundary data)
 };
 
 FeatureGrid feature_grid(const ReducedFeature& f, double T, const std::vector<double>& axis, const Bounds& bnd,
@@ -362,17 +421,19 @@ FeatureGrid feature_grid(const ReducedFeature& f, double T, const std::vector<do
   double slo = std::max(rlo, std::isfinite(bnd.lo) ? bnd.lo : rlo);
   double shi = std::min(rhi, std::isfinite(bnd.hi) ? bnd.hi : rhi);
   if (slo > shi) slo = shi = std::isfinite(bnd.hi) && rlo >= bnd.hi ? bnd.hi : bnd.lo;
-  auto [lo, hi] = reach(f, T, slo, shi, opt.far_field_sd);
   FeatureGrid g;
+  auto [lo, hi] = reach(f, T, slo, shi, opt.far_field_sd, &g.lo_natural, &g.hi_natural);
   double flo = slo, fhi = shi;
   if (bnd.lo >= lo) {
     lo = bnd.lo;
     g.lo_barrier = true;
+    g.lo_natural = false;
     flo = bnd.lo;  // F varies most between the data and the barrier
   }
   if (bnd.hi <= hi) {
     hi = bnd.hi;
     g.hi_barrier = true;
+    g.hi_natural = false;
     fhi = bnd.hi;
   }
   if (!(hi > lo)) throw RuntimeFailure("reference: empty finite-difference domain for a feature");
@@ -522,7 +583,8 @@ std::unique_ptr<ExactSolution> solve_product(const FdSetup& su, ReferenceSummary
   const auto& spec = model.cost.spec();
   sum.method = ReferenceSolver::fd_1d_product;
   sum.reason = su.safety ? "each barrier piece involves one feature: F is the product of 1-D survival probabilities"
-                         : "the cost is a sum over features: phi is the product of 1-D solutions";
+                         : su.separable ? "the cost is a sum over features: phi is the product of 1-D solutions"
+                                        : "one feature: the 1-D solution";
   std::vector<ProductFd::Factor> factors;
   for (int i = 0; i < model.k(); ++i) {
     const auto& f = model.features[size_t(i)];
@@ -536,15 +598,22 @@ std::unique_ptr<ExactSolution> solve_product(const FdSetup& su, ReferenceSummary
       const double x = g.x[j];
       if (su.safety) {
         nd.g0[j] = 1.0;
-      } else {
+      } else if (spec.kind == systems::CostSpec::Kind::quadratic) {
         nd.c[j] = spec.weights[i] * x * x;
         nd.g0[j] = std::exp(-spec.terminal_weights[i] * x * x);
+      } else {  // k = 1 with any cost
+        const Eigen::VectorXd xi = Eigen::VectorXd::Constant(1, x);
+        nd.c[j] = model.cost.running(xi);
+        nd.g0[j] = std::exp(-model.cost.terminal(xi));
       }
     }
-    nd.fixed.front() = nd.fixed.back() = 1;
+    nd.fixed.front() = g.lo_natural ? 0 : 1;
+    nd.fixed.back() = g.hi_natural ? 0 : 1;
     if (g.lo_barrier) nd.g0.front() = 0.0;
     if (g.hi_barrier) nd.g0.back() = 0.0;
     AxisOperator op = make_operator(f, g.x);
+    if (g.lo_natural) natural_row(f, op, true);
+    if (g.hi_natural) natural_row(f, op, false);
     auto snaps = solve_1d(op, nd, su.steps, su.taus.size());
     sum.fd_points.push_back(int(n));
     sum.fd_domain.emplace_back(g.x.front(), g.x.back());
@@ -687,10 +756,16 @@ std::unique_ptr<ExactSolution> solve_fd(const ReducedModel& model, double T,
   FdSetup su{model, T, region, opt};
   su.safety = model.problem == ProblemKind::safety;
   const auto& spec = model.cost.spec();
-  if (su.safety && spec.kind != systems::CostSpec::Kind::min_affine)
+  if (su.safety && spec.kind == systems::CostSpec::Kind::module && k != 1)
+    throw InputError("cost.type: finite differences of a safety problem with a module barrier need k = 1, got k = " +
+                     std::to_string(k));
+  if (su.safety && spec.kind != systems::CostSpec::Kind::min_affine && spec.kind != systems::CostSpec::Kind::module)
     throw InputError("cost.type: a safety problem needs a min_affine barrier, got quadratic");
   su.bounds.resize(size_t(k));
-  if (su.safety) su.bounds = barrier_bounds(spec, k, &su.separable, &su.empty);
+  if (su.safety && spec.kind == systems::CostSpec::Kind::module)
+    su.bounds = {module_barrier_bounds(model, region[0], &su.empty)};
+  else if (su.safety)
+    su.bounds = barrier_bounds(spec, k, &su.separable, &su.empty);
   else su.separable = spec.kind == systems::CostSpec::Kind::quadratic;
 
   su.taus = snapshot_horizons(model.problem, T, times);
@@ -706,7 +781,7 @@ std::unique_ptr<ExactSolution> solve_fd(const ReducedModel& model, double T,
                                         std::ceil((su.taus[i] - su.taus[i - 1]) / opt.fd_dt - 1e-9));
   sum.ode_check = std::numeric_limits<double>::quiet_NaN();
 
-  if (su.separable && (opt.fd_split || k == 1)) return solve_product(su, std::move(sum));
+  if ((su.separable && opt.fd_split) || k == 1) return solve_product(su, std::move(sum));
   if (k != 2)
     throw InputError("reference.method: finite differences solve coupled problems with k <= 2 features, got k = " +
                      std::to_string(k));

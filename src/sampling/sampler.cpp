@@ -116,7 +116,17 @@ class CostLanes {
   explicit CostLanes(const systems::FeatureCost& cost) {
     const auto& s = cost.spec();
     quadratic_ = cost.is_quadratic();
-    if (cost.decoder()) {
+    if (cost.module_terminal()) module_terminal_ = &cost;
+    if (cost.module_running()) {
+      // The problem module's r(ξ): one batched call per sub-block and step.
+      module_ = &cost;
+      quadratic_ = false;
+      k_ = cost.dim();
+      if (s.running_method == "barrier") {  // safety: one piece, the barrier itself
+        C_ = Eigen::MatrixXd::Zero(1, k_);
+        d_ = Eigen::VectorXd::Zero(1);
+      }
+    } else if (cost.decoder()) {
       build_table(*cost.decoder());
       quadratic_ = false;
     } else if (quadratic_) {
@@ -130,13 +140,18 @@ class CostLanes {
     }
   }
   int k() const { return k_; }
-  int pieces() const { return quadratic_ || decoder_ ? 0 : int(C_.rows()); }
+  int pieces() const { return quadratic_ || decoder_ || (module_ && C_.rows() == 0) ? 0 : int(C_.rows()); }
   const Eigen::MatrixXd& C() const { return C_; }
 
   void running(const double* xi, double* out) const { eval(xi, out, w_); }
-  void terminal(const double* xi, double* out) const { eval(xi, out, wT_); }
-  // g_j(ξ) = C_j·ξ + d_j for every piece j (J×kLanes).
+  void terminal(const double* xi, double* out) const {
+    if (module_terminal_) return module_terminal_->terminal_lanes(xi, kLanes, out);
+    eval(xi, out, wT_);
+  }
+  // g_j(ξ) = C_j·ξ + d_j for every piece j (J×kLanes); a module barrier is
+  // one piece, its value.
   void piece_values(const double* xi, double* g) const {
+    if (module_) return module_->running_lanes(xi, kLanes, g);
     for (int j = 0; j < C_.rows(); ++j) {
       double* gj = g + j * kLanes;
       for (int l = 0; l < kLanes; ++l) gj[l] = d_[j];
@@ -214,6 +229,7 @@ class CostLanes {
   }
 
   void eval(const double* xi, double* out, const Eigen::VectorXd& w) const {
+    if (module_) return module_->running_lanes(xi, kLanes, out);
     if (decoder_) return eval_decoder(xi, out);
     if (quadratic_) {
       for (int l = 0; l < kLanes; ++l) out[l] = 0.0;
@@ -238,6 +254,8 @@ class CostLanes {
 
   bool quadratic_ = true;
   bool decoder_ = false;
+  const systems::FeatureCost* module_ = nullptr;           // module r(ξ): owned by the caller, outlives the sampling
+  const systems::FeatureCost* module_terminal_ = nullptr;  // module r_T(ξ)
   const systems::DecoderNet* net_ = nullptr;  // decoder: owned by the FeatureCost, which outlives the sampling
   int64_t points_ = 0;                         // decoder table: nodes per feature
   int64_t stride_[3] = {0, 0, 0};              // decoder table: index step of each feature
@@ -293,14 +311,18 @@ class Functional {
         g_prev_(size_t(std::max(1, J_)) * kLanes),
         g_(size_t(std::max(1, J_)) * kLanes) {}
 
-  // ξ₀ (k×kLanes); writes the horizon-0 slot if there is one.
-  void start(const double* xi, double* rec) {
+  // ξ₀ (k×kLanes); writes the horizon-0 slot if there is one. `r_now`
+  // (kLanes, may be null) gives the running cost, or the one barrier piece,
+  // at ξ₀ already computed for a whole block.
+  void start(const double* xi, double* rec, const double* r_now = nullptr) {
     if (!all_finite(xi, cost_.k() * kLanes)) throw_non_finite(0, xi, cost_.k(), "xi");
     if (problem_ == ProblemKind::value) {
-      cost_.running(xi, r_prev_);
+      if (r_now) std::copy(r_now, r_now + kLanes, r_prev_);
+      else cost_.running(xi, r_prev_);
       for (int l = 0; l < kLanes; ++l) s_[l] = 0.0;
     } else {
-      cost_.piece_values(xi, g_prev_.data());
+      if (r_now) std::copy(r_now, r_now + kLanes, g_prev_.data());
+      else cost_.piece_values(xi, g_prev_.data());
       for (int l = 0; l < kLanes; ++l) w_[l] = 1.0;
       for (int j = 0; j < J_; ++j)
         for (int l = 0; l < kLanes; ++l)
@@ -311,11 +333,13 @@ class Functional {
 
   // ξ after `step` Euler steps. `nu_now` (J×kLanes, may be null) overrides
   // the bridge variance per lane (state-dependent α of a reduced model).
-  void advance(int step, const double* xi, double* rec, const double* nu_now = nullptr) {
+  void advance(int step, const double* xi, double* rec, const double* nu_now = nullptr,
+               const double* r_now = nullptr) {
     if (!all_finite(xi, cost_.k() * kLanes)) throw_non_finite(step, xi, cost_.k(), "xi");
     if (problem_ == ProblemKind::value) {
       double r[kLanes];
-      cost_.running(xi, r);
+      if (r_now) std::copy(r_now, r_now + kLanes, r);
+      else cost_.running(xi, r);
       if (trapezoid_) {
         for (int l = 0; l < kLanes; ++l) s_[l] += 0.5 * (r_prev_[l] + r[l]) * dt_;
       } else {
@@ -323,7 +347,8 @@ class Functional {
       }
       for (int l = 0; l < kLanes; ++l) r_prev_[l] = r[l];
     } else {
-      cost_.piece_values(xi, g_.data());
+      if (r_now) std::copy(r_now, r_now + kLanes, g_.data());
+      else cost_.piece_values(xi, g_.data());
       for (int j = 0; j < J_; ++j) {
         const double* gp = g_prev_.data() + j * kLanes;
         const double* g = g_.data() + j * kLanes;
@@ -419,10 +444,14 @@ void exchange_units(Communicator& comm, std::vector<Moments>& chunk, std::vector
 // `scratch` belongs to the calling task and is reused across its sub-blocks,
 // so the large full-dimensional state is not reallocated per sub-block.
 using LaneKernel = std::function<void(int64_t, NormalStream&, double*, std::vector<double>&)>;
+// (start, rng, sub-blocks, rec[sub-blocks × horizons × kLanes], scratch) ->
+// simulates a whole block of sub-blocks × kLanes paths at once: batched
+// dynamics (a problem module's calls) whose cost is per call, not per path.
+using BlockKernel = std::function<void(int64_t, NormalStream&, int64_t, double*, std::vector<double>&)>;
 
 std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const RunContext& ctx,
                               const std::string& label, SamplerSummary& sum, const SamplerControl& control,
-                              const double dt) {
+                              const double dt, const BlockKernel* block_kernel = nullptr) {
   Stopwatch clock;
   const bool log_space = plan.problem == ProblemKind::value;
   const int64_t nb = (plan.paths + plan.block - 1) / plan.block;
@@ -468,8 +497,26 @@ std::vector<Moments> run_plan(const Plan& plan, const LaneKernel& kernel, const 
       if (ctx.interrupted()) return;  // the unit is dropped whole; a resume redoes it
       NormalStream rng(ctx.seed, streams::sampler_unit(uint64_t(s), uint64_t(b)));
       const int64_t in_block = std::min(plan.block, plan.paths - b * plan.block);
+      const int64_t subs = (in_block + kLanes - 1) / kLanes;
+      if (block_kernel) {
+        rec.resize(size_t(subs * H) * kLanes);
+        try {
+          (*block_kernel)(s, rng, subs, rec.data(), scratch);
+        } catch (const NonFinite& e) {
+          std::ostringstream m;
+          m << "simulate: non-finite value at Euler step " << e.step << " (time " << show_num(e.step * dt)
+            << " into the path, dt_sim = " << show_num(dt) << ") of start point " << s << ", path block " << b
+            << ": " << e.what << ". The SDE (or its cost) overflows: reduce simulate.dt_sim, or check the problem module";
+          throw RuntimeFailure(m.str());
+        }
+      }
       for (int64_t sub = 0; sub < in_block; sub += kLanes) {
         const int valid = int(std::min<int64_t>(kLanes, in_block - sub));
+        if (block_kernel) {
+          const double* r = rec.data() + size_t(sub / kLanes * H) * kLanes;
+          for (int h = 0; h < H; ++h) merge(mine[size_t(h)], block_moments(r + h * kLanes, valid, log_space), log_space);
+          continue;
+        }
         try {
           kernel(s, rng, rec.data(), scratch);
         } catch (const NonFinite& e) {
@@ -714,6 +761,7 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
     for (int i = 0; i < k; ++i) nu[size_t(j)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, model.features[size_t(i)].alpha(0.0));
 
   constexpr int kStepsPerFill = 16;
+  const bool module_barrier = problem == ProblemKind::safety && model.cost.module_running();
   LaneKernel kernel = [&](int64_t s, NormalStream& rng, double* rec, std::vector<double>& scratch) {
     const size_t nxi = size_t(k) * kLanes, nz = nxi * kStepsPerFill, nnu = size_t(std::max(J, 1)) * kLanes;
     scratch.resize(nxi + nz + nnu);
@@ -734,8 +782,31 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
       }
       const double* zs = z + size_t(zpos) * k * kLanes;
       ++zpos;
-      const bool need_nu = problem == ProblemKind::safety && opt.bridge && !alpha_const;
+      const bool need_nu = problem == ProblemKind::safety && opt.bridge && (!alpha_const || module_barrier);
       if (need_nu) std::fill(nu_lane, nu_lane + nnu, 0.0);
+      if (need_nu && module_barrier) {
+        // A module barrier b(ξ): the bridge variance of the step is
+        // Σ_i (∂_i b)² α_i at its start, ∂_i b by central differences.
+        std::vector<double> xp(xi, xi + nxi), xm(xi, xi + nxi);
+        double bp[kLanes], bm[kLanes];
+        for (int i = 0; i < k; ++i) {
+          double* x = xi + i * kLanes;
+          double eps[kLanes];
+          for (int l = 0; l < kLanes; ++l) {
+            eps[l] = 1e-6 * (1.0 + std::abs(x[l]));
+            xp[size_t(i * kLanes + l)] = x[l] + eps[l];
+            xm[size_t(i * kLanes + l)] = x[l] - eps[l];
+          }
+          cost.piece_values(xp.data(), bp);
+          cost.piece_values(xm.data(), bm);
+          eval_fit(model.features[size_t(i)].alpha, x, a);
+          for (int l = 0; l < kLanes; ++l) {
+            const double g = (bp[l] - bm[l]) / (2.0 * eps[l]);
+            nu_lane[l] += g * g * std::max(0.0, a[l]);
+            xp[size_t(i * kLanes + l)] = xm[size_t(i * kLanes + l)] = x[l];
+          }
+        }
+      }
       for (int i = 0; i < k; ++i) {
         const auto& f = model.features[size_t(i)];
         double* x = xi + i * kLanes;
@@ -751,6 +822,13 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
         } else {
           for (int l = 0; l < kLanes; ++l) x[l] += d[l] * dt + std::sqrt(std::max(0.0, a[l]) * dt) * zs[i * kLanes + l];
         }
+        // A natural boundary of the feature (ξ = ‖x‖² ≥ 0): an Euler step
+        // that overshoots it is reflected back (the reflected Euler scheme),
+        // so paths stay in the feature's range.
+        if (std::isfinite(f.lower))
+          for (int l = 0; l < kLanes; ++l) x[l] = x[l] < f.lower ? 2.0 * f.lower - x[l] : x[l];
+        if (std::isfinite(f.upper))
+          for (int l = 0; l < kLanes; ++l) x[l] = x[l] > f.upper ? 2.0 * f.upper - x[l] : x[l];
       }
       fn.advance(step, xi, rec, need_nu ? nu_lane : nullptr);
     }
@@ -791,7 +869,8 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
   const int J = cost.pieces();
   const auto* W = features.linear_weights();
   const auto& sig = sde.sigma();
-  const bool diag_noise = sig.kind() != systems::DiffusionSpec::Kind::dense;
+  const bool diag_noise =
+      sig.kind() == systems::DiffusionSpec::Kind::scalar || sig.kind() == systems::DiffusionSpec::Kind::diagonal;
   const int m = sde.noise_dim();
 
   // Bridge variance of piece j: |σᵀ Wᵀ C_jᵀ|², exact for linear features.
@@ -817,7 +896,7 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
   }
   if (diag_noise)
     for (int i = 0; i < n; ++i) sd[size_t(i)] = sig.diagonal()[i] * sqdt;
-  Eigen::MatrixXd sigma_dense = diag_noise ? Eigen::MatrixXd() : sig.matrix();
+  Eigen::MatrixXd sigma_dense = diag_noise || sig.state_dependent() ? Eigen::MatrixXd() : sig.matrix();
   if (W) {
     Eigen::SparseMatrix<double> Wc = *W;  // column-major: state i -> features
     Wc.makeCompressed();
@@ -902,6 +981,49 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
     }
   };
 
+  // A problem module's dynamics or cost: one batched call per block and
+  // step (state row-major B×n, features and costs feature-major B lanes).
+  const bool module = sde.has_module() || fcost.module_running();
+  BlockKernel block_kernel = [&](int64_t s, NormalStream& rng, int64_t subs, double* rec, std::vector<double>& scratch) {
+    const int64_t B = subs * kLanes;
+    scratch.resize(size_t(B) * size_t(2 * n + m + 2 * k + 1));
+    double* X = scratch.data();
+    double* Xn = X + B * n;
+    double* Z = Xn + B * n;
+    double* P = Z + B * m;      // B×k row-major
+    double* XI = P + B * k;     // k×B feature-major
+    double* R = XI + B * k;     // B
+    const Eigen::VectorXd& x0 = x_starts[size_t(s)];
+    for (int64_t b = 0; b < B; ++b) std::copy(x0.data(), x0.data() + n, X + b * n);
+    std::vector<Functional> fns;
+    fns.reserve(size_t(subs));
+    for (int64_t q = 0; q < subs; ++q) fns.emplace_back(problem, cost, opt, plan.slot_at_step, nu, dt);
+    std::vector<double> xs(size_t(k) * kLanes);
+    auto features_and_cost = [&]() {
+      features.value_rows(X, B, P);
+      for (int64_t b = 0; b < B; ++b)
+        for (int i = 0; i < k; ++i) XI[i * B + b] = P[b * k + i];
+      if (fcost.module_running()) fcost.running_lanes(XI, int(B), R);
+    };
+    auto sub_features = [&](int64_t q) {
+      for (int i = 0; i < k; ++i) std::copy(XI + i * B + q * kLanes, XI + i * B + (q + 1) * kLanes, xs.data() + i * kLanes);
+      return xs.data();
+    };
+    features_and_cost();
+    for (int64_t q = 0; q < subs; ++q)
+      fns[size_t(q)].start(sub_features(q), rec + q * plan.horizons * kLanes,
+                           fcost.module_running() ? R + q * kLanes : nullptr);
+    for (int step = 1; step <= plan.steps; ++step) {
+      rng.fill(Z, size_t(B) * m);
+      sde.euler_rows(X, Z, B, dt, Xn);
+      std::swap(X, Xn);
+      features_and_cost();
+      for (int64_t q = 0; q < subs; ++q)
+        fns[size_t(q)].advance(step, sub_features(q), rec + q * plan.horizons * kLanes, nullptr,
+                               fcost.module_running() ? R + q * kLanes : nullptr);
+    }
+  };
+
   std::vector<Eigen::VectorXd> xi0;
   xi0.reserve(x_starts.size());
   for (const auto& x : x_starts) xi0.push_back(features.value(x));
@@ -909,7 +1031,7 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
   sum.sampler = "full";
   sum.estimator = estimator_name(problem, opt);
   sum.dt_sim = dt;
-  auto mo = run_plan(plan, kernel, ctx, "simulate full", sum, control, dt);
+  auto mo = run_plan(plan, kernel, ctx, "simulate full", sum, control, dt, module ? &block_kernel : nullptr);
   if (sum.interrupted && !control.state)
     throw Interrupted(ctx.interrupted(), "simulate (full): interrupted by " + signal_name(ctx.interrupted()) + " after " +
                                              std::to_string(sum.units_done) + " of " + std::to_string(sum.units) +

@@ -9,6 +9,7 @@
 
 #include "core/device.hpp"
 #include "core/error.hpp"
+#include "systems/user_module.hpp"
 
 namespace pirl::systems {
 
@@ -104,13 +105,25 @@ FeatureCost::FeatureCost(CostSpec spec) : spec_(std::move(spec)) {
     spec_.terminal_weights = spec_.weights;
   if (spec_.kind == CostSpec::Kind::decoder)
     decoder_ = std::make_shared<const DecoderNet>(DecoderNet::load(spec_.path, -1, "cost.path"));
+  if (spec_.kind == CostSpec::Kind::module || spec_.terminal_module) user_ = UserModule::open(spec_.module, "module");
 }
+
+namespace {
+// One state's value of a module method (Eigen callers: a handful of points).
+double module_value(const UserModule& m, const std::string& method, const Eigen::Ref<const Eigen::VectorXd>& xi) {
+  torch::NoGradGuard g;
+  Eigen::VectorXd c = xi;
+  at::Tensor r = m.call(method, torch::from_blob(c.data(), {1, c.size()}, torch::kFloat64).clone());
+  return r.reshape({-1})[0].item<double>();
+}
+}  // namespace
 
 int FeatureCost::dim() const {
   switch (spec_.kind) {
     case CostSpec::Kind::quadratic: return int(spec_.weights.size());
     case CostSpec::Kind::min_affine: return int(spec_.C.cols());
     case CostSpec::Kind::decoder: return decoder_->k();
+    case CostSpec::Kind::module: return spec_.k;
   }
   return 0;
 }
@@ -118,10 +131,12 @@ int FeatureCost::dim() const {
 double FeatureCost::running(const Eigen::Ref<const Eigen::VectorXd>& xi) const {
   if (spec_.kind == CostSpec::Kind::quadratic) return spec_.weights.dot(xi.cwiseAbs2());
   if (spec_.kind == CostSpec::Kind::decoder) return (*decoder_)(xi);
+  if (spec_.kind == CostSpec::Kind::module) return module_value(*user_, spec_.running_method, xi);
   return (spec_.C * xi + spec_.d).minCoeff();
 }
 
 double FeatureCost::terminal(const Eigen::Ref<const Eigen::VectorXd>& xi) const {
+  if (spec_.terminal_module) return module_value(*user_, "terminal_cost", xi);
   if (spec_.kind == CostSpec::Kind::quadratic) return spec_.terminal_weights.dot(xi.cwiseAbs2());
   return running(xi);  // min_affine: the barrier; decoder: the learned c(x) serves as both
 }
@@ -144,6 +159,7 @@ static at::Tensor to_tensor(const Eigen::VectorXd& v, const at::Tensor& like) {
 
 at::Tensor FeatureCost::running_torch(const at::Tensor& XI) const {
   if (spec_.kind == CostSpec::Kind::decoder) return decoder_torch(*decoder_, XI);
+  if (spec_.kind == CostSpec::Kind::module) return user_->call(spec_.running_method, XI).reshape({-1, 1});
   if (spec_.kind == CostSpec::Kind::quadratic)
     return (XI.pow(2) * to_tensor(spec_.weights, XI)).sum(1, /*keepdim=*/true);
   std::vector<double> c(size_t(spec_.C.size()));
@@ -155,9 +171,43 @@ at::Tensor FeatureCost::running_torch(const at::Tensor& XI) const {
 }
 
 at::Tensor FeatureCost::terminal_torch(const at::Tensor& XI) const {
+  if (spec_.terminal_module) return user_->call("terminal_cost", XI).reshape({-1, 1});
   if (spec_.kind == CostSpec::Kind::quadratic)
     return (XI.pow(2) * to_tensor(spec_.terminal_weights, XI)).sum(1, true);
   return running_torch(XI);  // min_affine and decoder: as running
+}
+
+namespace {
+// Feature-major lanes (xi[i * lanes + l]) as a (lanes×k) tensor, and back.
+at::Tensor lanes_tensor(const double* x, int rows, int lanes) {
+  return torch::from_blob(const_cast<double*>(x), {rows, lanes}, torch::kFloat64).t().contiguous();
+}
+void lanes_out(const at::Tensor& r, int lanes, double* out) {
+  at::Tensor c = r.reshape({-1}).to(torch::kCPU, torch::kFloat64).contiguous();
+  std::copy(c.data_ptr<double>(), c.data_ptr<double>() + lanes, out);
+}
+}  // namespace
+
+void FeatureCost::running_lanes(const double* xi, int lanes, double* out) const {
+  torch::NoGradGuard g;
+  const int k = dim();
+  if (spec_.kind == CostSpec::Kind::module) return lanes_out(running_torch(lanes_tensor(xi, k, lanes)), lanes, out);
+  Eigen::VectorXd x(k);
+  for (int l = 0; l < lanes; ++l) {
+    for (int i = 0; i < k; ++i) x[i] = xi[i * lanes + l];
+    out[l] = running(x);
+  }
+}
+
+void FeatureCost::terminal_lanes(const double* xi, int lanes, double* out) const {
+  torch::NoGradGuard g;
+  const int k = dim();
+  if (spec_.terminal_module) return lanes_out(terminal_torch(lanes_tensor(xi, k, lanes)), lanes, out);
+  Eigen::VectorXd x(k);
+  for (int l = 0; l < lanes; ++l) {
+    for (int i = 0; i < k; ++i) x[i] = xi[i * lanes + l];
+    out[l] = terminal(x);
+  }
 }
 
 std::string FeatureCost::describe() const {
@@ -168,9 +218,12 @@ std::string FeatureCost::describe() const {
     s << "r(xi) = learned decoder of " << decoder_->path << " (" << decoder_->W.size() << " layers, "
       << enum_name(decoder_->activation) << "), fitted on xi in [" << decoder_->lower.transpose() << "] .. ["
       << decoder_->upper.transpose() << "]";
+  } else if (spec_.kind == CostSpec::Kind::module) {
+    s << "r(xi) = " << spec_.running_method << "(xi) of " << spec_.module;
   } else {
     s << "r(xi) = min_j (C_j . xi + d_j), " << spec_.C.rows() << " pieces";
   }
+  if (spec_.terminal_module) s << "; r_T(xi) = terminal_cost(xi) of " << spec_.module;
   return s.str();
 }
 

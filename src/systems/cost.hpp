@@ -15,6 +15,8 @@ class Tensor;
 
 namespace pirl::systems {
 
+class UserModule;
+
 // The decoder g of a learned feature map (the `decode` method of the
 // encoder.pt that `pirl features` exports): an MLP R^k -> R with a smooth
 // activation, and the box of ξ̂ values of the states it was trained on.
@@ -52,11 +54,20 @@ class FeatureCost {
   bool is_quadratic() const { return spec_.kind == CostSpec::Kind::quadratic; }
   // The learned cost's network (decoder kind), else nullptr.
   const DecoderNet* decoder() const { return decoder_.get(); }
+  // The problem module behind r or r_T (module kind or terminal_module), else nullptr.
+  const UserModule* module() const { return user_.get(); }
+  bool module_running() const { return spec_.kind == CostSpec::Kind::module; }
+  bool module_terminal() const { return spec_.terminal_module; }
 
   double running(const Eigen::Ref<const Eigen::VectorXd>& xi) const;
   double terminal(const Eigen::Ref<const Eigen::VectorXd>& xi) const;
   // Barrier value; the safe set is {ξ : r(ξ) ≥ 0}.
   double barrier(const Eigen::Ref<const Eigen::VectorXd>& xi) const { return running(xi); }
+
+  // `lanes` states stored feature-major (xi[i * lanes + l]) -> out[l]: the
+  // samplers' layout, one module call per batch (any kind).
+  void running_lanes(const double* xi, int lanes, double* out) const;
+  void terminal_lanes(const double* xi, int lanes, double* out) const;
 
   // Batched and differentiable versions: XI is (B×k), returns (B×1).
   at::Tensor running_torch(const at::Tensor& XI) const;
@@ -67,6 +78,7 @@ class FeatureCost {
  private:
   CostSpec spec_;
   std::shared_ptr<const DecoderNet> decoder_;  // decoder kind: loaded once, shared by copies
+  std::shared_ptr<const UserModule> user_;     // module kind / module terminal cost
 };
 
 }  // namespace pirl::systems

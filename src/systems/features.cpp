@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include "core/error.hpp"
+#include "core/rng.hpp"
 
 namespace pirl::systems {
 
@@ -68,24 +69,48 @@ std::string SquaredNormFeatures::describe() const {
   return s.str();
 }
 
+void FeatureMap::value_rows(const double* X, int64_t B, double* P) const {
+  const int n = input_dim(), k = output_dim();
+  for (int64_t b = 0; b < B; ++b) {
+    const Eigen::VectorXd p = value(Eigen::Map<const Eigen::VectorXd>(X + b * n, n));
+    std::copy(p.data(), p.data() + k, P + b * k);
+  }
+}
+
 struct TorchScriptFeatures::Impl {
   mutable torch::jit::Module module;
   torch::ScalarType dtype = torch::kFloat32;
   c10::Device device = c10::kCPU;
   Eigen::VectorXd start;
+  std::string method = "forward";
+  bool has_lift = false;  // a problem module's own lift(xi)
+  std::vector<std::pair<double, double>> bounds;
 };
 
 TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where,
-                                         c10::Device device)
+                                         c10::Device device, const std::string& method,
+                                         std::vector<std::pair<double, double>> bounds)
     : impl_(std::make_unique<Impl>()), n_(n), k_(k), path_(path) {
   impl_->device = device;
+  impl_->method = method;
+  impl_->bounds = std::move(bounds);
   try {
     impl_->module = torch::jit::load(path, device);
   } catch (const c10::Error& e) {
     throw InputError(where + ": \"" + path + "\" is not a loadable TorchScript encoder: " + e.what_without_backtrace());
   }
-  if (!impl_->module.find_method("forward"))
-    throw InputError(where + ": \"" + path + "\" has no forward(x) method");
+  if (!impl_->module.find_method(method))
+    throw InputError(where + ": \"" + path + "\" has no " + method + "(x) method");
+  if (method != "forward") {
+    // A problem module (validated where the config entered): float64, and a
+    // Gauss–Newton start off the origin, where a norm's gradient vanishes.
+    impl_->dtype = torch::kFloat64;
+    impl_->has_lift = bool(impl_->module.find_method("lift"));
+    RandomStream rng(0x5eed, 0);
+    impl_->start.resize(n);
+    for (int j = 0; j < n; ++j) impl_->start[j] = rng.normal() / std::sqrt(double(n));
+    return;
+  }
   for (const auto& p : impl_->module.parameters()) {
     impl_->dtype = p.scalar_type();
     break;
@@ -117,7 +142,22 @@ TorchScriptFeatures::~TorchScriptFeatures() = default;
 at::Tensor TorchScriptFeatures::forward(const at::Tensor& X) const {
   // The module runs where it was loaded (the run's device); the result goes
   // back to the caller's device and dtype.
+  if (impl_->method != "forward")
+    return impl_->module.get_method(impl_->method)({X.to(impl_->device, impl_->dtype)}).toTensor().to(X.options());
   return impl_->module.forward({X.to(impl_->device, impl_->dtype)}).toTensor().to(X.options());
+}
+
+void TorchScriptFeatures::value_rows(const double* X, int64_t B, double* P) const {
+  torch::NoGradGuard g;
+  at::Tensor out = forward(torch::from_blob(const_cast<double*>(X), {B, n_}, torch::kFloat64))
+                       .to(torch::kCPU, torch::kFloat64)
+                       .contiguous();
+  std::copy(out.data_ptr<double>(), out.data_ptr<double>() + B * k_, P);
+}
+
+std::pair<double, double> TorchScriptFeatures::range(int i) const {
+  if (size_t(i) < impl_->bounds.size()) return impl_->bounds[size_t(i)];
+  return FeatureMap::range(i);
 }
 
 Eigen::VectorXd TorchScriptFeatures::value(const Eigen::Ref<const Eigen::VectorXd>& x) const {
@@ -131,6 +171,18 @@ Eigen::VectorXd TorchScriptFeatures::value(const Eigen::Ref<const Eigen::VectorX
 }
 
 Eigen::VectorXd TorchScriptFeatures::lift(const Eigen::Ref<const Eigen::VectorXd>& xi) const {
+  if (impl_->has_lift) {
+    torch::NoGradGuard g;
+    Eigen::VectorXd c = xi;
+    at::Tensor X = impl_->module.get_method("lift")({torch::from_blob(c.data(), {1, k_}, torch::kFloat64).clone()})
+                       .toTensor()
+                       .to(torch::kCPU, torch::kFloat64)
+                       .contiguous();
+    if (X.numel() != n_)
+      throw RuntimeFailure("features: lift(xi) of " + path_ + " returned " + std::to_string(X.numel()) +
+                           " entries for one xi, expected n = " + std::to_string(n_));
+    return Eigen::Map<const Eigen::VectorXd>(X.data_ptr<double>(), n_);
+  }
   Eigen::VectorXd x = impl_->start;
   for (int it = 0; it < 100; ++it) {
     torch::AutoGradMode on(true);
@@ -156,6 +208,8 @@ Eigen::VectorXd TorchScriptFeatures::lift(const Eigen::Ref<const Eigen::VectorXd
 }
 
 std::string TorchScriptFeatures::describe() const {
+  if (impl_->method != "forward")
+    return impl_->method + "(x) of " + path_ + " (n = " + std::to_string(n_) + ", k = " + std::to_string(k_) + ")";
   return "torchscript encoder " + path_ + " (n = " + std::to_string(n_) + ", k = " + std::to_string(k_) + ")";
 }
 
@@ -177,6 +231,8 @@ std::unique_ptr<FeatureMap> make_features(const FeatureSpec& spec, int n, c10::D
       return std::make_unique<SquaredNormFeatures>(n, spec.ranges);
     case FeatureSpec::Kind::torchscript:
       return std::make_unique<TorchScriptFeatures>(spec.path, n, spec.k, "features.path", device);
+    case FeatureSpec::Kind::module:
+      return std::make_unique<TorchScriptFeatures>(spec.path, n, spec.k, "features", device, "features", spec.bounds);
   }
   throw InputError("features.type: unknown kind");
 }

@@ -1,5 +1,6 @@
 // Feature maps p: R^n -> R^k.
 #pragma once
+#include <cstdint>
 #include <limits>
 #include <memory>
 #include <string>
@@ -25,6 +26,9 @@ class FeatureMap {
   virtual int input_dim() const = 0;
   virtual int output_dim() const = 0;
   virtual Eigen::VectorXd value(const Eigen::Ref<const Eigen::VectorXd>& x) const = 0;
+  // B states row-major (X: B×n) -> P (B×k, row-major). The default loops
+  // over value(); a TorchScript map evaluates the batch in one call.
+  virtual void value_rows(const double* X, int64_t B, double* P) const;
   // Batched and differentiable: X is (B×n), returns (B×k) on X's device and
   // dtype. Used by autograd wherever derivatives of p are needed.
   virtual at::Tensor forward(const at::Tensor& X) const = 0;
@@ -87,14 +91,20 @@ class TorchScriptFeatures : public FeatureMap {
   // forward, or does not map n inputs to k outputs.
   // The module is loaded onto `device` (the run's) and evaluates there;
   // forward() returns on the caller's device.
+  // `method` names the map: forward for an encoder; features for a problem
+  // module (systems/user_module.hpp), which computes in float64 and may
+  // declare each feature's natural range (`bounds`, empty: unbounded).
   TorchScriptFeatures(const std::string& path, int n, int k, const std::string& where = "features.path",
-                      c10::Device device = c10::kCPU);
+                      c10::Device device = c10::kCPU, const std::string& method = "forward",
+                      std::vector<std::pair<double, double>> bounds = {});
   ~TorchScriptFeatures() override;
   int input_dim() const override { return n_; }
   int output_dim() const override { return k_; }
   Eigen::VectorXd value(const Eigen::Ref<const Eigen::VectorXd>& x) const override;
+  void value_rows(const double* X, int64_t B, double* P) const override;
   at::Tensor forward(const at::Tensor& X) const override;
   Eigen::VectorXd lift(const Eigen::Ref<const Eigen::VectorXd>& xi) const override;
+  std::pair<double, double> range(int i) const override;
   std::string describe() const override;
 
  private:

@@ -32,16 +32,22 @@ struct MatrixSpec {
 };
 
 struct DiffusionSpec {
-  enum class Kind { scalar, diagonal, dense };
+  // module: σ(x) from the problem module's sigma(x) (systems/user_module.hpp),
+  // [N, n, m] or a diagonal [N, n].
+  enum class Kind { scalar, diagonal, dense, module };
   Kind kind = Kind::scalar;
+  std::string module;         // module: the problem module's file
+  int cols = 0;               // module: m (n for a diagonal σ(x))
+  bool diagonal_form = false; // module: sigma(x) returns the diagonal [N, n]
   double scalar = 1.0;        // σ = scalar · I
   Eigen::VectorXd diagonal;   // σ = diag(diagonal)
   Eigen::MatrixXd dense;      // σ ∈ R^{n×m}
 };
 
 struct DriftSpec {
-  enum class Kind { linear, cubic };
+  enum class Kind { linear, cubic, module };
   Kind kind = Kind::linear;
+  std::string module;    // module: f(x) = drift(x) of this problem module
   MatrixSpec A;          // linear: f(x) = A x
   double theta = 1.0;    // cubic: f(x)_i = -theta * x_i^3
 };
@@ -59,18 +65,30 @@ struct SystemOptions {
 };
 
 struct FeatureSpec {
-  enum class Kind { linear, sum, squared_norm, torchscript };
+  // module: p(x) = features(x) of the problem module `path`.
+  enum class Kind { linear, sum, squared_norm, torchscript, module };
   Kind kind = Kind::linear;
+  // module: the features' natural range (e.g. [0, inf) for a squared norm),
+  // one entry per feature; a finite end where α vanishes is a degenerate
+  // boundary that paths never cross.
+  std::vector<std::pair<double, double>> bounds;
   Eigen::MatrixXd W;                        // linear: p(x) = W x, W ∈ R^{k×n}
   std::vector<std::pair<int, int>> ranges;  // sum / squared_norm: inclusive index ranges, one per feature
-  std::string path;                         // torchscript: encoder file (R^n -> R^k)
-  int k = 0;                                // torchscript: output dimension
+  std::string path;                         // torchscript: encoder file (R^n -> R^k); module: the problem module
+  int k = 0;                                // torchscript, module: output dimension
 };
 
 // r(ξ): the running cost (value problems) or the barrier (safety problems).
 struct CostSpec {
-  enum class Kind { quadratic, min_affine, decoder };
+  // module: r(ξ) = running_cost(xi) (value) or barrier(xi) (safety) of the
+  // problem module `module`.
+  enum class Kind { quadratic, min_affine, decoder, module };
   Kind kind = Kind::quadratic;
+  std::string module;                // the problem module (module kind, or a module terminal cost)
+  // Value problems: r_T = terminal_cost(xi) of `module` (any running kind).
+  bool terminal_module = false;
+  std::string running_method = "running_cost";  // module kind: running_cost (value) or barrier (safety)
+  int k = 0;                                    // module kind: number of features
   Eigen::VectorXd weights;           // quadratic: r(ξ) = Σ_i w_i ξ_i²
   Eigen::VectorXd terminal_weights;  // quadratic: r_T(ξ) = Σ_i w_T,i ξ_i² (defaults to weights)
   Eigen::MatrixXd C;                 // min_affine: r(ξ) = min_j (C_j · ξ + d_j)

@@ -1,5 +1,6 @@
 // dx = f(x) dt + σ (u dt + dw), with σ a constant n×m matrix.
 #pragma once
+#include <cstdint>
 #include <memory>
 #include <optional>
 #include <string>
@@ -15,7 +16,10 @@ class Tensor;
 
 namespace pirl::systems {
 
-// Constant diffusion σ ∈ R^{n×m}: scalar·I, diagonal or dense.
+class UserModule;
+
+// Diffusion σ ∈ R^{n×m}: constant (scalar·I, diagonal or dense), or the
+// state-dependent σ(x) of a problem module (kind module).
 class Diffusion {
  public:
   Diffusion() = default;
@@ -26,7 +30,15 @@ class Diffusion {
   int cols() const { return m_; }
   double scalar() const { return scalar_; }
   const Eigen::VectorXd& diagonal() const { return diag_; }  // scalar and diagonal kinds
-  Eigen::MatrixXd matrix() const;                            // n×m
+  Eigen::MatrixXd matrix() const;                            // n×m; throws InputError for a state-dependent σ
+  bool state_dependent() const { return kind_ == DiffusionSpec::Kind::module; }
+  // σ(x) returns its diagonal [N, n] (module kind).
+  bool diagonal_form() const { return diagonal_form_; }
+  // σ(X) at a batch X (N×n), differentiable: [N, n, m], or [N, n] for a
+  // diagonal σ(x). Module kind only.
+  at::Tensor at(const at::Tensor& X) const;
+  // σ(x) as a dense n×m matrix at one state (any kind).
+  Eigen::MatrixXd matrix_at(const Eigen::Ref<const Eigen::VectorXd>& x) const;
 
   Eigen::VectorXd apply(const Eigen::Ref<const Eigen::VectorXd>& w) const;            // σ w
   Eigen::VectorXd apply_transpose(const Eigen::Ref<const Eigen::VectorXd>& v) const;  // σᵀ v
@@ -40,6 +52,8 @@ class Diffusion {
   double scalar_ = 1.0;
   Eigen::VectorXd diag_;
   Eigen::MatrixXd dense_;
+  bool diagonal_form_ = false;
+  std::shared_ptr<const UserModule> user_;
 };
 
 class Sde {
@@ -51,6 +65,8 @@ class Sde {
   int dim() const { return n_; }
   int noise_dim() const { return sigma_.cols(); }
   bool is_linear() const { return kind_ == DriftSpec::Kind::linear; }
+  // Some part (drift or σ) comes from a problem module.
+  bool has_module() const { return kind_ == DriftSpec::Kind::module || sigma_.state_dependent(); }
   // The drift matrix (nominal feedback included), for linear systems.
   const LinearOperator& A() const { return A_; }
   const Diffusion& sigma() const { return sigma_; }
@@ -60,6 +76,10 @@ class Sde {
   Eigen::VectorXd drift(const Eigen::Ref<const Eigen::VectorXd>& x) const;
   // Batched drift for autograd: X is (B×n), returns (B×n).
   at::Tensor drift_torch(const at::Tensor& X) const;
+  // One Euler–Maruyama step of B paths stored row-major (X: B×n, Z: B×m
+  // standard normals): Xn = X + f(X) dt + σ(X) Z √dt, in batched calls (one
+  // drift and one σ(x) call of a problem module per step).
+  void euler_rows(const double* X, const double* Z, int64_t B, double dt, double* Xn) const;
 
   std::string describe() const;
 
@@ -69,6 +89,7 @@ class Sde {
   LinearOperator A_;
   double theta_ = 1.0;
   Diffusion sigma_;
+  std::shared_ptr<const UserModule> user_;  // module drift
 };
 
 }  // namespace pirl::systems

@@ -1,5 +1,7 @@
 #include "training/train.hpp"
 
+#include "systems/user_module.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <sstream>
@@ -87,7 +89,10 @@ models::FieldOptions field_options(const Domain& dom, const TrainOptions& o, uin
   }
   const auto& spec = dom.model.cost.spec();
   if (f.output == models::OutputTransform::value_exp) {
-    if (const systems::DecoderNet* dec = dom.model.cost.decoder()) {
+    if (dom.model.cost.module_terminal()) {
+      f.terminal.kind = models::TerminalCost::Kind::module;
+      f.terminal.module = std::make_shared<torch::jit::Module>(dom.model.cost.module()->module());
+    } else if (const systems::DecoderNet* dec = dom.model.cost.decoder()) {
       f.terminal = decoder_terminal(*dec);
     } else if (spec.kind == systems::CostSpec::Kind::quadratic) {
       f.terminal.kind = models::TerminalCost::Kind::quadratic;
