@@ -43,6 +43,19 @@ Eigen::MatrixXd apply_sigma_transpose(const systems::Diffusion& sigma, const Eig
   return sigma.diagonal().asDiagonal() * G;
 }
 
+Eigen::MatrixXd apply_sigma_transpose(const systems::Diffusion& sigma, const Eigen::Ref<const Eigen::MatrixXd>& X,
+                                      const Eigen::Ref<const Eigen::MatrixXd>& G) {
+  if (!sigma.state_dependent()) return apply_sigma_transpose(sigma, G);
+  // σ(x_b)ᵀ g_b for every column b, σ(X) in one call of the problem module.
+  torch::NoGradGuard ng;
+  const int64_t B = X.cols(), n = X.rows(), m = sigma.cols();
+  const torch::Tensor S = sigma.at(rows_tensor(X)).to(torch::kCPU, torch::kFloat64).contiguous();
+  const torch::Tensor g = rows_tensor(G);  // B×n
+  const torch::Tensor u = sigma.diagonal_form() ? S * g : torch::bmm(S.transpose(1, 2), g.unsqueeze(2)).squeeze(2);
+  (void)n;
+  return columns_matrix(u.reshape({B, m}));
+}
+
 Eigen::MatrixXd feature_values(const systems::FeatureMap& features, const Eigen::Ref<const Eigen::MatrixXd>& X) {
   if (const auto* W = features.linear_weights()) return Eigen::MatrixXd(*W * X);
   torch::NoGradGuard ng;
@@ -99,7 +112,7 @@ Eigen::MatrixXd ValueGradientController::gradient(const Eigen::Ref<const Eigen::
 }
 
 Eigen::MatrixXd ValueGradientController::control(const Eigen::Ref<const Eigen::MatrixXd>& X, double t) const {
-  return -apply_sigma_transpose(sigma_, gradient(X, t));
+  return -apply_sigma_transpose(sigma_, X, gradient(X, t));
 }
 
 Eigen::VectorXd ValueGradientController::value(const Eigen::Ref<const Eigen::MatrixXd>& X, double t) const {

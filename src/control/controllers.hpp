@@ -93,5 +93,8 @@ Eigen::MatrixXd feature_jacobian(const systems::FeatureMap& features, const Eige
 // σ applied to the columns of V (m×B -> n×B), and σᵀ to those of G (n×B -> m×B).
 Eigen::MatrixXd apply_sigma(const systems::Diffusion& sigma, const Eigen::Ref<const Eigen::MatrixXd>& V);
 Eigen::MatrixXd apply_sigma_transpose(const systems::Diffusion& sigma, const Eigen::Ref<const Eigen::MatrixXd>& G);
+// σ(x_b)ᵀ g_b at the states X (n×B): any σ, a state-dependent one included.
+Eigen::MatrixXd apply_sigma_transpose(const systems::Diffusion& sigma, const Eigen::Ref<const Eigen::MatrixXd>& X,
+                                      const Eigen::Ref<const Eigen::MatrixXd>& G);
 
 }  // namespace pirl::control

@@ -22,12 +22,30 @@ BatchDynamics::BatchDynamics(const systems::Sde& sde, const systems::FeatureMap&
 Eigen::MatrixXd BatchDynamics::features(const Eigen::Ref<const Eigen::MatrixXd>& X) const {
   if (linear_features_) return W_ * X;  // dense k×n times n×B
   Eigen::MatrixXd XI(k_, X.cols());
+  if (sde_.has_module() || cost_.module_running()) {  // one batched call (columns of X: rows of B×n)
+    const Eigen::MatrixXd Xc = X;
+    features_.value_rows(Xc.data(), Xc.cols(), XI.data());
+    return XI;
+  }
   for (Eigen::Index b = 0; b < X.cols(); ++b) XI.col(b) = features_.value(X.col(b));
   return XI;
 }
 
 void BatchDynamics::step(Eigen::MatrixXd& X, const Eigen::MatrixXd* U, const Eigen::Ref<const Eigen::MatrixXd>& dW,
                          double dt, Workspace& ws) const {
+  if (sde_.has_module()) {
+    // A problem module's f or σ(x): the columns of X are the rows of a B×n
+    // batch; X ← X + f(X) dt + σ(X)(U dt + dW) in one call of each.
+    if (U) {
+      ws.noise.noalias() = dt * (*U) + dW;
+    } else {
+      ws.noise = dW;
+    }
+    ws.drift.resize(X.rows(), X.cols());
+    sde_.euler_rows(X.data(), ws.noise.data(), X.cols(), dt, ws.drift.data(), 1.0);
+    X.swap(ws.drift);
+    return;
+  }
   if (A_) {
     ws.drift.resize(X.rows(), X.cols());
     const int* rp = A_->outerIndexPtr();
@@ -79,6 +97,12 @@ void BatchDynamics::step(Eigen::MatrixXd& X, const Eigen::MatrixXd* U, const Eig
 
 Eigen::VectorXd BatchDynamics::running(const Eigen::Ref<const Eigen::MatrixXd>& XI) const {
   if (cost_.is_quadratic()) return (XI.array().square().matrix().transpose() * cost_.spec().weights);
+  if (cost_.module_running()) {
+    const Eigen::MatrixXd lanes = XI.transpose();  // feature-major: the lanes layout
+    Eigen::VectorXd r(XI.cols());
+    cost_.running_lanes(lanes.data(), int(XI.cols()), r.data());
+    return r;
+  }
   Eigen::VectorXd r(XI.cols());
   for (Eigen::Index b = 0; b < XI.cols(); ++b) r[b] = cost_.running(XI.col(b));
   return r;
@@ -86,6 +110,12 @@ Eigen::VectorXd BatchDynamics::running(const Eigen::Ref<const Eigen::MatrixXd>& 
 
 Eigen::VectorXd BatchDynamics::terminal(const Eigen::Ref<const Eigen::MatrixXd>& XI) const {
   if (cost_.is_quadratic()) return (XI.array().square().matrix().transpose() * cost_.spec().terminal_weights);
+  if (cost_.module_terminal()) {
+    const Eigen::MatrixXd lanes = XI.transpose();
+    Eigen::VectorXd r(XI.cols());
+    cost_.terminal_lanes(lanes.data(), int(XI.cols()), r.data());
+    return r;
+  }
   Eigen::VectorXd r(XI.cols());
   for (Eigen::Index b = 0; b < XI.cols(); ++b) r[b] = cost_.terminal(XI.col(b));
   return r;

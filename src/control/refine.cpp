@@ -139,7 +139,7 @@ RefineResult refine_control(const systems::Sde& sde, const systems::FeatureMap& 
 
   // Whitened feature coordinates: M = L⁻¹G, G = J_p(x)σ, GGᵀ = LLᵀ.
   const Eigen::MatrixXd J = feature_jacobian(features, x);
-  const Eigen::MatrixXd G = apply_sigma_transpose(sde.sigma(), J.transpose()).transpose();  // k×m
+  const Eigen::MatrixXd G = apply_sigma_transpose(sde.sigma(), Eigen::MatrixXd(x), J.transpose()).transpose();  // k×m
   Eigen::LLT<Eigen::MatrixXd> llt(G * G.transpose());
   if (llt.info() != Eigen::Success) throw RuntimeFailure("control.refine: J_p sigma has dependent rows at the state");
   const Eigen::MatrixXd M = llt.matrixL().solve(G);

@@ -131,7 +131,7 @@ io::RunSummary run_stages(const io::ExperimentConfig& cfg, const RunContext& ctx
   if (const auto& fc = s.evaluate.full_check) {
     log << "  full-dimensional check: PINN vs MC " << format_number(fc->pct_err, 3) << "% at " << fc->rows.size()
         << " states, " << format_number(100.0 * fc->within_3se, 3) << "% within 3 SE (median SE "
-        << format_number(100.0 * fc->median_rel_se, 3) << (s.safety ? "" : "% of phi") << ")\n";
+        << format_number((s.safety ? 1.0 : 100.0) * fc->median_rel_se, 3) << (s.safety ? " of F" : "% of phi") << ")\n";
     if (dir) {
       std::ostringstream csv;
       csv.precision(12);

@@ -42,6 +42,13 @@ class NormalStream {
     drawn_ += count;
   }
   uint64_t drawn() const { return drawn_; }
+  // The stream `blocks` Philox blocks ahead (its own count), and skipping
+  // this one past blocks it did not fill itself (`count` normals).
+  NormalStream ahead(uint64_t blocks) const { return NormalStream(seed_, stream_, block_ + blocks); }
+  void skip(uint64_t blocks, uint64_t count) {
+    block_ += blocks;
+    drawn_ += count;
+  }
 
  private:
   uint64_t seed_, stream_, block_;

@@ -761,14 +761,41 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
     for (int i = 0; i < k; ++i) nu[size_t(j)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, model.features[size_t(i)].alpha(0.0));
 
   constexpr int kStepsPerFill = 16;
-  const bool module_barrier = problem == ProblemKind::safety && model.cost.module_running();
+  // One Euler step of the k features of kLanes paths (xi: k×kLanes, zs the
+  // step's normals); adds Σ_j C_ji² α_i to nu_lane when need_nu.
+  auto step_lanes = [&](double* xi, const double* zs, double* nu_lane, bool need_nu) {
+    double a[kLanes], d[kLanes];
+    for (int i = 0; i < k; ++i) {
+      const auto& f = model.features[size_t(i)];
+      double* x = xi + i * kLanes;
+      eval_fit(f.alpha, x, a);
+      eval_fit(f.drift, x, d);
+      if (need_nu)
+        for (int j = 0; j < J; ++j)
+          for (int l = 0; l < kLanes; ++l)
+            nu_lane[size_t(j * kLanes + l)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, a[l]);
+      if (f.alpha.kind == reduction::Fit1D::Kind::constant) {
+        const double sd = std::sqrt(std::max(0.0, f.alpha.value)) * sqdt;
+        for (int l = 0; l < kLanes; ++l) x[l] += d[l] * dt + sd * zs[i * kLanes + l];
+      } else {
+        for (int l = 0; l < kLanes; ++l) x[l] += d[l] * dt + std::sqrt(std::max(0.0, a[l]) * dt) * zs[i * kLanes + l];
+      }
+      // A natural boundary of the feature (ξ = ‖x‖² ≥ 0): an Euler step
+      // that overshoots it is reflected back (the reflected Euler scheme),
+      // so paths stay in the feature's range.
+      if (std::isfinite(f.lower))
+        for (int l = 0; l < kLanes; ++l) x[l] = x[l] < f.lower ? 2.0 * f.lower - x[l] : x[l];
+      if (std::isfinite(f.upper))
+        for (int l = 0; l < kLanes; ++l) x[l] = x[l] > f.upper ? 2.0 * f.upper - x[l] : x[l];
+    }
+  };
+  const bool need_nu = problem == ProblemKind::safety && opt.bridge && !alpha_const;
   LaneKernel kernel = [&](int64_t s, NormalStream& rng, double* rec, std::vector<double>& scratch) {
     const size_t nxi = size_t(k) * kLanes, nz = nxi * kStepsPerFill, nnu = size_t(std::max(J, 1)) * kLanes;
     scratch.resize(nxi + nz + nnu);
     double* xi = scratch.data();
     double* z = xi + nxi;
     double* nu_lane = z + nz;
-    double a[kLanes], d[kLanes];
     for (int i = 0; i < k; ++i)
       for (int l = 0; l < kLanes; ++l) xi[size_t(i * kLanes + l)] = xi_starts[size_t(s)][i];
     Functional fn(problem, cost, opt, plan.slot_at_step, nu, dt);
@@ -782,63 +809,105 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
       }
       const double* zs = z + size_t(zpos) * k * kLanes;
       ++zpos;
-      const bool need_nu = problem == ProblemKind::safety && opt.bridge && (!alpha_const || module_barrier);
       if (need_nu) std::fill(nu_lane, nu_lane + nnu, 0.0);
-      if (need_nu && module_barrier) {
-        // A module barrier b(ξ): the bridge variance of the step is
-        // Σ_i (∂_i b)² α_i at its start, ∂_i b by central differences.
-        std::vector<double> xp(xi, xi + nxi), xm(xi, xi + nxi);
-        double bp[kLanes], bm[kLanes];
-        for (int i = 0; i < k; ++i) {
-          double* x = xi + i * kLanes;
-          double eps[kLanes];
-          for (int l = 0; l < kLanes; ++l) {
-            eps[l] = 1e-6 * (1.0 + std::abs(x[l]));
-            xp[size_t(i * kLanes + l)] = x[l] + eps[l];
-            xm[size_t(i * kLanes + l)] = x[l] - eps[l];
-          }
-          cost.piece_values(xp.data(), bp);
-          cost.piece_values(xm.data(), bm);
-          eval_fit(model.features[size_t(i)].alpha, x, a);
-          for (int l = 0; l < kLanes; ++l) {
-            const double g = (bp[l] - bm[l]) / (2.0 * eps[l]);
-            nu_lane[l] += g * g * std::max(0.0, a[l]);
-            xp[size_t(i * kLanes + l)] = xm[size_t(i * kLanes + l)] = x[l];
-          }
-        }
-      }
-      for (int i = 0; i < k; ++i) {
-        const auto& f = model.features[size_t(i)];
-        double* x = xi + i * kLanes;
-        eval_fit(f.alpha, x, a);
-        eval_fit(f.drift, x, d);
-        if (need_nu)
-          for (int j = 0; j < J; ++j)
-            for (int l = 0; l < kLanes; ++l)
-              nu_lane[size_t(j * kLanes + l)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, a[l]);
-        if (f.alpha.kind == reduction::Fit1D::Kind::constant) {
-          const double sd = std::sqrt(std::max(0.0, f.alpha.value)) * sqdt;
-          for (int l = 0; l < kLanes; ++l) x[l] += d[l] * dt + sd * zs[i * kLanes + l];
-        } else {
-          for (int l = 0; l < kLanes; ++l) x[l] += d[l] * dt + std::sqrt(std::max(0.0, a[l]) * dt) * zs[i * kLanes + l];
-        }
-        // A natural boundary of the feature (ξ = ‖x‖² ≥ 0): an Euler step
-        // that overshoots it is reflected back (the reflected Euler scheme),
-        // so paths stay in the feature's range.
-        if (std::isfinite(f.lower))
-          for (int l = 0; l < kLanes; ++l) x[l] = x[l] < f.lower ? 2.0 * f.lower - x[l] : x[l];
-        if (std::isfinite(f.upper))
-          for (int l = 0; l < kLanes; ++l) x[l] = x[l] > f.upper ? 2.0 * f.upper - x[l] : x[l];
-      }
+      step_lanes(xi, zs, nu_lane, need_nu);
       fn.advance(step, xi, rec, need_nu ? nu_lane : nullptr);
     }
+  };
+
+  // A problem module's r(ξ) or barrier: the block's sub-blocks advance in
+  // lockstep and the module is called once per block and step, on all its
+  // paths (feature-major, B lanes), instead of once per sub-block. Each
+  // sub-block draws its normals where the lane kernel's would (a stream
+  // ahead by the sub-blocks before it, filled in the same chunks), so the
+  // paths are the lane kernel's, bit for bit.
+  const bool module_cost = model.cost.module_running();
+  const bool module_barrier = module_cost && problem == ProblemKind::safety && opt.bridge;
+  BlockKernel block_kernel = [&](int64_t s, NormalStream& rng, int64_t subs, double* rec, std::vector<double>& scratch) {
+    const int64_t B = subs * kLanes;
+    const size_t nsub = size_t(k) * kLanes;
+    scratch.resize(size_t(B) * size_t(4 * k + 3) + size_t(B) * k * kStepsPerFill);
+    double* XS = scratch.data();          // subs × (k×kLanes): each sub-block's lanes
+    double* Z = XS + B * k;               // subs × (kStepsPerFill × k×kLanes): each sub-block's normals
+    double* F = Z + B * k * kStepsPerFill;  // k×B feature-major
+    double* FP = F + B * k;               // ξ + ε e_i (bridge of a module barrier)
+    double* FM = FP + B * k;              // ξ − ε e_i
+    double* R = FM + B * k;               // B: r(ξ) or b(ξ)
+    double* NU = R + B;                   // B: the bridge variance
+    double* G = NU + B;                   // B: scratch
+    for (int64_t q = 0; q < subs; ++q)
+      for (int i = 0; i < k; ++i)
+        for (int l = 0; l < kLanes; ++l) XS[size_t(q) * nsub + size_t(i * kLanes + l)] = xi_starts[size_t(s)][i];
+    auto gather = [&](double* out) {
+      for (int64_t q = 0; q < subs; ++q)
+        for (int i = 0; i < k; ++i)
+          std::copy(XS + size_t(q) * nsub + size_t(i) * kLanes, XS + size_t(q) * nsub + size_t(i + 1) * kLanes,
+                    out + i * B + q * kLanes);
+    };
+    // ν = Σ_i (∂_i b)² α_i at the step's start, ∂_i b by central differences.
+    auto bridge_nu = [&]() {
+      std::fill(NU, NU + B, 0.0);
+      for (int i = 0; i < k; ++i) {
+        std::copy(F, F + B * k, FP);
+        std::copy(F, F + B * k, FM);
+        for (int64_t b = 0; b < B; ++b) {
+          const double e = 1e-6 * (1.0 + std::abs(F[i * B + b]));
+          FP[i * B + b] += e;
+          FM[i * B + b] -= e;
+        }
+        model.cost.running_lanes(FP, int(B), R);
+        model.cost.running_lanes(FM, int(B), G);
+        const auto& alpha = model.features[size_t(i)].alpha;
+        for (int64_t b = 0; b < B; ++b) {
+          const double e = FP[i * B + b] - F[i * B + b], g = (R[b] - G[b]) / (2.0 * e);
+          NU[b] += g * g * std::max(0.0, alpha(F[i * B + b]));
+        }
+      }
+    };
+    std::vector<Functional> fns;
+    fns.reserve(size_t(subs));
+    for (int64_t q = 0; q < subs; ++q) fns.emplace_back(problem, cost, opt, plan.slot_at_step, nu, dt);
+    gather(F);
+    model.cost.running_lanes(F, int(B), R);
+    for (int64_t q = 0; q < subs; ++q)
+      fns[size_t(q)].start(XS + size_t(q) * nsub, rec + q * plan.horizons * kLanes, R + q * kLanes);
+    std::vector<double> nu_sub(kLanes);
+    // The lane kernel's draws of one sub-block: chunks of kStepsPerFill steps.
+    uint64_t per_sub = 0;
+    for (int st = 1; st <= plan.steps; st += kStepsPerFill)
+      per_sub += normal_blocks_for(size_t(std::min(kStepsPerFill, plan.steps - st + 1)) * nsub);
+    std::vector<NormalStream> streams;
+    for (int64_t q = 0; q < subs; ++q) streams.push_back(rng.ahead(uint64_t(q) * per_sub));
+    const size_t zsub = nsub * kStepsPerFill;
+    int zpos = kStepsPerFill;
+    for (int step = 1; step <= plan.steps; ++step) {
+      if (module_barrier) bridge_nu();  // F holds ξ at the step's start
+      if (zpos == kStepsPerFill) {
+        const int m = std::min(kStepsPerFill, plan.steps - step + 1);
+        for (int64_t q = 0; q < subs; ++q) streams[size_t(q)].fill(Z + size_t(q) * zsub, size_t(m) * nsub);
+        zpos = 0;
+      }
+      for (int64_t q = 0; q < subs; ++q)
+        step_lanes(XS + size_t(q) * nsub, Z + size_t(q) * zsub + size_t(zpos) * nsub, nullptr, false);
+      ++zpos;
+      gather(F);
+      model.cost.running_lanes(F, int(B), R);
+      for (int64_t q = 0; q < subs; ++q) {
+        if (module_barrier) std::copy(NU + q * kLanes, NU + (q + 1) * kLanes, nu_sub.begin());
+        fns[size_t(q)].advance(step, XS + size_t(q) * nsub, rec + q * plan.horizons * kLanes,
+                               module_barrier ? nu_sub.data() : nullptr, R + q * kLanes);
+      }
+    }
+    uint64_t drawn = 0;
+    for (const auto& st : streams) drawn += st.drawn();
+    rng.skip(uint64_t(subs) * per_sub, drawn);
   };
 
   SamplerSummary sum;
   sum.sampler = "reduced";
   sum.estimator = estimator_name(problem, opt);
   sum.dt_sim = dt;
-  auto m = run_plan(plan, kernel, ctx, "simulate reduced", sum, control, dt);
+  auto m = run_plan(plan, kernel, ctx, "simulate reduced", sum, control, dt, module_cost ? &block_kernel : nullptr);
   if (sum.interrupted && !control.state)
     throw Interrupted(ctx.interrupted(), "simulate (reduced): interrupted by " + signal_name(ctx.interrupted()) + " after " +
                                              std::to_string(sum.units_done) + " of " + std::to_string(sum.units) +

@@ -129,7 +129,7 @@ at::Tensor Sde::drift_torch(const at::Tensor& X) const {
   return torch::mm(As, X.t()).t();
 }
 
-void Sde::euler_rows(const double* X, const double* Z, int64_t B, double dt, double* Xn) const {
+void Sde::euler_rows(const double* X, const double* Z, int64_t B, double dt, double* Xn, double noise_scale) const {
   torch::NoGradGuard g;
   const int64_t n = n_, m = sigma_.cols();
   at::Tensor x = torch::from_blob(const_cast<double*>(X), {B, n}, torch::kFloat64);
@@ -153,7 +153,7 @@ void Sde::euler_rows(const double* X, const double* Z, int64_t B, double dt, dou
       break;
     }
   }
-  at::Tensor out = x + drift_torch(x) * dt + noise * std::sqrt(dt);
+  at::Tensor out = x + drift_torch(x) * dt + noise * (noise_scale < 0 ? std::sqrt(dt) : noise_scale);
   out = out.contiguous();
   std::copy(out.data_ptr<double>(), out.data_ptr<double>() + B * n, Xn);
 }

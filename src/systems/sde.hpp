@@ -79,7 +79,9 @@ class Sde {
   // One Euler–Maruyama step of B paths stored row-major (X: B×n, Z: B×m
   // standard normals): Xn = X + f(X) dt + σ(X) Z √dt, in batched calls (one
   // drift and one σ(x) call of a problem module per step).
-  void euler_rows(const double* X, const double* Z, int64_t B, double dt, double* Xn) const;
+  // `noise_scale` multiplies σ(X) Z (default √dt; 1 when Z is already the
+  // step's increment, e.g. u dt + dW of a controlled step).
+  void euler_rows(const double* X, const double* Z, int64_t B, double dt, double* Xn, double noise_scale = -1.0) const;
 
   std::string describe() const;
 

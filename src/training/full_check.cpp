@@ -71,6 +71,9 @@ FullCheckSummary full_mc_check(models::PinnField& field, const systems::Sde& sde
   so.mode = sampling::SimulateMode::full;
   so.paths = o.paths;
   so.output = sampling::ValueColumn::phi;
+  // The Brownian-bridge correction of full runs needs linear features;
+  // otherwise survival is monitored at the Euler steps (bias O(√dt)).
+  so.bridge = so.bridge && features.linear_weights() != nullptr;
   RunContext mc = ctx;
   mc.seed = ctx.seed ^ streams::kFullCheckSeed;
   const sampling::Dataset data =
@@ -99,7 +102,13 @@ FullCheckSummary full_mc_check(models::PinnField& field, const systems::Sde& sde
     auto u = field->forward(XI.to(opts), T.to(opts)).to(torch::kCPU, torch::kFloat64).contiguous();
     for (size_t q = 0; q < s.rows.size(); ++q) s.rows[q].pinn = u.data_ptr<double>()[q];
   }
-  for (const auto& row : s.rows) {
+  for (auto& row : s.rows) {
+    // A survival fraction of 0 or 1 has a zero sample SE; the Agresti–Coull
+    // SE, sqrt(p~(1 − p~)/(N + 4)) with p~ = (N F + 2)/(N + 4), is the floor.
+    if (!value) {
+      const double N = double(o.paths), pt = (N * row.mc + 2.0) / (N + 4.0);
+      row.se = std::max(row.se, std::sqrt(pt * (1.0 - pt) / (N + 4.0)));
+    }
     const double a = std::abs(row.pinn - row.mc);
     s.abs_err += a;
     s.pct_err += std::abs(row.mc) > 0 ? a / std::abs(row.mc) * 100.0 : 0.0;

@@ -39,6 +39,8 @@ struct FullCheckOptions {
 
 struct FullCheckRow {
   Eigen::VectorXd xi;  // p(x)
+  // se: the MC standard error; for safety at least the Agresti–Coull SE,
+  // which stays positive where every path survives (or none does).
   double t = 0.0, mc = 0.0, se = 0.0, pinn = 0.0;
 };
 

@@ -92,5 +92,63 @@ TEST(OwnProblem, TheFullCheckExposesAFailingAssumptionOne) {
   EXPECT_NE(test::read_text(out / "report.md").find("**Inexact reduction.**"), std::string::npos);
 }
 
+// `pirl control` on a module's dynamics. With only the drift from the module
+// (f(x) = A x of experiments/own/value_3d.pt) and the built-in linear
+// features and quadratic cost, the problem is the built-in control_3d's, so
+// the exact LQ controller and the refinement apply, and every number equals
+// the built-in run's up to the float64 drift arithmetic (A x by torch
+// instead of pirl's sparse loop).
+nlohmann::json tiny_control(bool module) {
+  nlohmann::json j = test::read_json(test::source_path("experiments/control_3d.json"));
+  j["simulate"]["paths"] = 1000;
+  j["grid"]["xi"] = {{{"min", -2.5}, {"max", 2.5}, {"step", 0.5}}, {{"min", -2.5}, {"max", 2.5}, {"step", 0.5}}};
+  j["train"]["adam_steps"] = 300;
+  j["train"]["lbfgs_steps"] = 0;
+  j["control"]["rollouts"] = 256;
+  j["control"]["refine"] = {{"naive_rollouts", {64, 256}}, {"is_rollouts", {64}}, {"replications", 4}};
+  if (module) {
+    j["module"] = test::source_path("experiments/own/value_3d.pt");
+    j["system"]["drift"] = {{"type", "module"}};
+  }
+  return j;
+}
+
+TEST(OwnProblem, ControlOnAModuleDriftMatchesTheBuiltInSystem) {
+  const auto dir = test::fresh_dir("own_control");
+  nlohmann::json m[2];
+  for (int module = 0; module < 2; ++module) {
+    const auto out = dir / (module ? "module" : "builtin");
+    const test::CliResult r = test::run_pirl(
+        {"control", test::write_config(dir, module ? "m.json" : "b.json", tiny_control(module)), "--out", out.string(), "-q"});
+    ASSERT_EQ(r.exit_code, 0) << r.err;
+    m[module] = test::read_json(out / "metrics.json");
+  }
+  for (const char* c : {"pinn", "optimal", "zero"}) {
+    const double b = m[0]["cost"][c]["mean"].get<double>(), u = m[1]["cost"][c]["mean"].get<double>();
+    EXPECT_NEAR(u, b, 1e-6 * std::abs(b)) << c;
+  }
+  // The refinement ran on the module's dynamics too, with the same result.
+  ASSERT_TRUE(m[1]["refine"].contains("states")) << m[1]["refine"].dump();
+  EXPECT_EQ(m[1]["refine"]["states"].size(), m[0]["refine"]["states"].size());
+  const double vb = m[0]["refine"]["variance_ratio_min"].get<double>(), vm = m[1]["refine"]["variance_ratio_min"].get<double>();
+  EXPECT_NEAR(vm, vb, 1e-6 * vb);
+}
+
+TEST(OwnProblem, ControlOnTheRadialModuleSystem) {
+  // Nonlinear drift, non-quadratic costs: no exact controller, so the PINN's
+  // u* = −σᵀ∇ₓV is compared with no control; it must not cost more.
+  const auto dir = test::fresh_dir("own_radial_control");
+  nlohmann::json j = tiny("radial_control");
+  j["evaluate"].erase("full_check");
+  j["control"]["rollouts"] = 1000;
+  const auto out = dir / "run";
+  const test::CliResult r = test::run_pirl({"control", test::write_config(dir, "c.json", j), "--out", out.string(), "-q"});
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const auto m = test::read_json(out / "metrics.json");
+  const double pinn = m["cost"]["pinn"]["mean"].get<double>(), zero = m["cost"]["zero"]["mean"].get<double>();
+  EXPECT_LE(pinn, zero + 3 * m["cost"]["pinn"]["se"].get<double>()) << m["cost"].dump();
+  EXPECT_NE(m["notes"].dump().find("no exact optimal controller"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace pirl

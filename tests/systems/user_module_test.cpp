@@ -323,5 +323,37 @@ TEST(UserDynamics, FullMonteCarloIsThreadIndependentAndMatchesTheReference) {
   }
 }
 
+// ---------------------------------------------------------------- safety with a module barrier
+
+TEST(UserSafety, ModuleBarrierMonteCarloMatchesFiniteDifferences) {
+  // P(‖x‖² stays below 2.5) for the radial system (a sphere in x): the
+  // reduced sampler with the bridge correction (ν = b'(ξ)² α(ξ), b' by
+  // central differences) against finite differences cut at the barrier.
+  nlohmann::json j = test::read_json(own("radial_safety.json"));
+  j["module"] = own("radial.pt");
+  j["evaluate"].erase("full_check");
+  const io::ExperimentConfig cfg = io::parse_config(j, "inline");
+  RunContext ctx;
+  ctx.seed = 9;
+  ctx.threads = 2;
+  io::Problem p = io::build_problem(cfg, ctx);
+  reference::ReferenceOptions ro = cfg.reference;
+  const auto truth = reference::solve_fd(p.model(), cfg.problem.T, cfg.grid.xi, {0.5, 1.0}, ro);
+  EXPECT_NEAR(truth->summary().fd_domain[0].second, 2.5, 1e-9);  // the domain ends at the barrier
+  sampling::SimulateOptions so = cfg.simulate;
+  so.paths = 4000;
+  std::vector<Eigen::VectorXd> starts;
+  for (double xi : {0.0, 1.0, 2.0, 2.3}) starts.push_back(Eigen::VectorXd::Constant(1, xi));
+  const auto d = sampling::simulate_reduced(p.model(), cfg.problem.kind, cfg.problem.T, starts, {0.5, 1.0}, so, ctx);
+  double worst = 0.0;
+  for (const auto& r : d.rows) {
+    const double ex = truth->value(Eigen::Map<const Eigen::VectorXd>(r.xi.data(), 1), r.t);
+    worst = std::max(worst, std::abs(r.value - ex));
+    EXPECT_LT(std::abs(r.value - ex), 4 * r.stderr_value + 1e-3) << "xi = " << r.xi[0] << ", t = " << r.t << ": " << r.value
+                                                                  << " vs " << ex;
+  }
+  EXPECT_GT(1.0 - truth->value(Eigen::VectorXd::Constant(1, 2.3), 1.0), 0.1);  // a real risk near the barrier
+}
+
 }  // namespace
 }  // namespace pirl
