@@ -11,9 +11,9 @@ OUT=$(mktemp -d)
 trap 'rm -rf "$OUT"' EXIT
 rate() {  # paths/s of one simulate run
   "$PIRL" simulate experiments/own/cubic.json --threads "$THREADS" -q --out "$OUT/$1" $2 >/dev/null
-  /usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['sampler']['paths_per_s'])" "$OUT/$1/metrics.json"
+  /usr/bin/python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['paths_per_s'])" "$OUT/$1/metrics.json"
 }
-echo "machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $THREADS thread(s); n = 100, 8 starts x 2048 paths x 100 steps"
+echo "machine: $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), $THREADS thread(s); n = 100, 4 starts x 8192 paths x 100 steps (dt_sim 0.01, block 256)"
 echo "rep | built-in cubic paths/s | module cubic paths/s | module / built-in"
 i=1
 while [ "$i" -le "$REPS" ]; do
