@@ -102,6 +102,33 @@ TEST(Signals, SigtermDuringSimulateSavesPartialStatisticsAndResumesBitIdentical)
   EXPECT_EQ(other.exit_code, 2) << other.err;
 }
 
+// The same for a problem module's dynamics (experiments/own/radial.pt, full
+// n = 100 Monte Carlo through the batched block kernel): an interrupted and
+// resumed run writes the uninterrupted run's dataset, byte for byte.
+TEST(Signals, SigtermDuringModuleSimulateResumesBitIdentical) {
+  auto dir = test::fresh_dir("simulate_module");
+  auto j = test::read_json(test::source_path("experiments/own/radial.json"));
+  j["module"] = test::source_path("experiments/own/radial.pt");
+  j["grid"]["xi"] = {{{"min", 0.0}, {"max", 3.0}, {"step", 1.0}}};
+  j["simulate"] = {{"mode", "full"}, {"paths", 8192}, {"dt_sim", 0.005}, {"block", 256}};
+  j["evaluate"].erase("full_check");
+  auto cfg = test::write_config(dir, "sim.json", j);
+  auto full = test::run_pirl_in_process({"simulate", cfg, "--out", (dir / "full").string(), "-q"});
+  ASSERT_EQ(full.exit_code, 0) << full.err;
+
+  const auto out = dir / "interrupted";
+  test::PirlProcess p({"simulate", cfg, "--out", out.string(), "-q"});
+  ASSERT_TRUE(sig::wait_for(out, 120)) << "no run directory appeared";
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  p.signal(SIGTERM);
+  auto r = p.wait();
+  ASSERT_EQ(r.exit_code, 143) << "signal " << r.signal << "\n" << r.err;
+  ASSERT_TRUE(std::filesystem::exists(out / "simulate.checkpoint"));
+  auto resumed = test::run_pirl_in_process({"simulate", cfg, "--out", out.string(), "--resume", "-q"});
+  ASSERT_EQ(resumed.exit_code, 0) << resumed.err;
+  EXPECT_EQ(test::read_text(out / "dataset.csv"), test::read_text(dir / "full" / "dataset.csv"));
+}
+
 // features_3d.json, one restart of a [16] encoder on a 0.05 grid, with at
 // most 20 Adam steps (an epoch is capped at the training states / batch):
 // below checkpoint_every, so the Adam steps write one checkpoint, at their end.
