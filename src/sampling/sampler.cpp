@@ -727,50 +727,79 @@ PIRL_CLONES void euler_step_linear(const FullFast& s, const double* X, double* X
   }
 }
 
-}  // namespace
+// Full-dimensional paths of a problem module's dynamics or cost, a block of
+// `subs` sub-blocks at a time: one batched call per block and step (state
+// row-major B×n, features and costs feature-major B lanes).
+void full_module_block(const systems::Sde& sde, const systems::FeatureMap& features, const systems::FeatureCost& fcost,
+                       const CostLanes& cost, ProblemKind problem, const SimulateOptions& opt, const Plan& plan,
+                       const std::vector<double>& nu, const Eigen::VectorXd& x0, NormalStream& rng, int64_t subs,
+                       double* rec, std::vector<double>& scratch) {
+  const int n = sde.dim(), m = sde.noise_dim(), k = features.output_dim();
+  const double dt = opt.dt_sim;
+  const int64_t B = subs * kLanes;
+  scratch.resize(size_t(B) * size_t(2 * n + m + 2 * k + 1));
+  double* X = scratch.data();
+  double* Xn = X + B * n;
+  double* Z = Xn + B * n;
+  double* P = Z + B * m;      // B×k row-major
+  double* XI = P + B * k;     // k×B feature-major
+  double* R = XI + B * k;     // B
+  for (int64_t b = 0; b < B; ++b) std::copy(x0.data(), x0.data() + n, X + b * n);
+  std::vector<Functional> fns;
+  fns.reserve(size_t(subs));
+  for (int64_t q = 0; q < subs; ++q) fns.emplace_back(problem, cost, opt, plan.slot_at_step, nu, dt);
+  std::vector<double> xs(size_t(k) * kLanes);
+  auto features_and_cost = [&]() {
+    features.value_rows(X, B, P);
+    for (int64_t b = 0; b < B; ++b)
+      for (int i = 0; i < k; ++i) XI[i * B + b] = P[b * k + i];
+    if (fcost.module_running()) fcost.running_lanes(XI, int(B), R);
+  };
+  auto sub_features = [&](int64_t q) {
+    for (int i = 0; i < k; ++i) std::copy(XI + i * B + q * kLanes, XI + i * B + (q + 1) * kLanes, xs.data() + i * kLanes);
+    return xs.data();
+  };
+  features_and_cost();
+  for (int64_t q = 0; q < subs; ++q)
+    fns[size_t(q)].start(sub_features(q), rec + q * plan.horizons * kLanes,
+                         fcost.module_running() ? R + q * kLanes : nullptr);
+  for (int step = 1; step <= plan.steps; ++step) {
+    rng.fill(Z, size_t(B) * m);
+    sde.euler_rows(X, Z, B, dt, Xn);
+    std::swap(X, Xn);
+    features_and_cost();
+    for (int64_t q = 0; q < subs; ++q)
+      fns[size_t(q)].advance(step, sub_features(q), rec + q * plan.horizons * kLanes, nullptr,
+                             fcost.module_running() ? R + q * kLanes : nullptr);
+  }
+  }
 
-std::vector<double> horizons_for(ProblemKind problem, double T, const std::vector<double>& t_grid) {
-  std::vector<double> h(t_grid.size());
-  for (size_t j = 0; j < t_grid.size(); ++j) h[j] = problem == ProblemKind::value ? T - t_grid[j] : t_grid[j];
-  return h;
-}
 
-Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind problem, double T,
-                         const std::vector<Eigen::VectorXd>& xi_starts, const std::vector<double>& t_grid,
-                         const SimulateOptions& opt, const RunContext& ctx, SamplerSummary* summary,
-                         const SamplerControl& control) {
-  const int k = model.k();
-  if (k < 1) throw_input("features", "the reduced model has no features");
-  for (size_t s = 0; s < xi_starts.size(); ++s)
-    if (xi_starts[s].size() != k)
-      throw_input("xi_starts[" + std::to_string(s) + "]", "expected " + std::to_string(k) +
-                                                              " features, got " + std::to_string(xi_starts[s].size()));
-  CostLanes cost(model.cost);
-  if (cost.k() != k)
-    throw_input("cost", "the cost is defined on " + std::to_string(cost.k()) + " features, the model has " +
-                            std::to_string(k));
-  Plan plan = make_plan(problem, T, t_grid, opt, int64_t(xi_starts.size()));
-  const double dt = opt.dt_sim, sqdt = std::sqrt(dt);
-  const int J = cost.pieces();
+// The reduced ξ-paths of simulate_reduced: the Euler step of a sub-block of
+// kLanes paths, the lane kernel (one sub-block at a time), and the block
+// kernel of a problem module's cost.
+struct ReducedPaths {
+  const reduction::ReducedModel& model;
+  ProblemKind problem;
+  const SimulateOptions& opt;
+  const Plan& plan;
+  const CostLanes& cost;
+  const std::vector<double>& nu;  // constant bridge variance per barrier piece
+  int k, J;
+  double dt, sqdt;
+  bool need_nu;                   // per-lane bridge variance (a state-dependent α)
+  static constexpr int kStepsPerFill = 16;
 
-  // Bridge variance of piece j: Σ_i C_ji² α_i(ξ_i) (independent features).
-  bool alpha_const = true;
-  for (const auto& f : model.features) alpha_const &= f.alpha.kind == reduction::Fit1D::Kind::constant;
-  std::vector<double> nu(size_t(std::max(J, 1)), 0.0);
-  for (int j = 0; j < J; ++j)
-    for (int i = 0; i < k; ++i) nu[size_t(j)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, model.features[size_t(i)].alpha(0.0));
-
-  constexpr int kStepsPerFill = 16;
   // One Euler step of the k features of kLanes paths (xi: k×kLanes, zs the
-  // step's normals); adds Σ_j C_ji² α_i to nu_lane when need_nu.
-  auto step_lanes = [&](double* xi, const double* zs, double* nu_lane, bool need_nu) {
+  // step's normals); adds Σ_j C_ji² α_i to nu_lane when add_nu.
+  void step_lanes(double* xi, const double* zs, double* nu_lane, bool add_nu) const {
     double a[kLanes], d[kLanes];
     for (int i = 0; i < k; ++i) {
       const auto& f = model.features[size_t(i)];
       double* x = xi + i * kLanes;
       eval_fit(f.alpha, x, a);
       eval_fit(f.drift, x, d);
-      if (need_nu)
+      if (add_nu)
         for (int j = 0; j < J; ++j)
           for (int l = 0; l < kLanes; ++l)
             nu_lane[size_t(j * kLanes + l)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, a[l]);
@@ -788,16 +817,17 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
       if (std::isfinite(f.upper))
         for (int l = 0; l < kLanes; ++l) x[l] = x[l] > f.upper ? 2.0 * f.upper - x[l] : x[l];
     }
-  };
-  const bool need_nu = problem == ProblemKind::safety && opt.bridge && !alpha_const;
-  LaneKernel kernel = [&](int64_t s, NormalStream& rng, double* rec, std::vector<double>& scratch) {
+  }
+
+  // kLanes paths from xi0, one sub-block at a time.
+  void lanes(const Eigen::VectorXd& xi0, NormalStream& rng, double* rec, std::vector<double>& scratch) const {
     const size_t nxi = size_t(k) * kLanes, nz = nxi * kStepsPerFill, nnu = size_t(std::max(J, 1)) * kLanes;
     scratch.resize(nxi + nz + nnu);
     double* xi = scratch.data();
     double* z = xi + nxi;
     double* nu_lane = z + nz;
     for (int i = 0; i < k; ++i)
-      for (int l = 0; l < kLanes; ++l) xi[size_t(i * kLanes + l)] = xi_starts[size_t(s)][i];
+      for (int l = 0; l < kLanes; ++l) xi[size_t(i * kLanes + l)] = xi0[i];
     Functional fn(problem, cost, opt, plan.slot_at_step, nu, dt);
     fn.start(xi, rec);
     int zpos = kStepsPerFill;
@@ -813,7 +843,7 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
       step_lanes(xi, zs, nu_lane, need_nu);
       fn.advance(step, xi, rec, need_nu ? nu_lane : nullptr);
     }
-  };
+  }
 
   // A problem module's r(ξ) or barrier: the block's sub-blocks advance in
   // lockstep and the module is called once per block and step, on all its
@@ -821,9 +851,8 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
   // sub-block draws its normals where the lane kernel's would (a stream
   // ahead by the sub-blocks before it, filled in the same chunks), so the
   // paths are the lane kernel's, bit for bit.
-  const bool module_cost = model.cost.module_running();
-  const bool module_barrier = module_cost && problem == ProblemKind::safety && opt.bridge;
-  BlockKernel block_kernel = [&](int64_t s, NormalStream& rng, int64_t subs, double* rec, std::vector<double>& scratch) {
+  void block(const Eigen::VectorXd& xi0, NormalStream& rng, int64_t subs, double* rec, std::vector<double>& scratch) const {
+    const bool module_barrier = problem == ProblemKind::safety && opt.bridge;
     const int64_t B = subs * kLanes;
     const size_t nsub = size_t(k) * kLanes;
     scratch.resize(size_t(B) * size_t(4 * k + 3) + size_t(B) * k * kStepsPerFill);
@@ -837,7 +866,7 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
     double* G = NU + B;                   // B: scratch
     for (int64_t q = 0; q < subs; ++q)
       for (int i = 0; i < k; ++i)
-        for (int l = 0; l < kLanes; ++l) XS[size_t(q) * nsub + size_t(i * kLanes + l)] = xi_starts[size_t(s)][i];
+        for (int l = 0; l < kLanes; ++l) XS[size_t(q) * nsub + size_t(i * kLanes + l)] = xi0[i];
     auto gather = [&](double* out) {
       for (int64_t q = 0; q < subs; ++q)
         for (int i = 0; i < k; ++i)
@@ -901,6 +930,50 @@ Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind probl
     uint64_t drawn = 0;
     for (const auto& st : streams) drawn += st.drawn();
     rng.skip(uint64_t(subs) * per_sub, drawn);
+  }
+};
+
+}  // namespace
+
+std::vector<double> horizons_for(ProblemKind problem, double T, const std::vector<double>& t_grid) {
+  std::vector<double> h(t_grid.size());
+  for (size_t j = 0; j < t_grid.size(); ++j) h[j] = problem == ProblemKind::value ? T - t_grid[j] : t_grid[j];
+  return h;
+}
+
+Dataset simulate_reduced(const reduction::ReducedModel& model, ProblemKind problem, double T,
+                         const std::vector<Eigen::VectorXd>& xi_starts, const std::vector<double>& t_grid,
+                         const SimulateOptions& opt, const RunContext& ctx, SamplerSummary* summary,
+                         const SamplerControl& control) {
+  const int k = model.k();
+  if (k < 1) throw_input("features", "the reduced model has no features");
+  for (size_t s = 0; s < xi_starts.size(); ++s)
+    if (xi_starts[s].size() != k)
+      throw_input("xi_starts[" + std::to_string(s) + "]", "expected " + std::to_string(k) +
+                                                              " features, got " + std::to_string(xi_starts[s].size()));
+  CostLanes cost(model.cost);
+  if (cost.k() != k)
+    throw_input("cost", "the cost is defined on " + std::to_string(cost.k()) + " features, the model has " +
+                            std::to_string(k));
+  Plan plan = make_plan(problem, T, t_grid, opt, int64_t(xi_starts.size()));
+  const double dt = opt.dt_sim, sqdt = std::sqrt(dt);
+  const int J = cost.pieces();
+
+  // Bridge variance of piece j: Σ_i C_ji² α_i(ξ_i) (independent features).
+  bool alpha_const = true;
+  for (const auto& f : model.features) alpha_const &= f.alpha.kind == reduction::Fit1D::Kind::constant;
+  std::vector<double> nu(size_t(std::max(J, 1)), 0.0);
+  for (int j = 0; j < J; ++j)
+    for (int i = 0; i < k; ++i) nu[size_t(j)] += cost.C()(j, i) * cost.C()(j, i) * std::max(0.0, model.features[size_t(i)].alpha(0.0));
+
+  const bool module_cost = model.cost.module_running();
+  const ReducedPaths paths{model, problem, opt, plan, cost, nu, k, J, dt, sqdt,
+                           problem == ProblemKind::safety && opt.bridge && !alpha_const};
+  LaneKernel kernel = [&](int64_t s, NormalStream& rng, double* rec, std::vector<double>& scratch) {
+    paths.lanes(xi_starts[size_t(s)], rng, rec, scratch);
+  };
+  BlockKernel block_kernel = [&](int64_t s, NormalStream& rng, int64_t subs, double* rec, std::vector<double>& scratch) {
+    paths.block(xi_starts[size_t(s)], rng, subs, rec, scratch);
   };
 
   SamplerSummary sum;
@@ -1050,47 +1123,9 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
     }
   };
 
-  // A problem module's dynamics or cost: one batched call per block and
-  // step (state row-major B×n, features and costs feature-major B lanes).
   const bool module = sde.has_module() || fcost.module_running();
   BlockKernel block_kernel = [&](int64_t s, NormalStream& rng, int64_t subs, double* rec, std::vector<double>& scratch) {
-    const int64_t B = subs * kLanes;
-    scratch.resize(size_t(B) * size_t(2 * n + m + 2 * k + 1));
-    double* X = scratch.data();
-    double* Xn = X + B * n;
-    double* Z = Xn + B * n;
-    double* P = Z + B * m;      // B×k row-major
-    double* XI = P + B * k;     // k×B feature-major
-    double* R = XI + B * k;     // B
-    const Eigen::VectorXd& x0 = x_starts[size_t(s)];
-    for (int64_t b = 0; b < B; ++b) std::copy(x0.data(), x0.data() + n, X + b * n);
-    std::vector<Functional> fns;
-    fns.reserve(size_t(subs));
-    for (int64_t q = 0; q < subs; ++q) fns.emplace_back(problem, cost, opt, plan.slot_at_step, nu, dt);
-    std::vector<double> xs(size_t(k) * kLanes);
-    auto features_and_cost = [&]() {
-      features.value_rows(X, B, P);
-      for (int64_t b = 0; b < B; ++b)
-        for (int i = 0; i < k; ++i) XI[i * B + b] = P[b * k + i];
-      if (fcost.module_running()) fcost.running_lanes(XI, int(B), R);
-    };
-    auto sub_features = [&](int64_t q) {
-      for (int i = 0; i < k; ++i) std::copy(XI + i * B + q * kLanes, XI + i * B + (q + 1) * kLanes, xs.data() + i * kLanes);
-      return xs.data();
-    };
-    features_and_cost();
-    for (int64_t q = 0; q < subs; ++q)
-      fns[size_t(q)].start(sub_features(q), rec + q * plan.horizons * kLanes,
-                           fcost.module_running() ? R + q * kLanes : nullptr);
-    for (int step = 1; step <= plan.steps; ++step) {
-      rng.fill(Z, size_t(B) * m);
-      sde.euler_rows(X, Z, B, dt, Xn);
-      std::swap(X, Xn);
-      features_and_cost();
-      for (int64_t q = 0; q < subs; ++q)
-        fns[size_t(q)].advance(step, sub_features(q), rec + q * plan.horizons * kLanes, nullptr,
-                               fcost.module_running() ? R + q * kLanes : nullptr);
-    }
+    full_module_block(sde, features, fcost, cost, problem, opt, plan, nu, x_starts[size_t(s)], rng, subs, rec, scratch);
   };
 
   std::vector<Eigen::VectorXd> xi0;
