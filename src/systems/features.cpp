@@ -83,6 +83,7 @@ struct TorchScriptFeatures::Impl {
   c10::Device device = c10::kCPU;
   Eigen::VectorXd start;
   std::string method = "forward";
+  bool problem_module = false;  // a problem module's features(x), not an encoder's forward
   bool has_lift = false;  // a problem module's own lift(xi)
   std::vector<std::pair<double, double>> bounds;
 };
@@ -93,6 +94,7 @@ TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, 
     : impl_(std::make_unique<Impl>()), n_(n), k_(k), path_(path) {
   impl_->device = device;
   impl_->method = method;
+  impl_->problem_module = method != "forward";
   impl_->bounds = std::move(bounds);
   try {
     impl_->module = torch::jit::load(path, device);
@@ -101,7 +103,7 @@ TorchScriptFeatures::TorchScriptFeatures(const std::string& path, int n, int k, 
   }
   if (!impl_->module.find_method(method))
     throw InputError(where + ": \"" + path + "\" has no " + method + "(x) method");
-  if (method != "forward") {
+  if (impl_->problem_module) {
     // A problem module (validated where the config entered): float64, and a
     // Gauss–Newton start off the origin, where a norm's gradient vanishes.
     impl_->dtype = torch::kFloat64;
@@ -142,7 +144,7 @@ TorchScriptFeatures::~TorchScriptFeatures() = default;
 at::Tensor TorchScriptFeatures::forward(const at::Tensor& X) const {
   // The module runs where it was loaded (the run's device); the result goes
   // back to the caller's device and dtype.
-  if (impl_->method != "forward")
+  if (impl_->problem_module)
     return impl_->module.get_method(impl_->method)({X.to(impl_->device, impl_->dtype)}).toTensor().to(X.options());
   return impl_->module.forward({X.to(impl_->device, impl_->dtype)}).toTensor().to(X.options());
 }
@@ -208,7 +210,7 @@ Eigen::VectorXd TorchScriptFeatures::lift(const Eigen::Ref<const Eigen::VectorXd
 }
 
 std::string TorchScriptFeatures::describe() const {
-  if (impl_->method != "forward")
+  if (impl_->problem_module)
     return impl_->method + "(x) of " + path_ + " (n = " + std::to_string(n_) + ", k = " + std::to_string(k_) + ")";
   return "torchscript encoder " + path_ + " (n = " + std::to_string(n_) + ", k = " + std::to_string(k_) + ")";
 }

@@ -31,6 +31,11 @@ std::vector<long> sizes_of(const at::Tensor& t) {
   for (auto s : t.sizes()) v.push_back(long(s));
   return v;
 }
+
+// The argument's name in messages: x for the state methods, xi for the feature ones.
+const char* argument_of(const std::string& method) {
+  return method == "drift" || method == "sigma" || method == "features" || method == "lift" ? "x" : "xi";
+}
 }  // namespace
 
 std::shared_ptr<const UserModule> UserModule::open(const std::string& path, const std::string& where) {
@@ -70,7 +75,7 @@ at::Tensor UserModule::call(const std::string& method, const at::Tensor& X) cons
   } catch (const std::exception& e) {
     std::string what = e.what();
     if (auto* ce = dynamic_cast<const c10::Error*>(&e)) what = ce->what_without_backtrace();
-    throw RuntimeFailure("problem module \"" + printable(path_) + "\": " + method + "(" + (method == "drift" || method == "sigma" || method == "features" ? "x" : "xi") +
+    throw RuntimeFailure("problem module \"" + printable(path_) + "\": " + method + "(" + argument_of(method) +
                          ") failed on a batch of " + std::to_string(X.size(0)) + " states: " + printable(what));
   }
   if (!out.isTensor())
@@ -84,7 +89,7 @@ at::Tensor UserModule::call(const std::string& method, const at::Tensor& X) cons
 at::Tensor UserModule::probe(const std::string& method, const at::Tensor& X,
                              const std::vector<std::vector<long>>& shapes, const std::string& expect,
                              const std::string& where) const {
-  const std::string arg = method == "drift" || method == "sigma" || method == "features" ? "x" : "xi";
+  const std::string arg = argument_of(method);
   const std::string head = where + ": \"" + printable(path_) + "\": " + method + "(" + arg + ")";
   if (!has(method))
     throw InputError(where + ": \"" + printable(path_) + "\" has no method " + method + "(" + arg +
