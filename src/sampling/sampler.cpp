@@ -727,6 +727,23 @@ PIRL_CLONES void euler_step_linear(const FullFast& s, const double* X, double* X
   }
 }
 
+// Bridge variance of each barrier piece j of a full-dimensional run,
+// |σᵀ Wᵀ C_jᵀ|², exact for linear features (zeros without the bridge).
+std::vector<double> full_bridge_variance(const systems::Sde& sde, const systems::FeatureMap::Csr* W,
+                                         const CostLanes& cost, ProblemKind problem, const SimulateOptions& opt) {
+  const int J = cost.pieces();
+  std::vector<double> nu(size_t(std::max(J, 1)), 0.0);
+  if (problem != ProblemKind::safety || !opt.bridge) return nu;
+  if (!W)
+    throw_input("simulate.bridge", "the Brownian-bridge correction of a full-dimensional run needs linear "
+                                   "features; set simulate.bridge = false or use mode \"reduced\"");
+  for (int j = 0; j < J; ++j) {
+    Eigen::VectorXd v = W->transpose() * cost.C().row(j).transpose();
+    nu[size_t(j)] = sde.sigma().apply_transpose(v).squaredNorm();
+  }
+  return nu;
+}
+
 // Full-dimensional paths of a problem module's dynamics or cost, a block of
 // `subs` sub-blocks at a time: one batched call per block and step (state
 // row-major B×n, features and costs feature-major B lanes).
@@ -1008,24 +1025,13 @@ Dataset simulate_full(const systems::Sde& sde, const systems::FeatureMap& featur
                             std::to_string(k));
   Plan plan = make_plan(problem, T, t_grid, opt, int64_t(x_starts.size()));
   const double dt = opt.dt_sim, sqdt = std::sqrt(dt);
-  const int J = cost.pieces();
   const auto* W = features.linear_weights();
   const auto& sig = sde.sigma();
   const bool diag_noise =
       sig.kind() == systems::DiffusionSpec::Kind::scalar || sig.kind() == systems::DiffusionSpec::Kind::diagonal;
   const int m = sde.noise_dim();
 
-  // Bridge variance of piece j: |σᵀ Wᵀ C_jᵀ|², exact for linear features.
-  std::vector<double> nu(size_t(std::max(J, 1)), 0.0);
-  if (problem == ProblemKind::safety && opt.bridge) {
-    if (!W)
-      throw_input("simulate.bridge", "the Brownian-bridge correction of a full-dimensional run needs linear "
-                                     "features; set simulate.bridge = false or use mode \"reduced\"");
-    for (int j = 0; j < J; ++j) {
-      Eigen::VectorXd v = W->transpose() * cost.C().row(j).transpose();
-      nu[size_t(j)] = sig.apply_transpose(v).squaredNorm();
-    }
-  }
+  const std::vector<double> nu = full_bridge_variance(sde, W, cost, problem, opt);
 
   // Fast path data: CSR of A, σ_i √dt, and W by columns.
   std::vector<int> rp, ci, fp(size_t(n) + 1, 0), fi;
